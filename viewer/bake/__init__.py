@@ -1,0 +1,223 @@
+"""The bake: one lightmap per sample of the sun's cycle, ray-traced over a UV atlas.
+
+Lifecycle (as in ands/lightmapper): atlas -> texel G-buffer -> sky term (once) ->
+per sample: sun visibility, lighting, sRGB encoding, dilation -> file.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from viewer import __version__, constants
+from viewer.assets import write_npz
+from viewer.bake.atlas import build_atlas
+from viewer.bake.dilate import nearest_covered
+from viewer.bake.gbuffer import rasterize
+from viewer.bake.raytrace import OcclusionTracer, sky_visibility, sun_visibility
+from viewer.color import ENCODE_LUT_SIZE, encode_index_u8
+from viewer.errors import UserError
+from viewer.scene import Scene
+from viewer.sun import sample_phases, sky_scale, toward_sun
+
+
+@dataclass
+class BakeSettings:
+    resolution: int = constants.RESOLUTION  # texels per side
+    samples: int = constants.SAMPLES  # sun positions over the cycle
+    shadow_rays: int = constants.SHADOW_RAYS  # per texel and sample
+    sky_rays: int = constants.SKY_RAYS  # per texel, once
+    yaw_deg: float = constants.SUN_YAW_DEG
+
+    def validate(self) -> None:
+        if not isinstance(self.resolution, int) or self.resolution < 8 or self.resolution > 8192:
+            raise UserError(f"--resolution must be an integer in [8, 8192], got {self.resolution}")
+        if not isinstance(self.samples, int) or self.samples < 2 or self.samples > 4096:
+            raise UserError(f"--samples must be an integer in [2, 4096], got {self.samples}")
+        if self.shadow_rays < 1 or self.shadow_rays > 256:
+            raise UserError(f"--shadow-rays must be in [1, 256], got {self.shadow_rays}")
+        if self.sky_rays < 1 or self.sky_rays > 4096:
+            raise UserError(f"--sky-rays must be in [1, 4096], got {self.sky_rays}")
+        if not np.isfinite(self.yaw_deg):
+            raise UserError("--yaw-deg must be a finite number")
+
+    def as_meta(self) -> dict:
+        return {"resolution": self.resolution, "N": self.samples, "shadow_rays": self.shadow_rays,
+                "sky_rays": self.sky_rays, "yaw_deg": float(self.yaw_deg)}
+
+
+@dataclass
+class BakeStats:
+    """Where the time went (wall-clock seconds, time.perf_counter)."""
+
+    atlas_s: float = 0.0
+    gbuffer_s: float = 0.0
+    sky_s: float = 0.0
+    sun_s: float = 0.0  # the per-sample loop: rays, lighting, encoding, dilation
+    sun_rays: int = 0
+    sun_embree_s: float = 0.0  # of sun_s, inside Embree's occlusion queries
+    sky_rays: int = 0
+    sky_embree_s: float = 0.0
+    covered_texels: int = 0
+    shared_texels: int = 0
+    extra: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        d = {k: v for k, v in self.__dict__.items() if k != "extra"}
+        d["sun_rays_per_s"] = self.sun_rays / self.sun_s if self.sun_s else 0.0
+        d["sun_embree_rays_per_s"] = self.sun_rays / self.sun_embree_s if self.sun_embree_s else 0.0
+        d["sun_throughput_ratio"] = (d["sun_rays_per_s"] / d["sun_embree_rays_per_s"]
+                                     if d["sun_embree_rays_per_s"] else 0.0)
+        d.update(self.extra)
+        return d
+
+
+@dataclass
+class BakeResult:
+    meta: dict
+    arrays: dict[str, np.ndarray]
+    stats: BakeStats
+
+
+def _bar(total, desc, enabled):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="step", disable=not enabled, leave=False, dynamic_ncols=True)
+
+
+_NORMAL_CELLS = 16  # octahedral cells per side for grouping texels by normal (~11 deg each)
+
+
+def _group_by_normal(normals: np.ndarray):
+    """Sort texels by an octahedral cell of their normal. (T, 3) -> (order (T,), group starts (G,))."""
+    n = normals.astype(np.float64)
+    n = n / np.maximum(np.abs(n).sum(axis=1, keepdims=True), 1e-30)
+    u, v = n[:, 0], n[:, 1]
+    lower = n[:, 2] < 0
+    u2 = np.where(lower, (1 - np.abs(v)) * np.sign(u + 1e-300), u)
+    v2 = np.where(lower, (1 - np.abs(u)) * np.sign(v + 1e-300), v)
+    cells = _NORMAL_CELLS
+    cu = np.clip(((u2 + 1) * 0.5 * cells).astype(np.int64), 0, cells - 1)
+    cv = np.clip(((v2 + 1) * 0.5 * cells).astype(np.int64), 0, cells - 1)
+    key = cu * cells + cv
+    order = np.argsort(key, kind="stable")
+    _, starts = np.unique(key[order], return_index=True)
+    return order, starts
+
+
+def bake(scene: Scene, settings: BakeSettings, progress: bool = True) -> BakeResult:
+    """Bake ``settings.samples`` lightmaps of ``scene``. Pure function of its inputs."""
+    settings.validate()
+    stats = BakeStats()
+    res, n = settings.resolution, settings.samples
+
+    t0 = time.perf_counter()
+    atlas = build_atlas(scene, res)
+    stats.atlas_s = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    triangles = scene.triangles
+    corner_normals = scene.normals[scene.faces].astype(np.float64)
+    face_normals = scene.face_normals
+    g = rasterize(atlas.uv, triangles, corner_normals, face_normals, atlas.chart, res, settings.shadow_rays)
+    stats.gbuffer_s = time.perf_counter() - t0
+    stats.covered_texels = int(len(g.texels))
+    stats.shared_texels = g.shared_texels
+    if len(g.texels) == 0:
+        raise UserError(f"scene {scene.name!r} covers no texel of a {res}x{res} atlas")
+
+    offset = constants.RAY_OFFSET_REL * scene.diagonal
+    centre_normal = g.normal.reshape(-1, 3)[g.texels]
+    # Texels sorted by the direction of their normal, so that the texels that face the sun
+    # at a sample are a few contiguous runs: each run is traced in place, with no copy.
+    order, group_starts = _group_by_normal(centre_normal)
+    normal_sorted = np.ascontiguousarray(centre_normal[order], dtype=np.float32)
+    # (T, M, 3): a texel's jittered points side by side, in group order
+    origins = (g.points[:, order] + g.point_normals[:, order] * np.float32(offset)).transpose(1, 0, 2)
+    origins = np.ascontiguousarray(origins, dtype=np.float32)
+    tracer = OcclusionTracer(triangles)
+
+    t0 = time.perf_counter()
+    with _bar(settings.sky_rays, "sky", progress) as bar:
+        sky = sky_visibility(tracer, origins, normal_sorted, settings.sky_rays, progress=bar.update)
+    stats.sky_s = time.perf_counter() - t0
+    stats.sky_rays, stats.sky_embree_s = tracer.rays, tracer.embree_s
+    tracer.rays, tracer.embree_s = 0, 0.0
+
+    # Every atlas texel -> its nearest covered texel (dilation), as an index in group order.
+    rank = np.empty(len(order), dtype=np.int64)
+    rank[order] = np.arange(len(order))
+    source = rank[np.searchsorted(g.texels, nearest_covered(g.mask))]
+
+    phases = sample_phases(n)
+    suns = toward_sun(phases, settings.yaw_deg)
+    lut_size = np.float32(ENCODE_LUT_SIZE * (1.0 - 1e-6))
+    sun_index = np.asarray(constants.SUN_RGB, dtype=np.float32) * lut_size
+    sky_index = sky[source][:, None] * (np.asarray(constants.SKY_RGB, dtype=np.float32) * lut_size)
+    samples = np.empty((n, res * res, 3), dtype=np.uint8)
+    index = np.empty((res * res, 3), dtype=np.float32)
+    ends = np.append(group_starts[1:], len(order))
+
+    t0 = time.perf_counter()
+    with _bar(n, "bake", progress) as bar:
+        for i in range(n):
+            sun = suns[i].astype(np.float32)
+            ndotl = normal_sorted @ sun
+            direct = np.zeros(len(order), dtype=np.float32)
+            facing = np.maximum.reduceat(ndotl, group_starts) > 0.0
+            for a, b in zip(group_starts[facing], ends[facing]):
+                direct[a:b] = sun_visibility(tracer, origins[a:b], None, sun)
+            np.maximum(ndotl, 0.0, out=ndotl)
+            direct *= ndotl
+            # linear light, pre-scaled to the sRGB table's index
+            np.multiply(direct[source][:, None], sun_index, out=index)
+            index += sky_index * np.float32(sky_scale(phases[i]))
+            encode_index_u8(index.astype(np.int32), out=samples[i])
+            bar.update(1)
+    stats.sun_s = time.perf_counter() - t0
+    stats.sun_rays, stats.sun_embree_s = tracer.rays, tracer.embree_s
+    sky = sky[rank]  # back to g.texels order
+
+    meta = {
+        "format": constants.BAKE_FORMAT,
+        "version": constants.BAKE_VERSION,
+        "encoding": constants.SAMPLE_ENCODING,
+        "scene": scene.name,
+        "scene_source": scene.source,
+        "faces": int(len(scene.faces)),
+        **settings.as_meta(),
+        "H": res,
+        "W": res,
+        "lighting": {
+            "model": "sun_rgb*max(N.s,0)*V_sun + sky_rgb*V_sky*sky_scale(p)",
+            "sun_rgb": list(constants.SUN_RGB),
+            "sky_rgb": list(constants.SKY_RGB),
+            "sky_night_fraction": constants.SKY_NIGHT_FRACTION,
+            "ray_offset_m": float(offset),
+        },
+        "uv_convention": "texel (y, x) centre at ((x+0.5)/W, (y+0.5)/H); row 0 is v = 0",
+        "atlas": {"texels_per_unit": atlas.texels_per_unit, "charts": atlas.chart_count,
+                  "padding": constants.ATLAS_PADDING},
+        "dynlight": __version__,
+    }
+    sky_image = np.zeros(res * res, dtype=np.float32)
+    sky_image[g.texels] = sky
+    arrays = {
+        "samples": samples.reshape(n, res, res, 3),
+        "phase": phases.astype(np.float32),
+        "toward_sun": suns.astype(np.float32),
+        "position": g.position,
+        "normal": g.normal,
+        "mask": g.mask,
+        "sky_visibility": sky_image.reshape(res, res),
+        "uv": atlas.uv,
+    }
+    return BakeResult(meta=meta, arrays=arrays, stats=stats)
+
+
+def write_bake(path: Path, result: BakeResult) -> None:
+    """Write a bake file (SPEC.md), atomically."""
+    write_npz(Path(path), result.arrays, result.meta)

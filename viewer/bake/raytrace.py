@@ -1,0 +1,115 @@
+"""Ray-traced lighting with embreex: shadow rays toward the sun and the sky term.
+
+Lighting model (linear light, documented in README.md):
+
+    L(texel, p) = SUN_RGB * max(N . s(p), 0) * V_sun(texel, p)
+                + SKY_RGB * V_sky(texel) * sky_scale(p)
+
+* ``s(p)`` is ``toward_sun(p)``, a directional light (SPEC.md).
+* ``V_sun`` is the fraction of the texel's jittered points that see the sun: shadow rays
+  from ``SHADOW_RAYS`` points spread over the texel's square (offset along the geometric
+  normal against self-shadowing), so shadow edges are anti-aliased.
+* ``V_sky`` is the texel's cosine-weighted sky visibility (ambient occlusion with rays of
+  unlimited length), traced once per bake from ``SKY_RAYS`` directions.
+* ``sky_scale(p)`` dims the sky toward sunrise and sunset (viewer.sun).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from viewer import constants
+from viewer.bake.gbuffer import jitter_offsets
+
+
+class OcclusionTracer:
+    """An Embree scene of the triangles; counts rays and the seconds spent inside Embree."""
+
+    def __init__(self, triangles: np.ndarray):
+        from embreex.mesh_construction import TriangleMesh
+        from embreex.rtcore_scene import EmbreeScene
+
+        self._scene = EmbreeScene()
+        self._mesh = TriangleMesh(self._scene, np.ascontiguousarray(triangles, dtype=np.float32))
+        self.rays = 0
+        self.embree_s = 0.0
+
+    def occluded(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """(n, 3) float32 C-contiguous origins and unit directions -> (n,) bool, True if blocked."""
+        start = time.perf_counter()
+        hit = self._scene.run(origins, directions, query="OCCLUDED")
+        self.embree_s += time.perf_counter() - start
+        self.rays += len(origins)
+        return hit == 0  # embreex: 0 occluded, -1 free
+
+
+def _orthonormal_basis(n: np.ndarray):
+    """Tangent frames for unit normals (n, 3) (Duff et al. 2017, branchless)."""
+    sign = np.where(n[:, 2] >= 0.0, 1.0, -1.0)
+    a = -1.0 / (sign + n[:, 2])
+    b = n[:, 0] * n[:, 1] * a
+    t = np.stack([1.0 + sign * n[:, 0] ** 2 * a, sign * b, -sign * n[:, 0]], axis=1)
+    bt = np.stack([b, sign + n[:, 1] ** 2 * a, -n[:, 1]], axis=1)
+    return t, bt
+
+
+def constant_directions(direction: np.ndarray, count: int) -> np.ndarray:
+    """(count, 3) float32 view repeating one direction, without copying (stride 0)."""
+    one = np.ascontiguousarray(direction, dtype=np.float32).reshape(3)
+    return np.lib.stride_tricks.as_strided(one, shape=(count, 3), strides=(0, one.itemsize), writeable=True)
+
+
+def _count_per_row(flags: np.ndarray) -> np.ndarray:
+    """(L, M) bool -> (L,) count of True per row; a popcount when M is 1, 2, 4 or 8."""
+    m = flags.shape[1]
+    as_int = {1: np.uint8, 2: np.uint16, 4: np.uint32, 8: np.uint64}.get(m)
+    if as_int is not None and flags.flags.c_contiguous:
+        return np.bitwise_count(flags.view(as_int).reshape(-1))
+    return flags.sum(axis=1, dtype=np.uint16)
+
+
+def sky_visibility(tracer: OcclusionTracer, origins: np.ndarray, normals: np.ndarray, rays: int,
+                   progress=None) -> np.ndarray:
+    """Cosine-weighted fraction of the hemisphere above each texel that sees the sky.
+
+    origins (T, M, 3) float32 offset jittered points; normals (T, 3) unit shading normals
+    -> (T,) float32. Directions: ``rays`` stratified Halton directions mapped to a cosine-
+    weighted hemisphere (Malley's method), rotated about the normal by a per-texel angle
+    (fixed seed), so neighbouring texels sample different directions without noise in
+    the set itself. Ray k leaves from jittered point k mod M.
+    """
+    t, m = origins.shape[:2]
+    h = jitter_offsets(rays, 1, seed=0)[:, 0] + 0.5  # the unrotated Halton set, (rays, 2)
+    n = normals.astype(np.float64)
+    tx, ty = _orthonormal_basis(n)
+    angle = np.random.default_rng(constants.JITTER_SEED + 1).random(t) * 2.0 * np.pi
+    c, s = np.cos(angle)[:, None], np.sin(angle)[:, None]
+    tx, ty = c * tx + s * ty, c * ty - s * tx
+    # frame[t*3 + axis, :] = (tx, ty, n)[:, axis] so that frame @ local -> world, C-contiguous
+    frame = np.stack([tx, ty, n], axis=2).reshape(t * 3, 3).astype(np.float32)
+    free = np.zeros(t, dtype=np.int32)
+    for k in range(rays):
+        r = np.sqrt(h[k, 0])
+        phi = 2.0 * np.pi * h[k, 1]
+        local = np.array([r * np.cos(phi), r * np.sin(phi), np.sqrt(max(0.0, 1.0 - h[k, 0]))], np.float32)
+        d = (frame @ local).reshape(t, 3)
+        o = np.ascontiguousarray(origins[:, k % m])
+        free += ~tracer.occluded(o, d)
+        if progress is not None:
+            progress(1)
+    return (free / rays).astype(np.float32)
+
+
+def sun_visibility(tracer: OcclusionTracer, origins: np.ndarray, lit: np.ndarray | None,
+                   direction: np.ndarray) -> np.ndarray:
+    """Fraction of each texel's jittered points that see the sun.
+
+    origins (T, M, 3) float32 C-contiguous; lit (L,) int64 texel indices to trace, or None
+    for all T (no copy); direction (3,) unit -> (L,) or (T,) float32 in [0, 1].
+    """
+    m = origins.shape[1]
+    o = (origins if lit is None else origins[lit]).reshape(-1, 3)
+    blocked = tracer.occluded(o, constant_directions(direction, len(o))).reshape(-1, m)
+    return 1.0 - _count_per_row(blocked).astype(np.float32) * np.float32(1.0 / m)

@@ -1,0 +1,79 @@
+"""Bake benchmark: the bake's rays per second next to Embree's own throughput on the same rays.
+
+Every occlusion query of the bake is timed around ``EmbreeScene.run`` alone (wall clock,
+``time.perf_counter``): rays divided by that time is embreex's raw throughput on exactly
+the rays the bake traced, in the same run. The bake's own rate divides the same rays by the
+wall time of the whole tracing stage (ray setup, lighting, encoding, dilation included).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+from viewer.assets import atomic_write_bytes
+
+
+def run_bake_benchmark(scene_spec: str, settings, json_path: Path | None, progress: bool = True) -> dict:
+    from viewer.bake import bake, write_bake
+    from viewer.scene import load_scene
+
+    scene = load_scene(scene_spec)
+    start = time.perf_counter()
+    result = bake(scene, settings, progress=progress)
+    bake_s = time.perf_counter() - start
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        target = Path(tmp) / "bench.npz"
+        write_bake(target, result)
+        write_s = time.perf_counter() - t0
+        file_bytes = os.path.getsize(target)
+    s = result.stats
+    traced_s = s.sun_s + s.sky_s
+    rays = s.sun_rays + s.sky_rays
+    embree_s = s.sun_embree_s + s.sky_embree_s
+    report = {
+        "clock": "wall (time.perf_counter)",
+        "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(),
+                    "processor": platform.processor()},
+        "scene": scene.name,
+        "settings": settings.as_meta(),
+        "stages_s": {"atlas": s.atlas_s, "gbuffer": s.gbuffer_s, "sky": s.sky_s, "sun": s.sun_s,
+                     "write": write_s},
+        "bake_s": bake_s,
+        "bake_and_write_s": bake_s + write_s,
+        "file_bytes": file_bytes,
+        "covered_texels": s.covered_texels,
+        "rays": {"sun": s.sun_rays, "sky": s.sky_rays, "total": rays},
+        "bake_rays_per_s": rays / traced_s,
+        "embree_raw_rays_per_s": rays / embree_s,
+        "throughput_ratio": (rays / traced_s) / (rays / embree_s),
+        "sun_rays_per_s": s.sun_rays / s.sun_s,
+        "sun_embree_raw_rays_per_s": s.sun_rays / s.sun_embree_s,
+        "sun_throughput_ratio": s.sun_embree_s / s.sun_s,
+        "sky_throughput_ratio": s.sky_embree_s / s.sky_s,
+        "goals": {"throughput_ratio_min": 0.70, "bake_s_max": 60.0},
+    }
+    rows = [
+        ("scene", f"{scene.name}, {settings.resolution}x{settings.resolution}, {settings.samples} samples, "
+                  f"{settings.shadow_rays} shadow rays, {settings.sky_rays} sky rays"),
+        ("covered texels", f"{s.covered_texels:,}"),
+        ("stages (s)", ", ".join(f"{k} {v:.2f}" for k, v in report["stages_s"].items())),
+        ("bake time", f"{bake_s:.1f} s (+ {write_s:.1f} s to write {file_bytes / 2**20:.0f} MiB)"),
+        ("rays traced", f"{rays / 1e6:.1f} M ({s.sun_rays / 1e6:.1f} M sun, {s.sky_rays / 1e6:.1f} M sky)"),
+        ("bake rays/s", f"{report['bake_rays_per_s'] / 1e6:.1f} M/s (tracing stages, wall clock)"),
+        ("embreex raw rays/s", f"{report['embree_raw_rays_per_s'] / 1e6:.1f} M/s (same rays, run() alone)"),
+        ("ratio", f"{report['throughput_ratio']:.0%} (sun {report['sun_throughput_ratio']:.0%}, "
+                  f"sky {report['sky_throughput_ratio']:.0%}); goal >= 70%"),
+    ]
+    width = max(len(k) for k, _ in rows)
+    for k, v in rows:
+        print(f"{k:<{width}}  {v}")
+    if json_path:
+        atomic_write_bytes(json_path, json.dumps(report, indent=2).encode())
+        print(f"bench-bake: wrote {json_path}")
+    return report

@@ -1,0 +1,172 @@
+"""Command line: ``dynlight [view]``, ``bake``, ``export-scenes``, ``bench-bake``.
+
+Exit status (SPEC.md): 0 success, 2 bad input (one line on stderr), 1 other failure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from viewer import __version__, constants
+from viewer.errors import UserError
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports bad arguments as one line and exit status 2."""
+
+    def error(self, message):
+        print(f"dynlight: error: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
+    return value
+
+
+def _add_bake_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scene", default="thesis-room",
+                   help="built-in scene (thesis-room, five-cubes) or a glTF/OBJ file (default: thesis-room)")
+    p.add_argument("--resolution", type=_positive_int, default=constants.RESOLUTION,
+                   help=f"atlas size in texels per side (default: {constants.RESOLUTION})")
+    p.add_argument("--samples", type=_positive_int, default=constants.SAMPLES,
+                   help=f"sun positions over one cycle (default: {constants.SAMPLES})")
+    p.add_argument("--shadow-rays", type=_positive_int, default=constants.SHADOW_RAYS,
+                   help=f"jittered shadow rays per texel and sample (default: {constants.SHADOW_RAYS})")
+    p.add_argument("--sky-rays", type=_positive_int, default=constants.SKY_RAYS,
+                   help=f"sky-visibility rays per texel (default: {constants.SKY_RAYS})")
+    p.add_argument("--yaw-deg", type=float, default=constants.SUN_YAW_DEG,
+                   help=f"yaw of the sun's arc in degrees (default: {constants.SUN_YAW_DEG:g}; the thesis: 0)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def _settings(args):
+    from viewer.bake import BakeSettings
+
+    s = BakeSettings(resolution=args.resolution, samples=args.samples, shadow_rays=args.shadow_rays,
+                     sky_rays=args.sky_rays, yaw_deg=args.yaw_deg)
+    s.validate()
+    return s
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="dynlight", description="Lightmaps for a sun that moves along a fixed, looping path.")
+    parser.add_argument("--version", action="version", version=f"dynlight {__version__}")
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser)
+
+    p = sub.add_parser("view", help="main job (default): bake the scene on first use (cached), show it")
+    _add_bake_options(p)
+    p.add_argument("--out", type=Path, default=Path("dynlight-contact-sheet.png"),
+                   help="contact sheet PNG of a few samples (default: ./dynlight-contact-sheet.png)")
+
+    p = sub.add_parser("bake", help="ray-trace one lightmap per sun sample into a bake file")
+    _add_bake_options(p)
+    p.add_argument("--out", type=Path, required=True, help="bake file to write (.npz)")
+    p.add_argument("--export-dir", type=Path, help="also write every sample as a PNG into this folder")
+    p.add_argument("--stats", type=Path, help="write timing and ray counts as JSON")
+
+    p = sub.add_parser("export-scenes", help="write the built-in scenes as glTF (.glb) files")
+    p.add_argument("--out-dir", type=Path, default=None, help="folder (default: the package's assets/scenes)")
+
+    p = sub.add_parser("bench-bake", help="time a bake: rays/s against Embree's own occlusion throughput")
+    _add_bake_options(p)
+    p.add_argument("--json", type=Path, help="write the numbers as JSON")
+    return parser
+
+
+def _cmd_bake(args) -> int:
+    from viewer.bake import bake, write_bake
+    from viewer.contact import export_samples
+    from viewer.scene import load_scene
+
+    if args.out.exists() and args.out.is_dir():
+        raise UserError(f"--out {args.out} is a directory")
+    if args.out.suffix != ".npz":
+        raise UserError(f"--out must name a .npz file, got {args.out}")
+    settings = _settings(args)
+    scene = load_scene(args.scene)
+    start = time.perf_counter()
+    result = bake(scene, settings, progress=not args.quiet)
+    write_start = time.perf_counter()
+    write_bake(args.out, result)
+    stats = result.stats.as_dict()
+    stats["write_s"] = time.perf_counter() - write_start
+    stats["total_s"] = time.perf_counter() - start
+    print(f"bake: wrote {args.out} ({settings.samples} x {settings.resolution}x{settings.resolution}, "
+          f"{stats['total_s']:.1f} s, {stats['sun_rays_per_s'] / 1e6:.1f} M sun rays/s)")
+    if args.export_dir:
+        export_samples(result.arrays["samples"], args.export_dir, progress=not args.quiet)
+        print(f"bake: wrote {settings.samples} PNGs into {args.export_dir}")
+    if args.stats:
+        from viewer.assets import atomic_write_bytes
+
+        atomic_write_bytes(args.stats, json.dumps(stats, indent=2).encode())
+    return 0
+
+
+def _cmd_view(args) -> int:
+    from viewer.cache import load_or_bake
+    from viewer.contact import lightmap_contact_sheet, save_png
+    from viewer.scene import load_scene
+
+    settings = _settings(args)
+    scene = load_scene(args.scene)
+    path, meta, arrays = load_or_bake(scene, settings, progress=not args.quiet)
+    sheet = lightmap_contact_sheet(arrays["samples"], arrays["phase"])
+    save_png(sheet, args.out)
+    print(f"view: the interactive viewer is not built yet; wrote a contact sheet of {scene.name}'s "
+          f"lightmaps to {args.out}")
+    return 0
+
+
+def _cmd_export_scenes(args) -> int:
+    from viewer.resources import asset_dir
+    from viewer.scene import export_builtin_scenes
+
+    out_dir = args.out_dir or (asset_dir() / "scenes")
+    for path in export_builtin_scenes(out_dir):
+        print(f"export-scenes: wrote {path}")
+    return 0
+
+
+def _cmd_bench_bake(args) -> int:
+    from viewer.bench_bake import run_bake_benchmark
+
+    settings = _settings(args)
+    run_bake_benchmark(args.scene, settings, args.json, progress=not args.quiet)
+    return 0
+
+
+COMMANDS = {
+    "view": _cmd_view,
+    "bake": _cmd_bake,
+    "export-scenes": _cmd_export_scenes,
+    "bench-bake": _cmd_bench_bake,
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    if not argv or argv[0].startswith("-") and argv[0] not in ("-h", "--help", "--version"):
+        argv = ["view", *argv]
+    args = parser.parse_args(argv)
+    if args.command is None:
+        args = parser.parse_args(["view"])
+    try:
+        return COMMANDS[args.command](args)
+    except UserError as exc:
+        print(f"dynlight: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("dynlight: interrupted; nothing was written", file=sys.stderr)
+        return 130

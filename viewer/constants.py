@@ -1,0 +1,37 @@
+"""Every tunable number of the pipeline, with its unit and typical value.
+
+One fact, one place: other modules import from here instead of repeating numbers.
+"""
+
+# --- Sun path (SPEC.md) -------------------------------------------------------------
+SUN_YAW_DEG = 30.0  # degrees; rotation of the sun's arc about +z. The `thesis` preset uses 0.
+SAMPLES = 128  # sun positions baked over one cycle (the thesis: 128)
+CYCLE_S = 64.0  # seconds for one cycle in the viewer (500 ms per sample, as in the thesis)
+
+# --- Bake -------------------------------------------------------------------------------
+RESOLUTION = 1024  # texels; the atlas is RESOLUTION x RESOLUTION (the thesis: 1024)
+ATLAS_PADDING = 2  # texels of gap between charts; with bilinear=True xatlas adds one more,
+#                    so a bilinear fetch never mixes two charts (tests check no texel is shared)
+SHADOW_RAYS = 8  # jittered shadow rays per texel and sample; 4..16. Anti-aliases shadow edges:
+#                  8 gives 9 grey levels across an edge. Cost is linear in it.
+SKY_RAYS = 64  # cosine-weighted hemisphere rays per texel for the sky term, traced once per bake
+RAY_OFFSET_REL = 1e-4  # origin offset along the normal, as a fraction of the scene's diagonal
+#                        (1.5 mm for thesis-room); against self-shadowing ("shadow acne")
+JITTER_SEED = 20160101  # fixed seed: the same arguments give identical bytes
+
+# --- Lighting model (linear light; 1.0 is the brightest storable value) -----------------
+# L(texel, p) = SUN_RGB * max(N . toward_sun(p), 0) * visibility
+#             + SKY_RGB * sky_visibility * sky_scale(p)
+# The maxima add up to < 1, so nothing clips before encoding.
+SUN_RGB = (0.78, 0.74, 0.66)  # linear radiance factor of the sun at normal incidence
+SKY_RGB = (0.15, 0.19, 0.27)  # linear sky light on an unoccluded upward texel at noon
+SKY_NIGHT_FRACTION = 0.35  # sky_scale at the horizon (sunrise, sunset) relative to noon
+
+# --- Storage encoding of `samples` ------------------------------------------------------
+SAMPLE_ENCODING = "srgb8"  # uint8 = round(255 * sRGB_OETF(clip(L, 0, 1))), IEC 61966-2-1 curve
+
+# --- Files ------------------------------------------------------------------------------
+BAKE_FORMAT = "dynlight-bake"
+BAKE_VERSION = 1
+CACHE_ENV = "DYNLIGHT_CACHE_DIR"  # overrides the cache directory
+NPZ_COMPRESSLEVEL = 1  # zlib level for npz entries: 1 is ~5x faster than 6, files ~10% larger

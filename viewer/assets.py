@@ -38,6 +38,9 @@ def atomic_path(target: Path):
     os.close(fd)
     try:
         yield Path(tmp)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual permissions
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp, target)
@@ -73,7 +76,7 @@ def write_npz(target: Path, arrays: dict[str, np.ndarray], meta: dict,
                         break
                 info.external_attr = 0o644 << 16
                 with zf.open(info, "w", force_zip64=True) as fh:
-                    np.lib.format.write_array(fh, np.ascontiguousarray(value), allow_pickle=False)
+                    np.lib.format.write_array(fh, np.asarray(value, order="C"), allow_pickle=False)
 
 
 def read_npz(path: Path, kind: str = "file") -> tuple[dict, dict[str, np.ndarray]]:

@@ -122,14 +122,15 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True) -> BakeRes
     triangles = scene.triangles
     corner_normals = scene.normals[scene.faces].astype(np.float64)
     face_normals = scene.face_normals
-    g = rasterize(atlas.uv, triangles, corner_normals, face_normals, atlas.chart, res, settings.shadow_rays)
+    offset = constants.RAY_OFFSET_REL * scene.diagonal  # metres
+    g = rasterize(atlas.uv, triangles, corner_normals, face_normals, atlas.chart, res, settings.shadow_rays,
+                  inset=offset)
     stats.gbuffer_s = time.perf_counter() - t0
     stats.covered_texels = int(len(g.texels))
     stats.shared_texels = g.shared_texels
     if len(g.texels) == 0:
         raise UserError(f"scene {scene.name!r} covers no texel of a {res}x{res} atlas")
 
-    offset = constants.RAY_OFFSET_REL * scene.diagonal
     centre_normal = g.normal.reshape(-1, 3)[g.texels]
     # Texels sorted by the direction of their normal, so that the texels that face the sun
     # at a sample are a few contiguous runs: each run is traced in place, with no copy.

@@ -162,11 +162,14 @@ def jitter_offsets(count: int, texel_count: int, seed: int = constants.JITTER_SE
 
 
 def rasterize(uv: np.ndarray, triangles: np.ndarray, corner_normals: np.ndarray, face_normals: np.ndarray,
-              face_chart: np.ndarray, resolution: int, jitter: int) -> TexelGBuffer:
+              face_chart: np.ndarray, resolution: int, jitter: int, inset: float = 0.0) -> TexelGBuffer:
     """Build the texel G-buffer.
 
     uv (F, 3, 2) in [0, 1]; triangles (F, 3, 3) world positions; corner_normals (F, 3, 3);
     face_normals (F, 3) unit; face_chart (F,) chart index; ``jitter`` points per texel.
+    ``inset`` (metres) moves each jittered point that far toward its triangle's centroid:
+    points clamped onto a triangle's edge may lie exactly on other geometry (a wall's foot
+    on the floor), where a ray could hit that geometry at distance 0.
     """
     width = height = int(resolution)
     uv_texels = uv.astype(np.float64) * np.array([width, height], dtype=np.float64)
@@ -208,7 +211,12 @@ def rasterize(uv: np.ndarray, triangles: np.ndarray, corner_normals: np.ndarray,
             tri[owner] = ct[pick[first_pick]]
         cj = uv_texels[tri]
         bj, _ = _closest_barycentric(p, cj[:, 0], cj[:, 1], cj[:, 2])
-        points[j] = np.einsum("ij,ijk->ik", bj, triangles[tri])
+        pj = np.einsum("ij,ijk->ik", bj, triangles[tri])
+        if inset > 0.0:
+            to_centroid = triangles[tri].mean(axis=1) - pj
+            length = np.linalg.norm(to_centroid, axis=1, keepdims=True)
+            pj += to_centroid * (np.minimum(inset, 0.5 * length) / np.maximum(length, 1e-30))
+        points[j] = pj
         point_normals[j] = face_normals[tri]
 
     def image(values, fill, dtype):

@@ -1,0 +1,70 @@
+"""Shared fixtures: small bakes (GL-free) and one place that makes headless GL contexts."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from viewer.assets import read_bake
+
+ROOT = Path(__file__).resolve().parent.parent
+
+# Small bakes: fast, yet fine enough for analytic shadow checks.
+SMALL_RESOLUTION = 128  # texels per side
+SMALL_SAMPLES = 16
+
+
+def run_cli(*args, env=None, cwd=None, timeout=300):
+    """Run ``python -m viewer ARGS`` in a subprocess; returns CompletedProcess (text)."""
+    full_env = dict(os.environ)
+    full_env.update(env or {})
+    return subprocess.run([sys.executable, "-m", "viewer", *map(str, args)], capture_output=True, text=True,
+                          env=full_env, cwd=cwd, timeout=timeout)
+
+
+@pytest.fixture(scope="session")
+def small_bake_path(tmp_path_factory) -> Path:
+    """thesis-room at 128x128 texels, 16 samples, baked once through the CLI."""
+    out = tmp_path_factory.mktemp("bake") / "thesis-room-128.npz"
+    proc = run_cli("bake", "--scene", "thesis-room", "--resolution", SMALL_RESOLUTION,
+                   "--samples", SMALL_SAMPLES, "--quiet", "--out", out)
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+@pytest.fixture(scope="session")
+def small_bake(small_bake_path):
+    """(meta, arrays) of the small bake."""
+    return read_bake(small_bake_path)
+
+
+@pytest.fixture(scope="session")
+def gl_context():
+    """One headless EGL context for the whole session (the moderngl test-suite pattern)."""
+    moderngl = pytest.importorskip("moderngl")
+    try:
+        ctx = moderngl.create_standalone_context(require=330, backend="egl")
+    except Exception as exc:  # noqa: BLE001
+        pytest.skip(f"no headless EGL OpenGL 3.3 context: {exc}")
+    yield ctx
+    ctx.release()
+
+
+@pytest.fixture
+def ctx(gl_context):
+    """The session context; fails the test on any GL error before or after it."""
+    assert gl_context.error == "GL_NO_ERROR", "GL error left over before the test"
+    yield gl_context
+    error = gl_context.error
+    assert error == "GL_NO_ERROR", f"GL error during the test: {error}"
+
+
+def decode_green(samples: np.ndarray) -> np.ndarray:
+    from viewer.color import decode_u8
+
+    return decode_u8(samples[..., 1])

@@ -1,0 +1,110 @@
+"""The atlas and the texel G-buffer (GL-free)."""
+
+import numpy as np
+import pytest
+
+from viewer.bake.atlas import build_atlas
+from viewer.bake.dilate import dilate, nearest_covered
+from viewer.bake.gbuffer import _closest_barycentric, rasterize
+from viewer.scene import builtin_scene
+
+
+def gbuffer_for(name, resolution, jitter=4):
+    scene = builtin_scene(name)
+    atlas = build_atlas(scene, resolution)
+    g = rasterize(atlas.uv, scene.triangles, scene.normals[scene.faces].astype(np.float64), scene.face_normals,
+                  atlas.chart, resolution, jitter)
+    return scene, atlas, g
+
+
+@pytest.mark.parametrize("name", ["thesis-room", "five-cubes"])
+@pytest.mark.parametrize("resolution", [64, 256])
+def test_atlas_fits_and_charts_never_share_a_texel(name, resolution):
+    scene, atlas, g = gbuffer_for(name, resolution)
+    assert atlas.uv.shape == (len(scene.faces), 3, 2)
+    assert atlas.uv.min() >= 0.0 and atlas.uv.max() <= 1.0
+    assert (atlas.chart >= 0).all()
+    assert g.shared_texels == 0
+    # the charts use a fair part of the atlas
+    assert g.mask.mean() > 0.4
+
+
+def test_texel_density_follows_resolution():
+    scene = builtin_scene("thesis-room")
+    d = [build_atlas(scene, r).texels_per_unit for r in (128, 256, 512)]
+    assert d[1] / d[0] == pytest.approx(2.0, rel=0.15)
+    assert d[2] / d[1] == pytest.approx(2.0, rel=0.15)
+
+
+def test_bilinear_taps_never_reach_another_chart():
+    """For points all over every triangle, the 4 texels a bilinear fetch reads (after dilation
+    from the nearest covered texel) all belong to the triangle's own chart."""
+    scene, atlas, g = gbuffer_for("thesis-room", 128)
+    res = 128
+    texel_chart = np.where(g.mask, atlas.chart[np.maximum(g.face, 0)], -1).reshape(-1)
+    source = nearest_covered(g.mask)
+    rng = np.random.default_rng(1)
+    for f in range(len(scene.faces)):
+        w = rng.dirichlet((0.3, 0.3, 0.3), size=400)  # many points near edges and corners
+        uv = w @ atlas.uv[f].astype(np.float64) * res - 0.5
+        x0, y0 = np.floor(uv[:, 0]).astype(int), np.floor(uv[:, 1]).astype(int)
+        for dx in (0, 1):
+            for dy in (0, 1):
+                x = np.clip(x0 + dx, 0, res - 1)
+                y = np.clip(y0 + dy, 0, res - 1)
+                charts = texel_chart[source[y * res + x]]
+                assert (charts == atlas.chart[f]).all(), f"face {f} reads another chart"
+
+
+def test_texel_positions_lie_on_their_triangles():
+    scene, atlas, g = gbuffer_for("thesis-room", 128)
+    faces = g.face[g.mask]
+    p = g.position[g.mask].astype(np.float64)
+    tri = scene.triangles[faces]
+    n = scene.face_normals[faces]
+    plane = np.einsum("ij,ij->i", p - tri[:, 0], n)
+    assert np.abs(plane).max() < 1e-4
+    lo, hi = tri.min(axis=1) - 1e-4, tri.max(axis=1) + 1e-4
+    assert ((p >= lo) & (p <= hi)).all()
+    assert np.allclose(g.normal[g.mask], n, atol=1e-5)
+    # jittered points are on the surface too, and spread inside the texel
+    texel_m = 1.0 / atlas.texels_per_unit
+    spread = np.linalg.norm(g.points - g.points.mean(axis=0), axis=2)
+    assert spread.max() <= 1.5 * texel_m and np.median(spread) > 0.1 * texel_m
+
+
+def test_covered_area_matches_geometry():
+    scene, atlas, g = gbuffer_for("thesis-room", 256)
+    # the floor chart: texels whose normal is up and position at z = 0
+    floor = g.mask & (np.abs(g.position[..., 2]) < 1e-6) & (g.normal[..., 2] > 0.99)
+    area_texels = 100.0 * atlas.texels_per_unit ** 2
+    perimeter_texels = 40.0 * atlas.texels_per_unit
+    assert area_texels <= floor.sum() <= area_texels + perimeter_texels + 8
+
+
+def test_closest_barycentric_against_brute_force():
+    rng = np.random.default_rng(3)
+    a, b, c = (rng.normal(size=(200, 2)) for _ in range(3))
+    p = rng.normal(size=(200, 2)) * 2
+    bary, d2 = _closest_barycentric(p, a, b, c)
+    assert (bary >= -1e-12).all() and np.allclose(bary.sum(axis=1), 1)
+    q = bary[:, :1] * a + bary[:, 1:2] * b + bary[:, 2:] * c
+    assert np.allclose(((p - q) ** 2).sum(axis=1), d2)
+    # brute force over a dense sampling of each triangle
+    w = rng.dirichlet((1, 1, 1), size=4000)
+    w = np.vstack([w, np.eye(3)])
+    for i in range(0, 200, 20):
+        pts = w @ np.stack([a[i], b[i], c[i]])
+        assert d2[i] <= ((pts - p[i]) ** 2).sum(axis=1).min() + 1e-12
+
+
+def test_dilation_fills_from_the_nearest_covered_texel():
+    mask = np.zeros((5, 7), bool)
+    mask[1:3, 1:3] = True
+    mask[4, 6] = True
+    image = np.zeros((5, 7, 3), np.uint8)
+    image[1:3, 1:3] = 100
+    image[4, 6] = 200
+    out = dilate(image, mask)
+    assert (out[mask] == image[mask]).all()
+    assert (out[0, 0] == 100).all() and (out[4, 5] == 200).all() and (out[3, 6] == 200).all()

@@ -88,6 +88,8 @@ def read_npz(path: Path, kind: str = "file") -> tuple[dict, dict[str, np.ndarray
     path = Path(path)
     if not path.is_file():
         raise UserError(f"{kind} not found: {path}")
+    if not zipfile.is_zipfile(path):
+        raise UserError(f"{kind} {path} is not an npz archive (truncated or corrupt)")
     try:
         with np.load(path, allow_pickle=False) as npz:
             arrays = {key: npz[key] for key in npz.files}

@@ -1,0 +1,184 @@
+"""Determinism, interruption, bad input, cache recovery and safe loading."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+import zipfile
+
+import numpy as np
+import pytest
+
+from tests.conftest import run_cli
+from viewer import cli
+from viewer.assets import read_bake, read_npz, write_npz
+from viewer.bake import BakeSettings
+from viewer.cache import cached_bake_path, load_or_bake
+from viewer.errors import UserError
+from viewer.scene import builtin_scene
+
+
+def test_same_arguments_give_identical_bytes(tmp_path):
+    a, b = tmp_path / "a.npz", tmp_path / "b.npz"
+    for out in (a, b):
+        assert cli.main(["bake", "--resolution", "48", "--samples", "6", "--quiet", "--out", str(out)]) == 0
+    assert a.read_bytes() == b.read_bytes()
+    c = tmp_path / "c.npz"
+    assert cli.main(["bake", "--resolution", "48", "--samples", "6", "--yaw-deg", "0", "--quiet",
+                     "--out", str(c)]) == 0
+    assert c.read_bytes() != a.read_bytes()
+
+
+def leftovers(folder):
+    return sorted(p.name for p in folder.iterdir())
+
+
+def test_interrupt_during_bake_leaves_no_file(tmp_path, monkeypatch, capsys):
+    import viewer.bake as bake_module
+
+    calls = {"n": 0}
+    real = bake_module.sun_visibility
+
+    def interrupted(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] > 3:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(bake_module, "sun_visibility", interrupted)
+    out = tmp_path / "out.npz"
+    assert cli.main(["bake", "--resolution", "32", "--samples", "8", "--quiet", "--out", str(out)]) == 130
+    assert leftovers(tmp_path) == []
+    assert "interrupted" in capsys.readouterr().err
+
+
+def test_interrupt_while_writing_leaves_the_old_file(tmp_path, monkeypatch):
+    out = tmp_path / "out.npz"
+    out.write_bytes(b"previous contents")
+    real = np.lib.format.write_array
+
+    def interrupted(fh, array, **kwargs):
+        if array.ndim == 4:  # the samples entry, half-way through the archive
+            raise KeyboardInterrupt
+        return real(fh, array, **kwargs)
+
+    monkeypatch.setattr(np.lib.format, "write_array", interrupted)
+    assert cli.main(["bake", "--resolution", "32", "--samples", "4", "--quiet", "--out", str(out)]) == 130
+    assert leftovers(tmp_path) == ["out.npz"]
+    assert out.read_bytes() == b"previous contents"
+
+
+def test_sigint_to_a_running_bake(tmp_path):
+    out = tmp_path / "big.npz"
+    proc = subprocess.Popen([sys.executable, "-m", "viewer", "bake", "--resolution", "512", "--samples", "128",
+                             "--quiet", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(4.0)
+    assert proc.poll() is None, "the bake finished before it could be interrupted"
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    assert "Traceback" not in err
+    assert leftovers(tmp_path) == []
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--scene", "no-such-scene"], "unknown scene"),
+    (["--resolution", "0"], "--resolution"),
+    (["--samples", "-3"], "--samples"),
+    (["--samples", "many"], "--samples"),
+    (["--scene", "missing/scene.glb"], "not found"),
+    (["--scene", "{corrupt}"], "cannot read scene file"),
+    (["--scene", "{empty}"], "scene file"),
+])
+def test_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
+    corrupt = tmp_path / "corrupt.glb"
+    corrupt.write_bytes(b"glTF\x02\x00\x00\x00" + os.urandom(64))
+    empty = tmp_path / "empty.obj"
+    empty.write_text("# nothing here\n")
+    args = [a.format(corrupt=corrupt, empty=empty) for a in args]
+    out = tmp_path / "out" / "bake.npz"
+    proc = run_cli("bake", *args, "--quiet", "--out", out)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("dynlight: error:") and message in lines[0], proc.stderr
+    assert not out.exists() and not out.parent.exists()
+
+
+def test_out_must_be_an_npz_file(tmp_path):
+    proc = run_cli("bake", "--resolution", "16", "--samples", "2", "--out", tmp_path)
+    assert proc.returncode == 2 and "directory" in proc.stderr
+
+
+def test_corrupt_cache_is_detected_and_rebuilt(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("DYNLIGHT_CACHE_DIR", str(tmp_path / "cache"))
+    scene = builtin_scene("thesis-room")
+    settings = BakeSettings(resolution=32, samples=4, sky_rays=8, shadow_rays=2)
+    path, _, arrays = load_or_bake(scene, settings, progress=False, log=lambda *_: None)
+    assert path == cached_bake_path(scene, settings) and path.parent == tmp_path / "cache"
+    good = path.read_bytes()
+
+    def damaged_versions():
+        yield good[: len(good) // 2]  # truncated
+        flipped = bytearray(good)
+        flipped[len(good) // 3] ^= 0xFF  # one bad byte inside the compressed samples
+        yield bytes(flipped)
+        yield b""  # empty
+
+    for damaged in damaged_versions():
+        path.write_bytes(damaged)
+        messages = []
+        again, _, rebuilt = load_or_bake(scene, settings, progress=False, log=messages.append)
+        assert "baking again" in capsys.readouterr().err
+        assert not any("using cached" in m for m in messages)
+        assert again.read_bytes() == good
+        assert np.array_equal(rebuilt["samples"], arrays["samples"])
+    messages = []
+    load_or_bake(scene, settings, progress=False, log=messages.append)
+    assert any("using cached" in m for m in messages)
+
+
+def test_cache_key_follows_the_bake_parameters(tmp_path, monkeypatch):
+    monkeypatch.setenv("DYNLIGHT_CACHE_DIR", str(tmp_path))
+    scene = builtin_scene("thesis-room")
+    base = cached_bake_path(scene, BakeSettings())
+    assert cached_bake_path(scene, BakeSettings(samples=64)) != base
+    assert cached_bake_path(scene, BakeSettings(shadow_rays=4)) != base
+    assert cached_bake_path(builtin_scene("five-cubes"), BakeSettings()) != base
+    assert cached_bake_path(scene, BakeSettings()) == base
+
+
+def test_loader_refuses_object_arrays(tmp_path):
+    path = tmp_path / "evil.npz"
+    np.savez(path, meta=np.asarray('{"format": "dynlight-bake", "version": 1}'),
+             samples=np.array([{"a": 1}], dtype=object))
+    with pytest.raises(UserError, match="object arrays"):
+        read_bake(path)
+    with pytest.raises(ValueError):
+        write_npz(tmp_path / "x.npz", {"bad": np.array([None], dtype=object)}, {})
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda m, a: m.update(format="something-else"), "format"),
+    (lambda m, a: m.update(version=99), "version"),
+    (lambda m, a: a.update(mask=a["mask"][:-1]), "mask"),
+    (lambda m, a: a.update(samples=a["samples"].astype(np.float32)), "samples"),
+    (lambda m, a: a.pop("toward_sun"), "toward_sun"),
+])
+def test_loader_rejects_mismatched_files(small_bake_path, tmp_path, change, message):
+    meta, arrays = read_bake(small_bake_path)
+    change(meta, arrays)
+    bad = tmp_path / "bad.npz"
+    write_npz(bad, arrays, meta)
+    with pytest.raises(UserError, match=message):
+        read_bake(bad)
+
+
+def test_not_a_zip_file(tmp_path):
+    bad = tmp_path / "plain.npz"
+    bad.write_text("hello")
+    with pytest.raises(UserError, match="corrupt"):
+        read_npz(bad)
+    assert not zipfile.is_zipfile(bad)

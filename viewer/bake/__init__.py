@@ -83,9 +83,14 @@ class BakeResult:
 
 
 def _bar(total, desc, enabled):
+    import sys
+
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=desc, unit="step", disable=not enabled, leave=False, dynamic_ncols=True)
+    # on a terminal a live bar; in logs (CI, pipes) one line every few seconds
+    interval = 0.1 if sys.stderr.isatty() else 5.0
+    return tqdm(total=total, desc=desc, unit="step", disable=not enabled, leave=False, dynamic_ncols=True,
+                mininterval=interval)
 
 
 _NORMAL_CELLS = 16  # octahedral cells per side for grouping texels by normal (~11 deg each)

@@ -1,4 +1,4 @@
-"""Command line: ``dynlight [view]``, ``bake``, ``export-scenes``, ``bench-bake``.
+"""Command line: ``dynlight [view]``, ``bake``, ``encode``, ``expand``, ``export-scenes``, ``bench-bake``.
 
 Exit status (SPEC.md): 0 success, 2 bad input (one line on stderr), 1 other failure.
 """
@@ -74,6 +74,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--export-dir", type=Path, help="also write every sample as a PNG into this folder")
     p.add_argument("--stats", type=Path, help="write timing and ray counts as JSON")
 
+    p = sub.add_parser("encode", help="DCT-encode a bake file into K quantized coefficient layers")
+    p.add_argument("bakefile", type=Path)
+    p.add_argument("--coeffs", type=_positive_int, default=32, help="K, coefficients kept (default: 32)")
+    p.add_argument("--quant", default="affine8", help="quantizer: thesis, affine8, float16 (default: affine8)")
+    p.add_argument("--prefilter", default="none", help="none or blur5 (the thesis's 5x5 box, moved onto the layers)")
+    p.add_argument("--out", type=Path, required=True, help="encoded file to write (.npz)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("expand", help="rebuild the lightmap at a phase from an encoded file")
+    p.add_argument("codedfile", type=Path)
+    p.add_argument("--phase", type=float, required=True, help="phase in [0, 1)")
+    p.add_argument("--out", type=Path, required=True,
+                   help="OUT.png (rounded to 8 bits) or OUT.npy ((H, W, 3) float32, values 0..255)")
+
     p = sub.add_parser("export-scenes", help="write the built-in scenes as glTF (.glb) files")
     p.add_argument("--out-dir", type=Path, default=None, help="folder (default: the package's assets/scenes)")
 
@@ -128,6 +142,53 @@ def _cmd_view(args) -> int:
     return 0
 
 
+def _cmd_encode(args) -> int:
+    from tqdm import tqdm
+
+    from viewer.assets import read_bake, write_npz
+    from viewer.codec.codecfile import check_encode_options, encode_bake
+
+    if args.out.suffix != ".npz":
+        raise UserError(f"--out must name a .npz file, got {args.out}")
+    meta, arrays = read_bake(args.bakefile)
+    check_encode_options(arrays["samples"].shape[0], args.coeffs, args.quant, args.prefilter)
+    h = arrays["samples"].shape[1]
+    with tqdm(total=h, desc="encode", unit="row", disable=args.quiet, leave=False) as bar:
+        cmeta, carrays = encode_bake(meta, arrays, args.coeffs, args.quant, args.prefilter, progress=bar.update)
+    write_npz(args.out, carrays, cmeta)
+    raw = arrays["samples"].nbytes
+    coded = sum(a.nbytes for k, a in carrays.items() if k not in ("mask", "uv"))
+    print(f"encode: wrote {args.out} (K = {args.coeffs} of N = {cmeta['N']}, {args.quant}, prefilter "
+          f"{args.prefilter}; {coded / 2**20:.1f} MiB of coefficients vs {raw / 2**20:.1f} MiB of samples)")
+    return 0
+
+
+def _cmd_expand(args) -> int:
+    import numpy as np
+
+    from viewer.assets import atomic_path
+    from viewer.codec.codecfile import decoded_coeffs, expand, read_coeffs
+
+    if not (np.isfinite(args.phase) and 0.0 <= args.phase < 1.0):
+        raise UserError(f"--phase must be in [0, 1), got {args.phase}")
+    suffix = args.out.suffix.lower()
+    if suffix not in (".png", ".npy"):
+        raise UserError(f"--out must end in .png or .npy, got {args.out}")
+    meta, arrays = read_coeffs(args.codedfile)
+    image = expand(meta, decoded_coeffs(meta, arrays), args.phase)
+    if suffix == ".png":
+        from viewer.contact import save_png
+        from PIL import Image
+
+        save_png(Image.fromarray(np.rint(image).astype(np.uint8)), args.out)
+    else:
+        with atomic_path(args.out) as tmp:
+            with open(tmp, "wb") as fh:
+                np.save(fh, image.astype(np.float32), allow_pickle=False)
+    print(f"expand: wrote {args.out} (phase {args.phase:g}, sample index {args.phase * meta['N']:.3f})")
+    return 0
+
+
 def _cmd_export_scenes(args) -> int:
     from viewer.resources import asset_dir
     from viewer.scene import export_builtin_scenes
@@ -149,6 +210,8 @@ def _cmd_bench_bake(args) -> int:
 COMMANDS = {
     "view": _cmd_view,
     "bake": _cmd_bake,
+    "encode": _cmd_encode,
+    "expand": _cmd_expand,
     "export-scenes": _cmd_export_scenes,
     "bench-bake": _cmd_bench_bake,
 }

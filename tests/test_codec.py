@@ -1,0 +1,203 @@
+"""The temporal codec against references (scipy, analytic cases)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.fft
+
+from tests.conftest import run_cli
+from viewer.assets import read_bake, write_npz
+from viewer.codec import QUANTIZERS, THESIS_Q, forward, reconstruct, sigmoid, weights
+from viewer.codec.codecfile import decoded_coeffs, encode_bake, expand, read_coeffs
+from viewer.codec.prefilter import apply_prefilter, box_blur
+from viewer.codec.sigmoid import contrast_a
+from viewer.sun import hour
+
+RNG = np.random.default_rng(7)
+
+
+def test_forward_equals_scipy():
+    x = RNG.normal(size=(128, 5, 3)).astype(np.float32)
+    ref = scipy.fft.dct(x.astype(np.float64), type=2, norm="ortho", axis=0)
+    assert np.allclose(forward(x), ref, atol=1e-4)
+    assert np.allclose(forward(x, 32), ref[:32], atol=1e-4)
+
+
+def test_weights_are_the_orthonormal_dct3_basis():
+    n = 16
+    w = weights(np.arange(n), n, n)  # (n, n): row = sample index
+    assert np.allclose(w @ w.T, np.eye(n), atol=1e-12)  # orthonormal
+    assert np.allclose(w[:, 0], np.sqrt(1 / n))
+
+
+def test_reconstruction_at_integers_is_the_inverse_dct():
+    x = RNG.normal(size=(64, 7)).astype(np.float32)
+    c = forward(x)
+    assert np.allclose(reconstruct(c, np.arange(64), 64), x, atol=1e-4)
+    k = 20
+    ref = scipy.fft.idct(np.concatenate([c[:k], np.zeros((64 - k, 7), np.float32)]), type=2, norm="ortho", axis=0)
+    assert np.allclose(reconstruct(c[:k], np.arange(64), 64), ref, atol=1e-4)
+    assert np.allclose(reconstruct(c, 10.0, 64), x[10], atol=1e-4)
+
+
+def test_half_integer_index_lies_between_neighbours_for_a_smooth_signal():
+    n = 128
+    t = np.arange(n)
+    signal = (120 + 60 * np.tanh((t - 50) / 25.0) + 0.002 * t ** 2)[:, None].astype(np.float32)
+    c = forward(signal)
+    for i in range(0, n - 1, 7):
+        mid = float(reconstruct(c, i + 0.5, n)[0])
+        lo, hi = sorted((signal[i, 0], signal[i + 1, 0]))
+        assert lo - 1e-3 <= mid <= hi + 1e-3
+
+
+def test_float16_with_k_equal_n_rebuilds_within_one_code(small_bake):
+    meta, arrays = small_bake
+    cmeta, carrays = encode_bake(meta, arrays, keep=meta["N"], quantizer="float16")
+    c = decoded_coeffs(cmeta, carrays)
+    rebuilt = expand(cmeta, c, arrays["phase"].astype(np.float64))
+    assert np.abs(rebuilt - arrays["samples"].astype(np.float32)).max() <= 1.0
+
+
+def test_thesis_table_in_zigzag_order():
+    assert THESIS_Q[:7].tolist() == [52, 55, 63, 62, 59, 61, 66]
+    assert len(THESIS_Q) == 64 and THESIS_Q[-1] == 94
+
+
+@pytest.mark.parametrize("name", list(QUANTIZERS))
+def test_quantizers_keep_their_error_bound(name):
+    k = 24
+    coeffs = (RNG.normal(size=(k, 16, 16, 3)) * np.linspace(900, 20, k)[:, None, None, None]).astype(np.float32)
+    if name == "thesis":  # keep inside the signed byte's range
+        coeffs = np.clip(coeffs, -127 * THESIS_Q[:k, None, None, None], 127 * THESIS_Q[:k, None, None, None])
+    q = QUANTIZERS[name]
+    stored = q.encode(coeffs)
+    assert stored["coeffs"].dtype == q.dtype
+    err = np.abs(q.decode(stored) - coeffs).max(axis=(1, 2))  # (k, 3)
+    bound = q.error_bound(stored)
+    assert (err <= bound + 1e-6).all()
+    assert (err > 0).any()  # it really quantizes
+
+
+def test_affine8_beats_thesis_on_real_coefficients(small_bake):
+    meta, arrays = small_bake
+    errors = {}
+    for name in ("thesis", "affine8"):
+        cmeta, carrays = encode_bake(meta, arrays, keep=16, quantizer=name)
+        exact_meta, exact = encode_bake(meta, arrays, keep=16, quantizer="float16")
+        errors[name] = np.abs(decoded_coeffs(cmeta, carrays) - decoded_coeffs(exact_meta, exact)).mean()
+    assert errors["affine8"] < errors["thesis"] / 4
+
+
+def test_sigmoid_fixed_points_and_shape():
+    for t in np.linspace(6, 18, 49):
+        assert sigmoid(0.0, t) == 0.0
+        assert sigmoid(0.5, t) == pytest.approx(0.5)
+        assert sigmoid(1.0, t) == pytest.approx(1.0)
+    x = np.linspace(0, 1, 101)
+    assert sigmoid(0.75, 12.0) > 0.75 and sigmoid(0.25, 12.0) < 0.25  # more contrast at noon
+    assert sigmoid(0.75, 6.0) < 0.75 and sigmoid(0.25, 6.0) > 0.25  # less at the ends of the day
+    assert np.allclose(sigmoid(x, 9.0), sigmoid(x, 15.0))  # symmetric about noon
+    assert hour(0.5) == 12.0
+
+
+def test_sigmoid_equals_the_thesis_cubic_with_corrected_b():
+    for t in (6.0, 8.5, 12.0, 17.0):
+        a = contrast_a(t)
+        x = np.linspace(0.2, 0.8, 13)  # where no clipping happens
+        cubic = a * x ** 3 + (-1.5 * a) * x ** 2 + (a / 2 + 1) * x
+        assert np.allclose(sigmoid(x, t), np.clip(cubic, 0, 1))
+
+
+def test_sigmoid_monotonicity():
+    x = np.linspace(0, 1, 2001)
+    hours = np.linspace(6, 18, 121)
+    for t in hours:
+        for monotone in (False, True):
+            assert (np.diff(sigmoid(x, t, monotone=monotone)) >= -1e-12).all(), t
+        # the monotone variant never crushes a non-zero value to black
+        assert (sigmoid(x[1:], t, monotone=True) > 0).all()
+    # the thesis's raw cubic is not monotonic near noon, where a(t) < -2: clipping turns its dip
+    # below 0 into a crushed range (documented in viewer/codec/sigmoid.py)
+    def raw(x, t):
+        a = contrast_a(t)
+        return x + a * x * (x - 0.5) * (x - 1)
+    bad = [t for t in hours if (np.diff(raw(x, t)) < 0).any()]
+    assert bad and min(bad) > 10.4 and max(bad) < 13.6
+    assert all(contrast_a(t) < -2 for t in bad)
+    assert sigmoid(0.2, 12.0) == 0.0 and sigmoid(0.2, 12.0, monotone=True) > 0.0
+
+
+def test_blur_prefilter_commutes_with_the_idct(small_bake):
+    meta, arrays = small_bake
+    exact_meta, exact = encode_bake(meta, arrays, keep=8, quantizer="float16")
+    blur_meta, blurred = encode_bake(meta, arrays, keep=8, quantizer="float16", prefilter="blur5")
+    c, cb = decoded_coeffs(exact_meta, exact), decoded_coeffs(blur_meta, blurred)
+    mask = arrays["mask"]
+    for phase in (0.2, 0.37):
+        runtime = box_blur(expand(exact_meta, c, phase)[None] - 128.0)[0] + 128.0
+        pre = expand(blur_meta, cb, phase)
+        # equal on covered texels (up to float16 and clipping at 0/255)
+        assert np.abs(runtime[mask] - pre[mask]).max() < 0.6
+    # and the prefilter really blurs
+    assert np.abs(cb - c).max() > 1.0
+    assert apply_prefilter("none", c, mask) is c
+
+
+def test_encode_and_expand_cli(small_bake_path, tmp_path):
+    coded = tmp_path / "c.npz"
+    proc = run_cli("encode", small_bake_path, "--coeffs", "8", "--quant", "affine8", "--quiet", "--out", coded)
+    assert proc.returncode == 0, proc.stderr
+    meta, arrays = read_coeffs(coded)
+    assert meta["K"] == 8 and meta["quantizer"] == "affine8" and arrays["coeffs"].shape[0] == 8
+    npy, png = tmp_path / "e.npy", tmp_path / "e.png"
+    assert run_cli("expand", coded, "--phase", "0.25", "--out", npy).returncode == 0
+    assert run_cli("expand", coded, "--phase", "0.25", "--out", png).returncode == 0
+    image = np.load(npy, allow_pickle=False)
+    assert image.dtype == np.float32 and image.shape == arrays["coeffs"].shape[1:]
+    bmeta, barrays = read_bake(small_bake_path)
+    sample = barrays["samples"][4].astype(np.float32)  # phase 0.25 of 16 samples
+    m = barrays["mask"]
+    assert np.abs(image[m] - sample[m]).mean() < 6.0
+    from PIL import Image
+    assert np.abs(np.asarray(Image.open(png)).astype(np.float32) - image).max() <= 0.5 + 1e-4
+
+
+def one_line_error(proc, text):
+    lines = proc.stderr.strip().splitlines()
+    return proc.returncode == 2 and len(lines) == 1 and text in lines[0]
+
+
+def test_bad_encode_and_expand_input(small_bake_path, tmp_path):
+    out = tmp_path / "c.npz"
+    assert one_line_error(run_cli("encode", small_bake_path, "--coeffs", "99", "--out", out), "--coeffs")
+    assert one_line_error(run_cli("encode", small_bake_path, "--quant", "jpeg", "--out", out), "quantizer")
+    assert one_line_error(run_cli("encode", small_bake_path, "--prefilter", "blur9", "--out", out), "prefilter")
+    assert one_line_error(run_cli("encode", tmp_path / "nothing.npz", "--out", out), "not found")
+    assert not out.exists()
+    # a bake file is not an encoded file
+    assert one_line_error(run_cli("expand", small_bake_path, "--phase", "0.1", "--out", tmp_path / "x.png"), "format")
+    good = tmp_path / "good.npz"
+    assert run_cli("encode", small_bake_path, "--coeffs", "4", "--quiet", "--out", good).returncode == 0
+    assert one_line_error(run_cli("expand", good, "--phase", "1.5", "--out", tmp_path / "x.png"), "--phase")
+    assert one_line_error(run_cli("expand", good, "--phase", "0.5", "--out", tmp_path / "x.jpg"), ".png or .npy")
+
+
+@pytest.mark.parametrize("change, text", [
+    (lambda m, a: m.update(K=m["N"] + 1), "K ="),
+    (lambda m, a: a.update(coeffs=a["coeffs"][:, :-1]), "meta says"),
+    (lambda m, a: a.update(coeffs=a["coeffs"][:2]), "shape"),
+    (lambda m, a: a.pop("scale"), "scale"),
+    (lambda m, a: a.update(coeffs=a["coeffs"].astype(np.float16)), "uint8"),
+    (lambda m, a: m.update(quantizer="mp3"), "quantizer"),
+    (lambda m, a: m.update(format="dynlight-bake"), "format"),
+])
+def test_corrupt_or_mismatched_coeff_files(small_bake_path, tmp_path, change, text):
+    good = tmp_path / "good.npz"
+    assert run_cli("encode", small_bake_path, "--coeffs", "4", "--quiet", "--out", good).returncode == 0
+    meta, arrays = read_coeffs(good)
+    change(meta, arrays)
+    bad = tmp_path / "bad.npz"
+    write_npz(bad, arrays, meta)
+    assert one_line_error(run_cli("expand", bad, "--phase", "0.1", "--out", tmp_path / "x.png"), text)

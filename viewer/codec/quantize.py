@@ -1,0 +1,114 @@
+"""Quantizers for the K coefficient layers, chosen by name and recorded in the file.
+
+Each quantizer turns (K, H, W, 3) float32 coefficients into stored arrays and back:
+``encode(coeffs) -> {"coeffs": stored, ...params}``, ``decode(arrays) -> float32``, and
+``error_bound(arrays) -> (K, 3)`` the largest absolute error per layer and channel for values
+inside its range (tests check it).
+
+* ``thesis``: faithful to the thesis (section 4.4, eq. 3.7): coefficient k divided by Q[k] and
+  rounded to a signed byte. Q is the 8x8 table the thesis prints, read in zig-zag order:
+  52, 55, 63, 62, 59, 61, 66, ... That table is not JPEG's luminance quantization table
+  (16 11 10 16 24 40 51 61 / ...) but the example 8x8 *image block* of JPEG tutorials
+  (ERRATA 1); we reproduce it anyway. Its steps of ~50-150 are far too coarse for the higher
+  coefficients, most of which round to 0.
+* ``affine8``: per layer and channel, an offset (the minimum) and a scale ((max - min) / 255)
+  chosen from the data; uint8. Error <= scale / 2.
+* ``float16``: IEEE half floats. Relative error <= 2^-11.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+# Eq. 3.7 as printed (the JPEG-tutorial example block, ERRATA 1).
+THESIS_TABLE_8X8 = np.array([
+    [52, 55, 61, 66, 70, 61, 64, 73],
+    [63, 59, 55, 90, 109, 85, 69, 72],
+    [62, 59, 68, 113, 144, 104, 66, 73],
+    [63, 58, 71, 122, 154, 106, 70, 69],
+    [67, 61, 68, 104, 126, 88, 68, 70],
+    [79, 65, 60, 70, 77, 68, 58, 75],
+    [85, 71, 64, 59, 55, 61, 65, 83],
+    [87, 79, 69, 68, 65, 76, 78, 94],
+], dtype=np.float32)
+
+
+def zigzag_order(size: int = 8) -> list[tuple[int, int]]:
+    """(row, column) of an size x size block in JPEG zig-zag order."""
+    cells = [(r, c) for r in range(size) for c in range(size)]
+    # anti-diagonals; odd ones run top-right to bottom-left (row ascending), even ones the reverse
+    return sorted(cells, key=lambda rc: (rc[0] + rc[1], rc[0] if (rc[0] + rc[1]) % 2 else -rc[0]))
+
+
+THESIS_Q = np.array([THESIS_TABLE_8X8[r, c] for r, c in zigzag_order()], dtype=np.float32)
+
+
+def _thesis_encode(coeffs):
+    k = coeffs.shape[0]
+    if k > len(THESIS_Q):
+        raise ValueError(f"the thesis quantizer has {len(THESIS_Q)} table entries; K = {k} is too many")
+    q = THESIS_Q[:k]
+    stored = np.clip(np.rint(coeffs / q[:, None, None, None]), -128, 127).astype(np.int8)
+    return {"coeffs": stored, "q_table": q.copy()}
+
+
+def _thesis_decode(arrays):
+    q = arrays["q_table"].astype(np.float32)
+    return arrays["coeffs"].astype(np.float32) * q[:, None, None, None]
+
+
+def _thesis_bound(arrays):
+    return np.repeat(arrays["q_table"].astype(np.float64)[:, None] / 2, 3, axis=1)
+
+
+def _affine_encode(coeffs):
+    lo = coeffs.min(axis=(1, 2)).astype(np.float32)  # (K, 3)
+    hi = coeffs.max(axis=(1, 2)).astype(np.float32)
+    scale = np.where(hi > lo, (hi - lo) / 255.0, 1.0).astype(np.float32)
+    stored = np.clip(np.rint((coeffs - lo[:, None, None, :]) / scale[:, None, None, :]), 0, 255).astype(np.uint8)
+    return {"coeffs": stored, "scale": scale, "offset": lo}
+
+
+def _affine_decode(arrays):
+    scale, offset = arrays["scale"].astype(np.float32), arrays["offset"].astype(np.float32)
+    return arrays["coeffs"].astype(np.float32) * scale[:, None, None, :] + offset[:, None, None, :]
+
+
+def _affine_bound(arrays):
+    return arrays["scale"].astype(np.float64) / 2 * (1 + 1e-5)
+
+
+def _half_encode(coeffs):
+    return {"coeffs": coeffs.astype(np.float16)}
+
+
+def _half_decode(arrays):
+    return arrays["coeffs"].astype(np.float32)
+
+
+def _half_bound(arrays):
+    c = np.abs(arrays["coeffs"].astype(np.float64)).max(axis=(1, 2))
+    return c * 2.0 ** -11 + 2.0 ** -24
+
+
+@dataclass(frozen=True)
+class Quantizer:
+    name: str
+    dtype: type  # of the stored coeffs
+    params: dict  # extra stored arrays: name -> (dtype, shape as a function of K)
+    encode: Callable[[np.ndarray], dict]
+    decode: Callable[[dict], np.ndarray]
+    error_bound: Callable[[dict], np.ndarray]
+
+
+QUANTIZERS = {
+    "thesis": Quantizer("thesis", np.int8, {"q_table": (np.float32, lambda k: (k,))},
+                        _thesis_encode, _thesis_decode, _thesis_bound),
+    "affine8": Quantizer("affine8", np.uint8, {"scale": (np.float32, lambda k: (k, 3)),
+                                               "offset": (np.float32, lambda k: (k, 3))},
+                         _affine_encode, _affine_decode, _affine_bound),
+    "float16": Quantizer("float16", np.float16, {}, _half_encode, _half_decode, _half_bound),
+}

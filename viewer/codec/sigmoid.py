@@ -1,0 +1,44 @@
+"""The contrast curve of the thesis's eq. 4.2, defined once (the GLSL copy is tested against it).
+
+On a value x in [0, 1] at hour t (``viewer.sun.hour``: 6 + 12 p):
+
+    f(x, t) = x + a(t) x (x - 1/2)(x - 1)
+    k(t)    = (1 + lambda) / 4 - lambda |t / 12 - 1|
+    a(t)    = (1 - 4k) / (k (1 - k)(1 - 2k))
+
+This is the thesis's ``a x^3 + b x^2 + c x`` with b = -3a/2 and c = a/2 + 1 (the printed
+b = 3a/2 lost its minus sign, ERRATA 2): f(0) = 0, f(1/2) = 1/2, f(1) = 1, and f(k) = 1/2 - k.
+a < 0 raises contrast (noon), a > 0 lowers it (morning and evening).
+
+A property the thesis does not mention: the cubic is monotonic on [0, 1] only for
+-2 <= a <= 4 (f'(0) = f'(1) = 1 + a/2, f'(1/2) = 1 - a/4). With lambda = 0.35, a(12) = -4.8,
+so between about 10:29 and 13:31 the cubic dips below 0 near black and above 1 near white.
+The output is clipped to [0, 1], which keeps f non-decreasing but crushes a range to black
+(at noon every x < 0.23, i.e. codes below ~59) and to white. ``monotone=True`` clamps a(t) to
+[-2, 4]: the same curve wherever the thesis's cubic is monotonic, and the steepest monotonic
+one elsewhere, which crushes nothing.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+LAMBDA = 0.35  # the thesis's value
+A_MONOTONE_RANGE = (-2.0, 4.0)  # a(t) for which f is monotonic on [0, 1]
+
+
+def contrast_k(hour, lam: float = LAMBDA):
+    return (1.0 + lam) / 4.0 - lam * np.abs(np.asarray(hour, dtype=np.float64) / 12.0 - 1.0)
+
+
+def contrast_a(hour, lam: float = LAMBDA, monotone: bool = False):
+    k = contrast_k(hour, lam)
+    a = (1.0 - 4.0 * k) / (k * (1.0 - k) * (1.0 - 2.0 * k))
+    return np.clip(a, *A_MONOTONE_RANGE) if monotone else a
+
+
+def sigmoid(x, hour, lam: float = LAMBDA, monotone: bool = False):
+    """f(x, t), clipped to [0, 1]. x array in [0, 1], hour scalar (or broadcastable)."""
+    x = np.asarray(x, dtype=np.float64)
+    a = contrast_a(hour, lam, monotone)
+    return np.clip(x + a * x * (x - 0.5) * (x - 1.0), 0.0, 1.0)

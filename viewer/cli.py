@@ -88,6 +88,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True,
                    help="OUT.png (rounded to 8 bits) or OUT.npy ((H, W, 3) float32, values 0..255)")
 
+    p = sub.add_parser("quality", help="PSNR/SSIM of every method against an 8x denser ground-truth bake")
+    p.add_argument("--json", type=Path, help="write the report as JSON (SPEC.md)")
+    p.add_argument("--report", type=Path, help="write a markdown table")
+    p.add_argument("--plot", type=Path, help="write a rate-distortion PNG (PSNR against bytes)")
+    p.add_argument("--scene", default="thesis-room", help="scene (default: thesis-room)")
+    p.add_argument("--resolution", type=_positive_int, default=256, help="texels per side (default: 256)")
+    p.add_argument("--samples", type=_positive_int, default=constants.SAMPLES,
+                   help=f"baked samples the methods use (default: {constants.SAMPLES})")
+    p.add_argument("--factor", type=_positive_int, default=8,
+                   help="truth phases per sample (default: 8, i.e. 1024 truth phases)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
     p = sub.add_parser("export-scenes", help="write the built-in scenes as glTF (.glb) files")
     p.add_argument("--out-dir", type=Path, default=None, help="folder (default: the package's assets/scenes)")
 
@@ -189,6 +201,20 @@ def _cmd_expand(args) -> int:
     return 0
 
 
+def _cmd_quality(args) -> int:
+    from viewer.quality import run_quality
+
+    if args.samples % 16:
+        raise UserError(f"--samples must be a multiple of 16 (for lerp-N/16), got {args.samples}")
+    if args.samples < 64:
+        raise UserError(f"--samples must be at least 64 (dct-64 is one of the methods), got {args.samples}")
+    if args.factor < 2:
+        raise UserError(f"--factor must be at least 2 (truth phases between samples), got {args.factor}")
+    run_quality(args.scene, args.resolution, args.samples, args.factor, args.json, args.report, args.plot,
+                progress=not args.quiet)
+    return 0
+
+
 def _cmd_export_scenes(args) -> int:
     from viewer.resources import asset_dir
     from viewer.scene import export_builtin_scenes
@@ -212,6 +238,7 @@ COMMANDS = {
     "bake": _cmd_bake,
     "encode": _cmd_encode,
     "expand": _cmd_expand,
+    "quality": _cmd_quality,
     "export-scenes": _cmd_export_scenes,
     "bench-bake": _cmd_bench_bake,
 }

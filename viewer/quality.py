@@ -18,6 +18,9 @@ value range 0..255 (sRGB-encoded), reconstructions clipped to [0, 255] but not r
   between samples, averaged over covered texels;
 * ``worst``: the phase with the lowest PSNR.
 
+A PSNR is ``null`` in the JSON ("exact" in tables) where the error is exactly zero, such as
+``nearest`` and ``lerp`` at the baked phases.
+
 Variants with ``+sigmoid`` pass both the method and the truth through the contrast curve of
 eq. 4.2 (it is part of the display, not an approximation); ``+blur`` variants use the 5x5 box
 prefilter and are compared with the unblurred truth.
@@ -58,8 +61,13 @@ class Method:
 
 
 def _psnr(mse):
+    """PSNR in dB for peak 255; None (JSON null) where the error is exactly zero."""
     mse = float(mse)
-    return float("inf") if mse <= 0 else 10.0 * math.log10(255.0 ** 2 / mse)
+    return None if mse <= 0 else 10.0 * math.log10(255.0 ** 2 / mse)
+
+
+def _db(value) -> str:
+    return "exact" if value is None else f"{value:.2f}"
 
 
 def _ssim(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> float:
@@ -213,7 +221,7 @@ def run_quality(scene_spec: str, resolution: int, samples: int, factor: int, jso
     }
     print(format_table(results))
     if json_path:
-        atomic_write_bytes(json_path, json.dumps(report, indent=2).encode())
+        atomic_write_bytes(json_path, json.dumps(report, indent=2, allow_nan=False).encode())
         log(f"quality: wrote {json_path}")
     if plot_path:
         write_plot(results, plot_path, resolution)
@@ -230,8 +238,9 @@ def format_table(results: list[dict]) -> str:
     lines = [head, "-" * len(head)]
     for r in results:
         mib = r["bytes_per_texel"] * 1024 * 1024 / 2 ** 20
-        lines.append(f"{r['name']:<28} {r['layers']:>6} {mib:>9.1f} {r['psnr_db']:>7.2f} {r['psnr_between_db']:>8.2f} "
-                     f"{r['psnr_between_nowrap_db']:>8.2f} {r['psnr_wrap_db']:>7.2f} {r['ssim']:>7.4f} {r['worst']['psnr_db']:>7.2f} ({r['worst']['phase']:.3f})")
+        lines.append(f"{r['name']:<28} {r['layers']:>6} {mib:>9.1f} {_db(r['psnr_db']):>7} {_db(r['psnr_between_db']):>8} "
+                     f"{_db(r['psnr_between_nowrap_db']):>8} {_db(r['psnr_wrap_db']):>7} {r['ssim']:>7.4f} "
+                     f"{_db(r['worst']['psnr_db']):>7} ({r['worst']['phase']:.3f})")
     return "\n".join(lines)
 
 
@@ -248,7 +257,7 @@ def write_plot(results: list[dict], path: Path, resolution: int) -> None:
     panels = [("psnr_between_db", "PSNR between baked samples (dB)"),
               ("psnr_between_nowrap_db", "PSNR between samples, wrap interval left out (dB)")]
     for ax, (key, label) in zip(axes, panels):
-        for r in results:
+        for r in (r for r in results if r[key] is not None):
             mib = r["bytes_per_texel"] * 1024 * 1024 / 2 ** 20
             marker = "s" if r["family"] != "dct" else ("^" if "thesis" in r["name"] else "o")
             face = "none" if r["sigmoid"] else colours[r["family"]]
@@ -291,8 +300,8 @@ def format_markdown(report: dict, plot_path: Path | None, report_path: Path) -> 
     ]
     for r in report["methods"]:
         mib = r["bytes_per_texel"] * 1024 * 1024 / 2 ** 20
-        lines.append(f"| {r['name']} | {r['layers']} | {mib:.1f} | {r['psnr_db']:.2f} | {r['psnr_between_db']:.2f} | "
-                     f"{r['psnr_between_nowrap_db']:.2f} | {r['psnr_wrap_db']:.2f} | {r['ssim']:.4f} | {r['worst']['psnr_db']:.2f} "
+        lines.append(f"| {r['name']} | {r['layers']} | {mib:.1f} | {_db(r['psnr_db'])} | {_db(r['psnr_between_db'])} | "
+                     f"{_db(r['psnr_between_nowrap_db'])} | {_db(r['psnr_wrap_db'])} | {r['ssim']:.4f} | {_db(r['worst']['psnr_db'])} "
                      f"({r['worst']['phase']:.3f}) |")
     if plot_path:
         rel = Path(plot_path).resolve()

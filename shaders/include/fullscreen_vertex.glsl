@@ -1,0 +1,8 @@
+// A full-screen triangle from gl_VertexID (render with vertices=3 and no buffers).
+out vec2 v_screen_uv;
+
+void main() {
+    vec2 p = vec2(float((gl_VertexID << 1) & 2), float(gl_VertexID & 2));
+    v_screen_uv = p;
+    gl_Position = vec4(p * 2.0 - 1.0, 0.0, 1.0);
+}

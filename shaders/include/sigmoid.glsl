@@ -1,0 +1,10 @@
+// The contrast curve of eq. 4.2: f(x) = x + a x (x - 1/2)(x - 1), clipped to [0, 1].
+// a = a(hour) comes from viewer/codec/sigmoid.py contrast_a() as a uniform (one definition);
+// tests/test_glsl.py checks this against viewer.codec.sigmoid.sigmoid().
+float contrast_curve(float x, float a) {
+    return clamp(x + a * x * (x - 0.5) * (x - 1.0), 0.0, 1.0);
+}
+
+vec3 contrast_curve(vec3 x, float a) {
+    return vec3(contrast_curve(x.r, a), contrast_curve(x.g, a), contrast_curve(x.b, a));
+}

@@ -1,0 +1,109 @@
+"""Orbit camera and the matrices of the views (numpy, column-vector convention).
+
+Matrices are 4x4 float64 with points as columns (p' = M @ p); ``gl_bytes`` gives the
+column-major float32 bytes OpenGL expects.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from viewer import constants
+
+
+def gl_bytes(matrix: np.ndarray) -> bytes:
+    return np.ascontiguousarray(matrix.T, dtype="f4").tobytes()
+
+
+def look_at(eye, target, up) -> np.ndarray:
+    eye, target, up = (np.asarray(v, dtype=np.float64) for v in (eye, target, up))
+    f = target - eye
+    f /= np.linalg.norm(f)
+    s = np.cross(f, up)
+    s /= np.linalg.norm(s)
+    u = np.cross(s, f)
+    m = np.eye(4)
+    m[0, :3], m[1, :3], m[2, :3] = s, u, -f
+    m[:3, 3] = -m[:3, :3] @ eye
+    return m
+
+
+def perspective(fov_deg: float, aspect: float, near: float, far: float) -> np.ndarray:
+    f = 1.0 / np.tan(np.deg2rad(fov_deg) / 2.0)
+    m = np.zeros((4, 4))
+    m[0, 0], m[1, 1] = f / aspect, f
+    m[2, 2] = (far + near) / (near - far)
+    m[2, 3] = 2.0 * far * near / (near - far)
+    m[3, 2] = -1.0
+    return m
+
+
+def orthographic(left, right, bottom, top, near, far) -> np.ndarray:
+    m = np.eye(4)
+    m[0, 0] = 2.0 / (right - left)
+    m[1, 1] = 2.0 / (top - bottom)
+    m[2, 2] = -2.0 / (far - near)
+    m[:3, 3] = [-(right + left) / (right - left), -(top + bottom) / (top - bottom), -(far + near) / (far - near)]
+    return m
+
+
+def sun_view_proj(toward_sun: np.ndarray, bounds: np.ndarray, margin: float = 0.02) -> tuple[np.ndarray, float]:
+    """Orthographic view from the sun, fitted tightly around the scene's bounding box.
+
+    Returns (matrix, depth range in metres): one unit of [0, 1] depth is that many metres.
+    """
+    d = np.asarray(toward_sun, dtype=np.float64)
+    d /= np.linalg.norm(d)
+    centre = bounds.mean(axis=0)
+    radius = np.linalg.norm(bounds[1] - bounds[0]) / 2.0
+    up = (0.0, 0.0, 1.0) if abs(d[2]) < 0.99 else (0.0, 1.0, 0.0)
+    view = look_at(centre + d * radius * 2.0, centre, up)
+    corners = np.array([[x, y, z, 1.0] for x in bounds[:, 0] for y in bounds[:, 1] for z in bounds[:, 2]])
+    p = (view @ corners.T).T[:, :3]
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    pad = (hi - lo) * margin
+    lo, hi = lo - pad, hi + pad
+    return orthographic(lo[0], hi[0], lo[1], hi[1], -hi[2], -lo[2]) @ view, float(hi[2] - lo[2])
+
+
+@dataclass
+class OrbitCamera:
+    """Orbits ``target`` at ``distance``; yaw about +z, pitch above the horizon (degrees)."""
+
+    target: tuple = (0.0, 0.0, 0.8)
+    distance: float = 16.0  # metres
+    yaw_deg: float = -110.0  # from the south-south-west: both walls, the cube and its shadow in view
+    pitch_deg: float = 38.0
+    fov_deg: float = constants.FOV_DEG
+
+    def eye(self) -> np.ndarray:
+        yaw, pitch = np.deg2rad(self.yaw_deg), np.deg2rad(self.pitch_deg)
+        offset = np.array([np.cos(pitch) * np.cos(yaw), np.cos(pitch) * np.sin(yaw), np.sin(pitch)])
+        return np.asarray(self.target, dtype=np.float64) + self.distance * offset
+
+    def view_proj(self, aspect: float) -> np.ndarray:
+        up = (0.0, 0.0, 1.0) if abs(self.pitch_deg) < 89.9 else (0.0, 1.0, 0.0)
+        return perspective(self.fov_deg, aspect, constants.NEAR_M, constants.FAR_M) @ look_at(self.eye(), self.target, up)
+
+    # interaction -------------------------------------------------------------------
+    def rotate(self, dx_px: float, dy_px: float, deg_per_px: float = 0.3) -> None:
+        self.yaw_deg -= dx_px * deg_per_px
+        self.pitch_deg = float(np.clip(self.pitch_deg + dy_px * deg_per_px, -5.0, 89.9))
+
+    def zoom(self, steps: float) -> None:
+        self.distance = float(np.clip(self.distance * 0.9 ** steps, 0.5, 150.0))
+
+    def move(self, forward: float, right: float) -> None:
+        """Move the target in the ground plane, relative to the view (metres)."""
+        yaw = np.deg2rad(self.yaw_deg)
+        fwd = -np.array([np.cos(yaw), np.sin(yaw), 0.0])
+        side = np.array([-fwd[1], fwd[0], 0.0]) * -1.0
+        t = np.asarray(self.target, dtype=np.float64) + fwd * forward + side * right
+        self.target = tuple(t)
+
+
+def top_down_camera(centre=(0.0, 0.0, 0.0), height: float = 14.0, fov_deg: float = 50.0) -> OrbitCamera:
+    """Looking straight down at ``centre`` from ``height`` metres (tests, comparisons)."""
+    return OrbitCamera(target=tuple(centre), distance=height, yaw_deg=-90.0, pitch_deg=89.95, fov_deg=fov_deg)

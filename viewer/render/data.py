@@ -1,0 +1,117 @@
+"""What the viewer needs: the scene, its bake and its encoded coefficient layers.
+
+On first use the bake and the encodings come from the cache (viewer/cache.py): baked and
+encoded once, validated in full on every later load.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from viewer import constants
+from viewer.errors import UserError
+
+
+@dataclass
+class ViewData:
+    scene: object
+    bake_meta: dict
+    bake: dict  # arrays of the bake file
+    coeff_meta: dict  # meta of the plain (no prefilter) encoding
+    coeffs: dict  # prefilter name -> stored arrays of that encoding
+    _decoded: dict = field(default_factory=dict)
+
+    @property
+    def samples(self) -> int:
+        return int(self.bake["samples"].shape[0])
+
+    @property
+    def keep(self) -> int:
+        return int(self.coeff_meta["K"])
+
+    @property
+    def quantizer(self) -> str:
+        return self.coeff_meta["quantizer"]
+
+    @property
+    def lightmap_size(self) -> tuple[int, int]:
+        h, w = self.bake["samples"].shape[1:3]
+        return w, h
+
+    def decoded(self, prefilter: str) -> np.ndarray:
+        """(K, H*W*3) float32 dequantized coefficients (CPU reconstruction), cached."""
+        from viewer.codec.codecfile import decoded_coeffs
+
+        if prefilter not in self._decoded:
+            meta = dict(self.coeff_meta, prefilter=prefilter)
+            c = decoded_coeffs(meta, self.coeffs[prefilter])
+            self._decoded[prefilter] = np.ascontiguousarray(c.reshape(c.shape[0], -1))
+        return self._decoded[prefilter]
+
+
+def _cached_encoding(bake_path: Path, bake_meta, bake_arrays, keep, quantizer, prefilter, progress, log):
+    from tqdm import tqdm
+
+    from viewer.assets import write_npz
+    from viewer.codec.codecfile import encode_bake, read_coeffs
+
+    path = bake_path.with_name(f"{bake_path.stem}-k{keep}-{quantizer}-{prefilter}.npz")
+    if path.exists():
+        try:
+            meta, arrays = read_coeffs(path)
+            if meta["K"] == keep and meta["quantizer"] == quantizer and meta["prefilter"] == prefilter:
+                return meta, arrays
+        except UserError as exc:
+            print(f"dynlight: warning: {exc}; encoding again", file=sys.stderr)
+    log(f"encode: K = {keep}, {quantizer}, prefilter {prefilter} (first use; cached)")
+    h = bake_arrays["samples"].shape[1]
+    with tqdm(total=h, desc="encode", unit="row", disable=not progress, leave=False) as bar:
+        meta, arrays = encode_bake(bake_meta, bake_arrays, keep, quantizer, prefilter, progress=bar.update)
+    write_npz(path, arrays, meta)
+    return meta, arrays
+
+
+def load_view_data(scene_spec: str = "thesis-room", settings=None, keep: int = constants.COEFFS,
+                   quantizer: str = constants.QUANTIZER, bake_file: Path | None = None,
+                   progress: bool = True, log=print) -> ViewData:
+    """Scene + bake (cached, or ``bake_file``) + plain and blur5-prefiltered encodings (cached)."""
+    from viewer.assets import read_bake
+    from viewer.bake import BakeSettings
+    from viewer.cache import load_or_bake
+    from viewer.codec.codecfile import check_encode_options
+    from viewer.scene import load_scene
+
+    scene = load_scene(scene_spec)
+    if bake_file is not None:
+        bake_meta, bake = read_bake(bake_file)
+        if bake_meta.get("scene_source") != scene.source:
+            raise UserError(f"bake file {bake_file} was baked from {bake_meta.get('scene')!r}, not {scene.name!r}")
+        path = Path(bake_file)
+    else:
+        path, bake_meta, bake = load_or_bake(scene, settings or BakeSettings(), progress=progress, log=log)
+    check_encode_options(bake["samples"].shape[0], keep, quantizer, "none")
+    coeffs = {}
+    meta = None
+    for prefilter in ("none", "blur5"):
+        m, arrays = _cached_encoding(path if bake_file is None else _encoding_dir(path), bake_meta, bake,
+                                     keep, quantizer, prefilter, progress, log)
+        coeffs[prefilter] = arrays
+        meta = meta or m
+    return ViewData(scene=scene, bake_meta=bake_meta, bake=bake, coeff_meta=meta, coeffs=coeffs)
+
+
+def _encoding_dir(bake_file: Path) -> Path:
+    """Encodings of a user's bake file go to the cache, named after the file's contents."""
+    import hashlib
+
+    from viewer.cache import cache_dir
+
+    digest = hashlib.sha256()
+    with open(bake_file, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(chunk)
+    return cache_dir() / f"user-{digest.hexdigest()[:20]}.npz"

@@ -1,0 +1,208 @@
+"""Shared GL helpers: programs from ``shaders/``, the scene mesh, texture uploads, pass timing.
+
+Programs follow moderngl-window's single-file convention: one ``.glsl`` file per program with
+``#if defined VERTEX_SHADER`` / ``FRAGMENT_SHADER`` sections, ``#include "name.glsl"`` lines
+resolved from ``shaders/include/``, and compile-time sizes passed as ``defines``. Programs are
+cached per context by (name, defines), as pyrender does.
+"""
+
+from __future__ import annotations
+
+import re
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from viewer.errors import UserError
+from viewer.resources import shader_dir
+
+GL_VERSION_REQUIRED = 330  # OpenGL 3.3 core
+_INCLUDE = re.compile(r'^\s*#include\s+"([^"]+)"\s*$', re.MULTILINE)
+_PROGRAM_CACHE: dict[int, dict] = {}
+
+
+def check_context(ctx) -> None:
+    """One-line error naming what is missing if the context cannot run dynlight."""
+    if ctx.version_code < GL_VERSION_REQUIRED:
+        raise UserError(f"OpenGL {GL_VERSION_REQUIRED // 100}.{GL_VERSION_REQUIRED % 100 // 10} core is required; "
+                        f"this context is {ctx.version_code // 100}.{ctx.version_code % 100 // 10} "
+                        f"({ctx.info.get('GL_RENDERER', '?')})")
+
+
+def _resolve_includes(source: str, seen: tuple = ()) -> str:
+    def replace(match):
+        name = match.group(1)
+        if name in seen:
+            raise RuntimeError(f"circular #include of {name}")
+        path = shader_dir() / "include" / name
+        return _resolve_includes(path.read_text(), seen + (name,))
+
+    return _INCLUDE.sub(replace, source)
+
+
+def shader_source(name: str, stage: str, defines: dict | None = None) -> str:
+    """Source of one stage ("VERTEX_SHADER", "FRAGMENT_SHADER") of ``shaders/<name>.glsl``."""
+    text = (shader_dir() / f"{name}.glsl").read_text()
+    version, _, body = text.partition("\n")
+    if not version.startswith("#version"):
+        raise RuntimeError(f"shaders/{name}.glsl must start with a #version line")
+    lines = [version, f"#define {stage} 1"]
+    for key, value in sorted((defines or {}).items()):
+        lines.append(f"#define {key} {value}")
+    return "\n".join(lines) + "\n#line 2\n" + _resolve_includes(body)
+
+
+def load_program(ctx, name: str, defines: dict | None = None):
+    """A cached moderngl Program from ``shaders/<name>.glsl`` with ``defines``."""
+    cache = _PROGRAM_CACHE.setdefault(id(ctx), {})
+    key = (name, tuple(sorted((defines or {}).items())))
+    if key not in cache:
+        cache[key] = ctx.program(vertex_shader=shader_source(name, "VERTEX_SHADER", defines),
+                                 fragment_shader=shader_source(name, "FRAGMENT_SHADER", defines))
+    return cache[key]
+
+
+def release_programs(ctx) -> None:
+    for prog in _PROGRAM_CACHE.pop(id(ctx), {}).values():
+        prog.release()
+
+
+def set_uniform(prog, name: str, value) -> None:
+    """Set a uniform if the compiled program kept it (drivers drop unused ones)."""
+    if name in prog:
+        member = prog[name]
+        if isinstance(value, np.ndarray):
+            member.write(np.ascontiguousarray(value, dtype="f4").tobytes())
+        else:
+            member.value = value
+
+
+class SceneMesh:
+    """The scene as one interleaved vertex buffer: position, normal, lightmap UV, albedo.
+
+    Corners are not shared (F * 3 vertices), so per-face attributes stay exact.
+    """
+
+    FORMAT = "3f 3f 2f 3f"
+    ATTRIBUTES = ("in_position", "in_normal", "in_lightmap_uv", "in_albedo")
+
+    def __init__(self, ctx, scene, uv: np.ndarray):
+        if uv.shape != (len(scene.faces), 3, 2):
+            raise UserError(f"the bake's UVs are for {uv.shape[0]} triangles but scene {scene.name!r} has "
+                            f"{len(scene.faces)}: bake it again")
+        positions = scene.positions[scene.faces].reshape(-1, 3)
+        normals = scene.normals[scene.faces].reshape(-1, 3)
+        albedo = np.repeat(scene.albedo[scene.face_object], 3, axis=0)
+        data = np.hstack([positions, normals, uv.reshape(-1, 2), albedo]).astype("f4")
+        self.vertex_count = len(data)
+        self.buffer = ctx.buffer(data.tobytes())
+        self.ctx = ctx
+        self._vaos: dict[int, object] = {}
+
+    def vao(self, prog):
+        """A vertex array for ``prog`` (attributes it does not use are skipped)."""
+        if prog.glo not in self._vaos:
+            names = [a if a in prog else None for a in self.ATTRIBUTES]
+            # unused attributes become padding bytes ("3f" -> "12x")
+            fmt = " ".join(part if name else f"{int(part[0]) * 4}x" for part, name in zip(self.FORMAT.split(), names))
+            self._vaos[prog.glo] = self.ctx.vertex_array(prog, [(self.buffer, fmt, *[n for n in names if n])])
+        return self._vaos[prog.glo]
+
+    def render(self, prog):
+        self.vao(prog).render()
+
+    def release(self):
+        for vao in self._vaos.values():
+            vao.release()
+        self._vaos.clear()
+        self.buffer.release()
+
+
+def texture_array_rgb(ctx, layers: np.ndarray, dtype: str = "f1", filtered: bool = True):
+    """(L, H, W, 3) array -> a sampler2DArray texture (row 0 = v = 0). dtype 'f1' uint8 or 'f2'."""
+    n, h, w, c = layers.shape
+    np_dtype = {"f1": np.uint8, "f2": np.float16, "f4": np.float32}[dtype]
+    tex = ctx.texture_array((w, h, n), c, np.ascontiguousarray(layers, dtype=np_dtype).tobytes(),
+                            dtype=dtype, alignment=1)
+    tex.filter = (ctx.LINEAR, ctx.LINEAR) if filtered else (ctx.NEAREST, ctx.NEAREST)
+    tex.repeat_x = tex.repeat_y = False
+    return tex
+
+
+def texture_2d(ctx, image: np.ndarray, dtype: str = "f1", filtered: bool = True):
+    """(H, W, C) array -> a 2D texture (row 0 = v = 0)."""
+    h, w = image.shape[:2]
+    c = 1 if image.ndim == 2 else image.shape[2]
+    np_dtype = {"f1": np.uint8, "f2": np.float16, "f4": np.float32}[dtype]
+    tex = ctx.texture((w, h), c, np.ascontiguousarray(image, dtype=np_dtype).tobytes(), dtype=dtype, alignment=1)
+    tex.filter = (ctx.LINEAR, ctx.LINEAR) if filtered else (ctx.NEAREST, ctx.NEAREST)
+    tex.repeat_x = tex.repeat_y = False
+    return tex
+
+
+PASS_NAMES = ("upload", "shadow", "expand", "scene", "hud")  # columns of frame logs and reports
+
+
+@dataclass
+class PassTimes:
+    """Milliseconds per pass for one frame: GPU timer queries and wall clock around ctx.finish()."""
+
+    gpu_ms: dict = field(default_factory=dict)
+    wall_ms: dict = field(default_factory=dict)
+
+    def add(self, other: "PassTimes") -> None:
+        for k, v in other.gpu_ms.items():
+            self.gpu_ms[k] = self.gpu_ms.get(k, 0.0) + v
+        for k, v in other.wall_ms.items():
+            self.wall_ms[k] = self.wall_ms.get(k, 0.0) + v
+
+
+class PassTimer:
+    """Times passes with a GPU timer query *and* a wall clock around ``ctx.finish()``.
+
+    Timer queries are right on real GPUs and meaningless on software rasterizers such as
+    llvmpipe (a few ms whatever the work); the wall clock, with the pipeline drained before and
+    after each pass, is meaningful everywhere. Reports say which clock a number comes from.
+    """
+
+    def __init__(self, ctx):
+        self.ctx = ctx
+        self._queries: dict[str, object] = {}
+        self.times = PassTimes()
+
+    def begin_frame(self) -> None:
+        self.times = PassTimes()
+
+    def measure(self, name: str):
+        return _PassScope(self, name)
+
+
+class _PassScope:
+    def __init__(self, timer: PassTimer, name: str):
+        self.timer, self.name = timer, name
+
+    def __enter__(self):
+        ctx = self.timer.ctx
+        if self.name not in self.timer._queries:
+            self.timer._queries[self.name] = ctx.query(time=True)
+        self.query = self.timer._queries[self.name]
+        ctx.finish()
+        self.start = time.perf_counter()
+        self.query.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        self.query.__exit__(*exc)
+        self.timer.ctx.finish()
+        wall = (time.perf_counter() - self.start) * 1e3
+        t = self.timer.times
+        t.wall_ms[self.name] = t.wall_ms.get(self.name, 0.0) + wall
+        t.gpu_ms[self.name] = t.gpu_ms.get(self.name, 0.0) + self.query.elapsed / 1e6
+        return False
+
+
+def is_software_renderer(ctx) -> bool:
+    renderer = ctx.info.get("GL_RENDERER", "").lower()
+    return any(word in renderer for word in ("llvmpipe", "softpipe", "swrast", "software"))

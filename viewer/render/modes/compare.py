@@ -1,0 +1,78 @@
+"""Modes `split` and `difference`: two modes at once, so a user sees what each costs in quality.
+
+`split` shows ``state.compare[0]`` left of the line and ``state.compare[1]`` right of it;
+`difference` shows |a - b| amplified DIFF_GAIN times (black = identical).
+"""
+
+from __future__ import annotations
+
+from viewer import constants
+from viewer.render.gl import load_program, set_uniform
+from viewer.render.modes.base import RenderMode, register
+
+
+@register
+class SplitMode(RenderMode):
+    name = "split"
+    difference = False
+
+    def label(self, state):
+        a, b = (self.r.mode(m).label(state) for m in state.compare)
+        return f"{self.name}: {a} | {b}"
+
+    def prepare(self):
+        self.prog = load_program(self.ctx, "compose")
+        self.vao = self.ctx.vertex_array(self.prog, [])
+        self._targets = {}
+
+    def _target(self, index, size):
+        key = (index, size)
+        if key not in self._targets:
+            colour = self.ctx.texture(size, 4)
+            depth = self.ctx.depth_renderbuffer(size)
+            self._targets[key] = (colour, depth, self.ctx.framebuffer([colour], depth))
+        return self._targets[key]
+
+    def update(self, state):
+        for m in state.compare:
+            self.r.mode(m).update(state)
+
+    def render(self, view_proj, state):
+        final = self.ctx.fbo
+        size = final.size
+        textures = []
+        for index, m in enumerate(state.compare):
+            colour, _, fbo = self._target(index, size)
+            fbo.use()
+            fbo.clear(*constants.BACKGROUND_RGB, 1.0, depth=1.0)
+            self.r.mode(m).render(view_proj, state)
+            textures.append(colour)
+        final.use()  # the composition is timed with the rest of the scene pass
+        self.ctx.disable(self.ctx.DEPTH_TEST)
+        textures[0].use(0)
+        textures[1].use(1)
+        set_uniform(self.prog, "u_left", 0)
+        set_uniform(self.prog, "u_right", 1)
+        set_uniform(self.prog, "u_difference", self.difference)
+        set_uniform(self.prog, "u_split", 0.5)
+        set_uniform(self.prog, "u_gain", constants.DIFF_GAIN)
+        set_uniform(self.prog, "u_line_px", 1.0)
+        self.vao.render(vertices=3)
+        self.ctx.enable(self.ctx.DEPTH_TEST)
+
+    def release(self):
+        for colour, depth, fbo in self._targets.values():
+            fbo.release()
+            depth.release()
+            colour.release()
+        self.vao.release()
+
+
+@register
+class DifferenceMode(SplitMode):
+    name = "difference"
+    difference = True
+
+    def label(self, state):
+        a, b = (self.r.mode(m).label(state) for m in state.compare)
+        return f"{self.name}: |{a} - {b}| x {constants.DIFF_GAIN:g}"

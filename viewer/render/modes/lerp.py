@@ -1,0 +1,50 @@
+"""Mode `lerp`: the two baked samples around the phase, mixed linearly (thesis 4.3, eq. 4.1)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from viewer.render.camera import gl_bytes
+from viewer.render.gl import load_program, set_uniform
+from viewer.render.modes.base import RenderMode, register
+
+
+def sample_pair(phase: float, n: int) -> tuple[int, int, float]:
+    """(sample before, sample after, mix) at ``phase``; after the last sample it wraps to 0."""
+    x = (phase % 1.0) * n
+    i0 = int(np.floor(x)) % n
+    return i0, (i0 + 1) % n, float(x - np.floor(x))
+
+
+@register
+class LerpMode(RenderMode):
+    name = "lerp"
+    nearest = False
+
+    def prepare(self):
+        self.samples = self.r.samples_texture()
+        self.prog = load_program(self.ctx, "lerp")
+
+    def render(self, view_proj, state):
+        n = self.r.data.samples
+        i0, i1, t = sample_pair(state.phase, n)
+        if self.nearest:
+            i0 = i1 = int(np.floor(state.phase * n + 0.5)) % n
+            t = 0.0
+        self.samples.use(0)
+        p = self.prog
+        p["u_view_proj"].write(gl_bytes(view_proj))
+        set_uniform(p, "u_samples", 0)
+        set_uniform(p, "u_layer0", i0)
+        set_uniform(p, "u_layer1", i1)
+        set_uniform(p, "u_mix", t)
+        self.r.set_shading(p, state)
+        self.r.mesh.render(p)
+
+
+@register
+class NearestMode(LerpMode):
+    """Mode `nearest`: the baked sample nearest to the phase, no interpolation."""
+
+    name = "nearest"
+    nearest = True

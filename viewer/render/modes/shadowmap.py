@@ -1,0 +1,73 @@
+"""Mode `shadowmap`: the real-time baseline (thesis section 4.7).
+
+Pass 1 renders depth from the sun: orthographic, fitted to the scene's bounds, with *front*
+faces culled so the map holds the far sides of the (closed) objects, which lets a small bias
+remove acne without peter-panning (section 4.7.3). Pass 2 shades with the constant depth bias of
+section 4.7.2 (the thesis's 0.005 of its depth range; here a fixed SHADOW_DEPTH_BIAS_M metres
+turned into depth units of the fitted range, since 0.005 of a 20 m range leaks 10 cm of light
+under walls) and 5x5 PCF of hardware 2x2 comparisons (at least as wide as the 5x5 blur), plus
+the bake's own sky term (the per-texel sky visibility of the bake file), so it differs from the
+baked modes only in how the sun's visibility is found.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from viewer import constants
+from viewer.render.camera import gl_bytes, sun_view_proj
+from viewer.render.gl import load_program, set_uniform, texture_2d
+from viewer.render.modes.base import RenderMode, register
+from viewer.sun import sky_scale, toward_sun
+
+
+@register
+class ShadowMapMode(RenderMode):
+    name = "shadowmap"
+
+    def prepare(self):
+        size = constants.SHADOW_TEX_SZ
+        self.depth = self.ctx.depth_texture((size, size))
+        self.depth.compare_func = "<="
+        self.depth.filter = (self.ctx.LINEAR, self.ctx.LINEAR)  # hardware 2x2 PCF
+        self.depth.repeat_x = self.depth.repeat_y = False
+        self.depth_fbo = self.ctx.framebuffer(depth_attachment=self.depth)
+        self.depth_prog = load_program(self.ctx, "shadow_depth")
+        self.prog = load_program(self.ctx, "shadowmap", {"PCF_RADIUS": constants.PCF_RADIUS})
+        self.sky = texture_2d(self.ctx, self.r.data.bake["sky_visibility"], dtype="f4")
+        self.light_view_proj = np.eye(4)
+
+    def update(self, state):
+        yaw = self.r.data.bake_meta["yaw_deg"]
+        self.toward_sun = toward_sun(state.phase % 1.0, yaw)
+        self.light_view_proj, self.depth_range_m = sun_view_proj(self.toward_sun, self.r.data.scene.bounds)
+        with self.r.timer.measure("shadow"):
+            previous = self.ctx.fbo
+            self.depth_fbo.use()
+            self.depth_fbo.clear(depth=1.0)
+            self.ctx.enable(self.ctx.DEPTH_TEST | self.ctx.CULL_FACE)
+            self.ctx.cull_face = "front"
+            self.depth_prog["u_light_view_proj"].write(gl_bytes(self.light_view_proj))
+            self.r.mesh.render(self.depth_prog)
+            self.ctx.cull_face = "back"
+            previous.use()
+
+    def render(self, view_proj, state):
+        p = self.prog
+        self.depth.use(0)
+        self.sky.use(1)
+        set_uniform(p, "u_shadow_map", 0)
+        set_uniform(p, "u_sky_visibility", 1)
+        p["u_view_proj"].write(gl_bytes(view_proj))
+        p["u_light_view_proj"].write(gl_bytes(self.light_view_proj))
+        set_uniform(p, "u_toward_sun", tuple(float(v) for v in self.toward_sun))
+        set_uniform(p, "u_sun_rgb", tuple(constants.SUN_RGB))
+        scale = float(sky_scale(state.phase % 1.0))
+        set_uniform(p, "u_sky_rgb", tuple(c * scale for c in constants.SKY_RGB))
+        set_uniform(p, "u_depth_bias", constants.SHADOW_DEPTH_BIAS_M / self.depth_range_m)
+        self.r.set_shading(p, state)
+        self.r.mesh.render(p)
+
+    def release(self):
+        for obj in (self.depth_fbo, self.depth, self.sky):
+            obj.release()

@@ -1,0 +1,116 @@
+"""The renderer: shared GL resources and the render modes, for the app, `shot` and `bench`.
+
+One Renderer per GL context. It uploads what several modes share once (the scene mesh, the
+samples texture array, the coefficient texture arrays) and drives each mode through the same
+interface: ``frame(mode, state, view_proj, fbo)`` -> per-pass timings.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from viewer import constants
+from viewer.codec.sigmoid import contrast_a
+from viewer.render.gl import PassTimer, SceneMesh, check_context, set_uniform, texture_array_rgb
+from viewer.render.modes import MODES, FrameState
+from viewer.sun import hour
+
+
+def dequantization(quantizer: str, stored: dict) -> tuple[np.ndarray, str, np.ndarray, np.ndarray]:
+    """Texture layers and the per-layer affine map from a fetched texel to a coefficient.
+
+    Returns (layers (K, H, W, 3) to upload, texture dtype, scale (K, 3), offset (K, 3)) with
+    coefficient = fetch * scale + offset, where fetch is what the shader reads (uint8 / 255
+    for 'f1' textures, the value itself for 'f2').
+    """
+    c = stored["coeffs"]
+    k = c.shape[0]
+    if quantizer == "affine8":
+        return c, "f1", stored["scale"] * 255.0, stored["offset"].astype(np.float64)
+    if quantizer == "thesis":  # int8 q stored as q + 128 in a normalized uint8 texture (as the thesis did)
+        q = stored["q_table"].astype(np.float64)[:, None].repeat(3, axis=1)
+        layers = (c.astype(np.int16) + 128).astype(np.uint8)
+        return layers, "f1", q * 255.0, -128.0 * q
+    if quantizer == "float16":
+        return c, "f2", np.ones((k, 3)), np.zeros((k, 3))
+    raise ValueError(f"no GPU layout for quantizer {quantizer!r}")
+
+
+class Renderer:
+    def __init__(self, ctx, data):
+        check_context(ctx)
+        self.ctx = ctx
+        self.data = data
+        self.mesh = SceneMesh(ctx, data.scene, data.bake["uv"])
+        self.timer = PassTimer(ctx)
+        self._modes: dict[str, object] = {}
+        self._samples = None
+        self._coeffs: dict[str, tuple] = {}
+
+    # shared resources ------------------------------------------------------------------
+    def samples_texture(self):
+        if self._samples is None:
+            self._samples = texture_array_rgb(self.ctx, self.data.bake["samples"], "f1")
+        return self._samples
+
+    def coeff_texture(self, prefilter: str):
+        """(texture array, scale (K, 3), offset (K, 3)) of the encoding with ``prefilter``."""
+        if prefilter not in self._coeffs:
+            layers, dtype, scale, offset = dequantization(self.data.quantizer, self.data.coeffs[prefilter])
+            self._coeffs[prefilter] = (texture_array_rgb(self.ctx, layers, dtype), scale, offset)
+        return self._coeffs[prefilter]
+
+    def gpu_bytes(self) -> dict:
+        """Bytes of the textures each kind of data takes on the GPU (as allocated, RGB)."""
+        out = {"mesh": self.mesh.buffer.size}
+        if self._samples is not None:
+            out["samples"] = self.data.bake["samples"].nbytes
+        for name, (tex, _, _) in self._coeffs.items():
+            bytes_per_value = 2 if tex.dtype == "f2" else 1
+            out[f"coeffs/{name}"] = int(np.prod(tex.size)) * 3 * bytes_per_value
+        return out
+
+    def mode(self, name: str):
+        if name not in self._modes:
+            if name not in MODES:
+                raise KeyError(name)
+            mode = MODES[name](self)
+            mode.prepare()
+            self._modes[name] = mode
+        return self._modes[name]
+
+    # shared uniforms ---------------------------------------------------------------------
+    def set_shading(self, prog, state: FrameState) -> None:
+        set_uniform(prog, "u_light_only", bool(state.light_only))
+        set_uniform(prog, "u_exposure", float(state.exposure))
+
+    def set_sigmoid(self, prog, state: FrameState) -> None:
+        set_uniform(prog, "u_sigmoid", bool(state.sigmoid))
+        set_uniform(prog, "u_sigmoid_a", float(contrast_a(hour(state.phase % 1.0))))
+
+    # one frame -------------------------------------------------------------------------
+    def frame(self, mode_name: str, state: FrameState, view_proj: np.ndarray, fbo):
+        """Render one frame of ``mode_name`` into ``fbo``; returns the frame's PassTimes."""
+        mode = self.mode(mode_name)
+        self.timer.begin_frame()
+        fbo.use()
+        ctx = self.ctx
+        ctx.enable(ctx.DEPTH_TEST | ctx.CULL_FACE)
+        ctx.cull_face = "back"
+        mode.update(state)
+        fbo.use()
+        fbo.clear(*constants.BACKGROUND_RGB, 1.0, depth=1.0)
+        with self.timer.measure("scene"):
+            mode.render(view_proj, state)
+        return self.timer.times
+
+    def release(self) -> None:
+        for mode in self._modes.values():
+            mode.release()
+        self._modes.clear()
+        if self._samples is not None:
+            self._samples.release()
+        for tex, _, _ in self._coeffs.values():
+            tex.release()
+        self._coeffs.clear()
+        self.mesh.release()

@@ -68,3 +68,33 @@ def decode_green(samples: np.ndarray) -> np.ndarray:
     from viewer.color import decode_u8
 
     return decode_u8(samples[..., 1])
+
+
+def make_view_data(bake_meta, bake_arrays, keep, quantizer="affine8"):
+    """ViewData built in memory (no cache): the bake plus its plain and blur5 encodings."""
+    from viewer.codec.codecfile import encode_bake
+    from viewer.render.data import ViewData
+    from viewer.scene import builtin_scene
+
+    coeffs, meta = {}, None
+    for prefilter in ("none", "blur5"):
+        m, arrays = encode_bake(bake_meta, bake_arrays, keep, quantizer, prefilter)
+        coeffs[prefilter] = arrays
+        meta = meta or m
+    return ViewData(scene=builtin_scene(bake_meta["scene"]), bake_meta=bake_meta, bake=bake_arrays,
+                    coeff_meta=meta, coeffs=coeffs)
+
+
+@pytest.fixture(scope="session")
+def view_data(small_bake):
+    meta, arrays = small_bake
+    return make_view_data(meta, arrays, keep=16)
+
+
+@pytest.fixture(scope="session")
+def renderer(gl_context, view_data):
+    from viewer.render.renderer import Renderer
+
+    r = Renderer(gl_context, view_data)
+    yield r
+    r.release()

@@ -3,6 +3,7 @@
 import numpy as np
 
 from viewer.color import srgb_eotf, srgb_oetf
+from viewer.render.gl import release_framebuffer
 from viewer.resources import shader_dir
 
 VERTEX = """
@@ -40,5 +41,57 @@ def test_srgb_glsl_matches_python(ctx):
     assert np.allclose(got[:, 1], srgb_oetf(x), atol=2e-6)
     assert np.allclose(got[:, 2], srgb_eotf(x), atol=2e-6)
     assert np.allclose(got[:, 3], srgb_oetf(x), atol=2e-6)
-    for obj in (fbo, target, vao, quad, prog):
+    release_framebuffer(fbo)
+    for obj in (target, vao, quad, prog):
         obj.release()
+
+
+PROBE_FRAGMENT = """
+#version 330
+uniform int width;
+uniform float u_x;
+uniform float u_a;
+out vec4 result;
+{include}
+void main() {{
+    int k = int(floor(gl_FragCoord.x));
+    float x = float(k) / float(width - 1);
+    result = vec4(dct_weight(u_x, k, NUM_SAMPLES), contrast_curve(x, u_a), contrast_curve(vec3(x), u_a).b, 0.0);
+}}
+"""
+
+
+def render_probe(ctx, width, index, a, n):
+    from viewer.render.gl import _resolve_includes
+
+    include = _resolve_includes('#include "dct.glsl"\n#include "sigmoid.glsl"\n')
+    source = PROBE_FRAGMENT.format(include=include).replace("#version 330", f"#version 330\n#define NUM_SAMPLES {n}")
+    prog = ctx.program(vertex_shader=VERTEX, fragment_shader=source)
+    prog["width"].value = width
+    prog["u_x"].value = index
+    prog["u_a"].value = a
+    quad = ctx.buffer(np.array([-1, -1, 3, -1, -1, 3], dtype="f4"))
+    vao = ctx.vertex_array(prog, [(quad, "2f", "in_pos")])
+    target = ctx.texture((width, 1), 4, dtype="f4")
+    fbo = ctx.framebuffer(color_attachments=[target])
+    fbo.use()
+    vao.render()
+    out = np.frombuffer(fbo.read(components=4, dtype="f4"), dtype="f4").reshape(width, 4).copy()
+    release_framebuffer(fbo)
+    for obj in (target, vao, quad, prog):
+        obj.release()
+    return out
+
+
+def test_dct_weights_and_sigmoid_glsl_match_python(ctx):
+    from viewer.codec.dct import weights
+    from viewer.codec.sigmoid import contrast_a, sigmoid
+
+    n, width = 128, 64
+    for index in (0.0, 17.25, 63.5, 127.9):
+        for hour in (6.0, 9.5, 12.0, 16.0):
+            got = render_probe(ctx, width, index, float(contrast_a(hour)), n)
+            assert np.allclose(got[:, 0], weights(index, n, width), atol=2e-6)
+            x = np.arange(width) / (width - 1)
+            assert np.allclose(got[:, 1], sigmoid(x, hour), atol=2e-6)
+            assert np.allclose(got[:, 2], sigmoid(x, hour), atol=2e-6)

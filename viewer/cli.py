@@ -49,6 +49,29 @@ def _add_bake_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
+def _add_view_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--mode", default=None,
+                   help="nearest, lerp, cpu-idct, gpu-idct, gpu-idct/fast, gpu-idct/thesis, shadowmap, split, "
+                        "difference (default: gpu-idct)")
+    p.add_argument("--phase", type=float, default=0.3, help="phase of the sun in [0, 1) (default: 0.3)")
+    p.add_argument("--coeffs", type=_positive_int, default=constants.COEFFS,
+                   help=f"K, DCT coefficients (default: {constants.COEFFS})")
+    p.add_argument("--quant", default=constants.QUANTIZER,
+                   help=f"quantizer: thesis, affine8, float16 (default: {constants.QUANTIZER})")
+    p.add_argument("--no-blur", action="store_true", help="start with the 5x5 blur off")
+    p.add_argument("--no-sigmoid", action="store_true", help="start with the sigmoid off")
+    p.add_argument("--light-only", action="store_true", help="show the light alone (albedo 1)")
+
+
+def _view_data(args):
+    from viewer.render.data import load_view_data
+
+    if not (0.0 <= args.phase < 1.0):
+        raise UserError(f"--phase must be in [0, 1), got {args.phase}")
+    return load_view_data(args.scene, _settings(args), keep=args.coeffs, quantizer=args.quant,
+                          progress=not args.quiet)
+
+
 def _settings(args):
     from viewer.bake import BakeSettings
 
@@ -63,10 +86,28 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"dynlight {__version__}")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
 
-    p = sub.add_parser("view", help="main job (default): bake the scene on first use (cached), show it")
+    p = sub.add_parser("view", help="main job (default): the interactive viewer (bakes and encodes on first use)")
     _add_bake_options(p)
+    _add_view_options(p)
+    p.add_argument("--window", choices=("glfw", "headless"), default=None,
+                   help="glfw (a real window) or headless (EGL, scripted); default: glfw where a display "
+                        "exists, else a headless contact sheet and frame-time table")
+    p.add_argument("--frames", type=_positive_int, default=None,
+                   help="stop after this many frames (headless default: 120)")
+    p.add_argument("--log-frames", type=Path, help="CSV with one row per frame: frame, mode, phase, ms per pass")
+    p.add_argument("--size", default=None, help="window size WxH (default: 1280x720)")
+    p.add_argument("--speed", type=float, default=1.0, help="sun speed, x one cycle per 64 s (default: 1)")
+    p.add_argument("--paused", action="store_true", help="start with the sun paused")
+    p.add_argument("--no-hud", action="store_true", help="no on-screen HUD")
     p.add_argument("--out", type=Path, default=Path("dynlight-contact-sheet.png"),
-                   help="contact sheet PNG of a few samples (default: ./dynlight-contact-sheet.png)")
+                   help="where no display exists: the contact sheet PNG (default: ./dynlight-contact-sheet.png)")
+
+    p = sub.add_parser("shot", help="render one frame headless (EGL) into a PNG")
+    _add_bake_options(p)
+    _add_view_options(p)
+    p.add_argument("--size", default="1280x720", help="WxH pixels (default: 1280x720)")
+    p.add_argument("--out", type=Path, required=True, help="PNG to write")
+    p.add_argument("--camera", default=None, help="orbit camera yaw,pitch,distance (degrees, degrees, metres)")
 
     p = sub.add_parser("bake", help="ray-trace one lightmap per sun sample into a bake file")
     _add_bake_options(p)
@@ -139,18 +180,85 @@ def _cmd_bake(args) -> int:
     return 0
 
 
-def _cmd_view(args) -> int:
-    from viewer.cache import load_or_bake
-    from viewer.contact import lightmap_contact_sheet, save_png
-    from viewer.scene import load_scene
+def _has_display() -> bool:
+    import os
 
-    settings = _settings(args)
-    scene = load_scene(args.scene)
-    path, meta, arrays = load_or_bake(scene, settings, progress=not args.quiet)
-    sheet = lightmap_contact_sheet(arrays["samples"], arrays["phase"])
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def _cmd_view(args) -> int:
+    from viewer.headless import parse_mode, parse_size
+
+    mode, impl = parse_mode(args.mode or "gpu-idct")
+    size = parse_size(args.size) if args.size else constants.WINDOW_SIZE
+    window = args.window
+    if window == "glfw" and not _has_display():
+        raise UserError("no display found (DISPLAY is not set): use --window headless, or run under Xvfb")
+    if window is None and not _has_display():
+        print("dynlight: no display found; rendering headless instead (contact sheet and frame-time table)")
+        return _headless_main_job(args)
+    window = window or "glfw"
+    from viewer.app import ViewOptions, run
+
+    data = _view_data(args)
+    options = ViewOptions(data=data, mode=mode, phase=args.phase, implementation=impl or "fast",
+                          blur=not args.no_blur, sigmoid=not args.no_sigmoid, paused=args.paused,
+                          speed=args.speed, frames=args.frames or (120 if window == "headless" else 0),
+                          log_frames=args.log_frames, hud=not args.no_hud)
+    window_args = ["--window", window, "--size", f"{size[0]}x{size[1]}"]
+    if window == "headless":
+        window_args += ["--backend", "egl"]
+    run(options, window_args)
+    if args.log_frames:
+        print(f"view: wrote {args.log_frames}")
+    return 0
+
+
+def _headless_main_job(args) -> int:
+    from viewer.headless import contact_sheet, create_context, format_frame_table, frame_table
+    from viewer.contact import save_png
+    from viewer.render.renderer import Renderer
+
+    data = _view_data(args)
+    ctx = create_context()
+    renderer = Renderer(ctx, data)
+    sheet = contact_sheet(renderer, progress=not args.quiet)
     save_png(sheet, args.out)
-    print(f"view: the interactive viewer is not built yet; wrote a contact sheet of {scene.name}'s "
-          f"lightmaps to {args.out}")
+    print(f"view: wrote the contact sheet of every mode to {args.out}")
+    size = (960, 540)
+    print(format_frame_table(frame_table(renderer, size=size), ctx.info["GL_RENDERER"], size))
+    renderer.release()
+    return 0
+
+
+def _cmd_shot(args) -> int:
+    from viewer.headless import create_context, parse_mode, parse_size, render_image, save_image
+    from viewer.render.camera import OrbitCamera
+    from viewer.render.modes import FrameState
+    from viewer.render.renderer import Renderer
+
+    mode = args.mode or "gpu-idct"
+    parse_mode(mode)
+    size = parse_size(args.size)
+    if args.out.suffix.lower() != ".png":
+        raise UserError(f"--out must name a .png file, got {args.out}")
+    camera = OrbitCamera()
+    if args.camera:
+        try:
+            camera.yaw_deg, camera.pitch_deg, camera.distance = (float(v) for v in args.camera.split(","))
+        except ValueError:
+            raise UserError(f"--camera must be yaw,pitch,distance, got {args.camera!r}") from None
+    data = _view_data(args)
+    ctx = create_context()
+    renderer = Renderer(ctx, data)
+    state = FrameState(phase=args.phase, blur=not args.no_blur, sigmoid=not args.no_sigmoid,
+                       light_only=args.light_only)
+    image, times = render_image(renderer, mode, state, size, camera=camera)
+    save_image(image, args.out)
+    wall = ", ".join(f"{k} {v:.1f}" for k, v in times.wall_ms.items())
+    print(f"shot: wrote {args.out} ({renderer.mode(parse_mode(mode)[0]).label(state)}, phase {args.phase:g}, "
+          f"{size[0]}x{size[1]}; wall ms: {wall})")
+    renderer.release()
     return 0
 
 
@@ -235,6 +343,7 @@ def _cmd_bench_bake(args) -> int:
 
 COMMANDS = {
     "view": _cmd_view,
+    "shot": _cmd_shot,
     "bake": _cmd_bake,
     "encode": _cmd_encode,
     "expand": _cmd_expand,

@@ -203,6 +203,25 @@ class _PassScope:
         return False
 
 
+_PARKING: dict[int, object] = {}
+
+
+def release_framebuffer(fbo) -> None:
+    """Release ``fbo`` without leaving a deleted framebuffer bound.
+
+    moderngl re-binds the current framebuffer after creating one; if that is a deleted object
+    (or the default framebuffer of a surfaceless EGL context) GL reports GL_INVALID_OPERATION.
+    So a bound framebuffer is swapped for a 1x1 parking one first.
+    """
+    ctx = fbo.ctx
+    if ctx.fbo is fbo or getattr(ctx.fbo, "glo", None) == fbo.glo:
+        if id(ctx) not in _PARKING:
+            tex = ctx.texture((1, 1), 4)
+            _PARKING[id(ctx)] = (tex, ctx.framebuffer([tex]))
+        _PARKING[id(ctx)][1].use()
+    fbo.release()
+
+
 def is_software_renderer(ctx) -> bool:
     renderer = ctx.info.get("GL_RENDERER", "").lower()
     return any(word in renderer for word in ("llvmpipe", "softpipe", "swrast", "software"))

@@ -7,7 +7,7 @@
 from __future__ import annotations
 
 from viewer import constants
-from viewer.render.gl import load_program, set_uniform
+from viewer.render.gl import release_framebuffer, load_program, set_uniform
 from viewer.render.modes.base import RenderMode, register
 
 
@@ -62,7 +62,7 @@ class SplitMode(RenderMode):
 
     def release(self):
         for colour, depth, fbo in self._targets.values():
-            fbo.release()
+            release_framebuffer(fbo)
             depth.release()
             colour.release()
         self.vao.release()

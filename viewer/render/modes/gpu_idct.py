@@ -18,7 +18,7 @@ import numpy as np
 from viewer import constants
 from viewer.codec.dct import weights
 from viewer.render.camera import gl_bytes
-from viewer.render.gl import load_program, set_uniform
+from viewer.render.gl import release_framebuffer, load_program, set_uniform
 from viewer.render.modes.base import RenderMode, register
 
 IMPLEMENTATIONS = ("fast", "thesis")
@@ -97,5 +97,5 @@ class GpuIdctMode(RenderMode):
 
     def release(self):
         self.empty_vao.release()
-        self.expand_fbo.release()
+        release_framebuffer(self.expand_fbo)
         self.expanded.release()

@@ -16,7 +16,7 @@ import numpy as np
 
 from viewer import constants
 from viewer.render.camera import gl_bytes, sun_view_proj
-from viewer.render.gl import load_program, set_uniform, texture_2d
+from viewer.render.gl import release_framebuffer, load_program, set_uniform, texture_2d
 from viewer.render.modes.base import RenderMode, register
 from viewer.sun import sky_scale, toward_sun
 
@@ -69,5 +69,6 @@ class ShadowMapMode(RenderMode):
         self.r.mesh.render(p)
 
     def release(self):
-        for obj in (self.depth_fbo, self.depth, self.sky):
+        release_framebuffer(self.depth_fbo)
+        for obj in (self.depth, self.sky):
             obj.release()

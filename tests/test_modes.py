@@ -1,0 +1,110 @@
+"""The render modes, headless (EGL) on small targets, with tolerances."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tests.conftest import make_view_data
+from viewer.headless import Offscreen, render_image
+from viewer.render.camera import top_down_camera
+from viewer.render.modes import MODE_ORDER, FrameState
+
+SIZE = (192, 108)
+
+
+def shot(renderer, mode, ctx, size=SIZE, camera=None, **state):
+    target = Offscreen(ctx, size)
+    image, times = render_image(renderer, mode, FrameState(**state), size, camera=camera, target=target)
+    target.release()
+    assert ctx.error == "GL_NO_ERROR"
+    return image.astype(np.int16), times
+
+
+@pytest.mark.parametrize("mode", MODE_ORDER + ("gpu-idct/thesis",))
+def test_every_mode_renders_something(renderer, ctx, mode):
+    image, times = shot(renderer, mode, ctx, phase=0.3)
+    assert image.std() > 5  # not blank
+    assert "scene" in times.wall_ms and times.wall_ms["scene"] > 0
+    if mode != "difference":
+        assert (np.abs(image - image[0, 0]).sum(axis=2) > 30).mean() > 0.2  # the scene covers the view
+
+
+@pytest.mark.parametrize("i", [0, 3, 7, 12])
+def test_lerp_equals_nearest_at_a_baked_sample(renderer, ctx, i):
+    phase = i / renderer.data.samples
+    a, _ = shot(renderer, "lerp", ctx, phase=phase)
+    b, _ = shot(renderer, "nearest", ctx, phase=phase)
+    assert np.abs(a - b).max() <= 1
+
+
+@pytest.mark.parametrize("blur", [False, True])
+@pytest.mark.parametrize("phase", [0.21, 0.47, 0.83])
+def test_cpu_and_both_gpu_idct_agree(renderer, ctx, phase, blur):
+    images = {m: shot(renderer, m, ctx, phase=phase, blur=blur, sigmoid=True)[0]
+              for m in ("cpu-idct", "gpu-idct/fast", "gpu-idct/thesis")}
+    for a, b in (("cpu-idct", "gpu-idct/fast"), ("cpu-idct", "gpu-idct/thesis"), ("gpu-idct/fast", "gpu-idct/thesis")):
+        diff = np.abs(images[a] - images[b]).max(axis=2)
+        if not blur or "thesis" not in (a + b):
+            assert diff.max() <= 2, (a, b)
+        else:
+            # the thesis blurs at run time before quantizing nothing; fast/cpu use layers blurred
+            # before quantization: equal up to quantization and chart-border handling
+            assert np.percentile(diff, 99) <= 2 and diff.max() <= 10, (a, b)
+
+
+def test_dct_with_k_equal_n_matches_lerp(small_bake, gl_context, ctx):
+    from viewer.render.renderer import Renderer
+
+    meta, arrays = small_bake
+    data = make_view_data(meta, arrays, keep=meta["N"], quantizer="float16")
+    r = Renderer(gl_context, data)
+    try:
+        for i in (2, 9):
+            phase = i / data.samples
+            lerp, _ = shot(r, "lerp", ctx, phase=phase)
+            for mode in ("cpu-idct", "gpu-idct/fast", "gpu-idct/thesis"):
+                image, _ = shot(r, mode, ctx, phase=phase, blur=False, sigmoid=False)
+                assert np.abs(image - lerp).max() <= 2, mode
+    finally:
+        r.release()
+
+
+def test_toggles_change_the_picture(renderer, ctx):
+    base, _ = shot(renderer, "gpu-idct", ctx, phase=0.4, blur=False, sigmoid=False)
+    assert np.abs(shot(renderer, "gpu-idct", ctx, phase=0.4, blur=True, sigmoid=False)[0] - base).max() > 5
+    assert np.abs(shot(renderer, "gpu-idct", ctx, phase=0.4, blur=False, sigmoid=True)[0] - base).max() > 5
+    light, _ = shot(renderer, "lerp", ctx, phase=0.4, light_only=True)
+    shaded, _ = shot(renderer, "lerp", ctx, phase=0.4)
+    assert np.abs(light - shaded).max() > 20  # the red cube loses its colour
+
+
+def floor_shadow_mask(renderer, ctx, mode, phase):
+    """Top-down, light only: which floor pixels are in shadow (darker than halfway to lit)."""
+    camera = top_down_camera(centre=(0.0, 0.0, 0.0), height=13.0, fov_deg=45.0)
+    image, _ = shot(renderer, mode, ctx, size=(160, 160), camera=camera, phase=phase, light_only=True)
+    lum = image.mean(axis=2)
+    lit, dark = np.percentile(lum, 95), np.percentile(lum, 3)
+    return lum < (lit + dark) / 2
+
+
+@pytest.mark.parametrize("i", [3, 5, 10, 13])
+def test_shadowmap_and_baked_modes_agree_on_shadows(renderer, ctx, i):
+    phase = i / renderer.data.samples
+    baked = floor_shadow_mask(renderer, ctx, "lerp", phase)
+    realtime = floor_shadow_mask(renderer, ctx, "shadowmap", phase)
+    assert 0.03 < baked.mean() < 0.7  # there is shadow to agree on
+    assert (baked == realtime).mean() > 0.95
+
+
+def test_split_and_difference_views(renderer, ctx):
+    a, _ = shot(renderer, "lerp", ctx, phase=0.3)
+    b, _ = shot(renderer, "shadowmap", ctx, phase=0.3)
+    split, _ = shot(renderer, "split", ctx, phase=0.3, compare=("lerp", "shadowmap"))
+    w = SIZE[0]
+    assert np.abs(split[:, : w // 2 - 2] - a[:, : w // 2 - 2]).max() <= 1
+    assert np.abs(split[:, w // 2 + 2:] - b[:, w // 2 + 2:]).max() <= 1
+    same, _ = shot(renderer, "difference", ctx, phase=0.3, compare=("lerp", "lerp"))
+    assert same.max() == 0
+    diff, _ = shot(renderer, "difference", ctx, phase=0.3, compare=("lerp", "shadowmap"))
+    assert diff.max() > 20

@@ -1,0 +1,258 @@
+"""The interactive viewer: a moderngl-window WindowConfig.
+
+Hotkeys (each shows a short on-screen message and logs one line on stdout):
+
+    1..7        mode: 1 nearest, 2 lerp, 3 cpu-idct, 4 gpu-idct, 5 shadowmap, 6 split, 7 difference
+    Space       pause / resume the sun
+    Left/Right  scrub the phase by a quarter of a sample interval (also while paused)
+    + / -       sun speed x2 / /2 (0.25x .. 16x of one cycle per 64 s)
+    B           5x5 blur on/off (cpu-idct, gpu-idct)
+    G           sigmoid contrast curve (eq. 4.2) on/off (cpu-idct, gpu-idct)
+    I           gpu-idct implementation: fast / thesis
+    L           light only (albedo 1) on/off
+    C           split/difference: cycle the right-hand mode
+    P           screenshot (PNG in the current folder)
+    H           help on/off
+    Esc         quit
+
+Mouse: drag to orbit, wheel to zoom; W/A/S/D move the orbit's centre.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import glfw
+import moderngl_window as mglw
+
+from viewer import constants
+from viewer.codec.sigmoid import contrast_a
+from viewer.render.camera import OrbitCamera
+from viewer.render.gl import PASS_NAMES
+from viewer.render.modes import MODE_ORDER, FrameState
+from viewer.sun import hour
+
+HELP_LINES = [line.strip() for line in __doc__.split("Hotkeys")[1].splitlines()[2:] if line.strip()]
+MOVE_STEP_M = 0.5  # W/A/S/D step, metres
+
+
+@dataclass
+class ViewOptions:
+    data: object = None  # viewer.render.data.ViewData
+    mode: str = "gpu-idct"
+    phase: float = 0.3
+    implementation: str = "fast"
+    blur: bool = True
+    sigmoid: bool = True
+    paused: bool = False
+    speed: float = 1.0
+    frames: int = 0  # stop after this many frames (0: run until closed)
+    log_frames: Path | None = None
+    hud: bool = True
+    screenshot_dir: Path = Path(".")
+    cycle_s: float = constants.CYCLE_S
+
+
+class FrameLog:
+    """CSV, one row per frame; written to a temporary file and renamed into place at close."""
+
+    COLUMNS = (["frame", "mode", "phase"] + [f"gpu_{p}_ms" for p in PASS_NAMES]
+               + [f"wall_{p}_ms" for p in PASS_NAMES] + ["gpu_ms", "wall_ms"])
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd, self.tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
+        self.fh = os.fdopen(fd, "w", newline="")
+        self.writer = csv.writer(self.fh)
+        self.writer.writerow(self.COLUMNS)
+
+    def row(self, frame, mode, phase, times, wall_ms):
+        gpu = [times.gpu_ms.get(p, "") for p in PASS_NAMES]
+        wall = [times.wall_ms.get(p, "") for p in PASS_NAMES]
+        fmt = lambda v: f"{v:.3f}" if isinstance(v, float) else v  # noqa: E731
+        self.writer.writerow([frame, mode, f"{phase:.6f}", *map(fmt, gpu), *map(fmt, wall),
+                              f"{sum(times.gpu_ms.values()):.3f}", f"{wall_ms:.3f}"])
+
+    def close(self):
+        if self.fh.closed:
+            return
+        self.fh.close()
+        os.chmod(self.tmp, 0o644)
+        os.replace(self.tmp, self.path)
+
+
+class DynlightApp(mglw.WindowConfig):
+    __doc__ = __doc__
+    gl_version = (3, 3)
+    title = "dynlight"
+    window_size = constants.WINDOW_SIZE
+    aspect_ratio = None
+    resizable = True
+    vsync = True
+    options: ViewOptions = ViewOptions()
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        from viewer.hud import Hud
+        from viewer.render.renderer import Renderer
+
+        o = self.options
+        self.renderer = Renderer(self.ctx, o.data)
+        self.camera = OrbitCamera()
+        self.state = FrameState(phase=o.phase % 1.0, blur=o.blur, sigmoid=o.sigmoid, implementation=o.implementation)
+        self.mode_name = o.mode
+        self.paused = o.paused
+        self.speed = o.speed
+        self.hud = Hud(self.ctx) if o.hud else None
+        self.frame_log = FrameLog(o.log_frames) if o.log_frames else None
+        self.frame = 0
+        self.last_wall_ms = 0.0
+        self._title_at = 0.0
+        self.log(f"mode: {self.label()}")
+
+    # --- helpers ---------------------------------------------------------------------------
+    def label(self) -> str:
+        return self.renderer.mode(self.mode_name).label(self.state)
+
+    def log(self, text: str) -> None:
+        print(text, flush=True)
+        if self.hud is not None:
+            self.hud.say(text)
+
+    def status_lines(self, times) -> list[str]:
+        s, d = self.state, self.renderer.data
+        h = float(hour(s.phase))
+        lines = [
+            f"{self.label()}   (H: help)",
+            f"phase {s.phase:.4f}  sample {s.phase * d.samples:6.2f}/{d.samples}  "
+            f"{int(h):02d}:{int(h % 1 * 60):02d}  {'paused' if self.paused else f'speed x{self.speed:g}'}",
+            f"K = {d.keep} of N = {d.samples} ({d.quantizer})  blur {'on' if s.blur else 'off'}  "
+            f"sigmoid {'on' if s.sigmoid else 'off'} (a = {contrast_a(h):+.2f})  impl {s.implementation}",
+        ]
+        passes = "  ".join(f"{p} {times.wall_ms[p]:.1f}/{times.gpu_ms.get(p, 0.0):.1f}" for p in PASS_NAMES
+                           if p in times.wall_ms)
+        lines.append(f"ms wall/gpu: {passes}")
+        lines.append(f"frame {self.last_wall_ms:.1f} ms wall (timer queries are meaningless on llvmpipe)")
+        return lines
+
+    # --- the loop -----------------------------------------------------------------------------
+    def on_render(self, time_s: float, frame_time: float):
+        start = time.perf_counter()
+        if not self.paused:
+            self.state.phase = (self.state.phase + frame_time * self.speed / self.options.cycle_s) % 1.0
+        fbo = self.wnd.fbo
+        aspect = fbo.size[0] / max(fbo.size[1], 1)
+        times = self.renderer.frame(self.mode_name, self.state, self.camera.view_proj(aspect), fbo)
+        if self.hud is not None:
+            with self.renderer.timer.measure("hud"):
+                self.hud.render(self.status_lines(times), HELP_LINES, fbo)
+        self.ctx.finish()
+        wall_ms = (time.perf_counter() - start) * 1e3
+        self.last_wall_ms = wall_ms
+        if self.hud is not None:
+            self.hud.history.append(wall_ms)
+        if self.frame_log is not None:
+            self.frame_log.row(self.frame, self.label(), self.state.phase, times, wall_ms)
+        now = time.monotonic()
+        if now - self._title_at > 0.5:
+            self._title_at = now
+            try:
+                self.wnd.title = f"dynlight - {self.label()} - phase {self.state.phase:.3f} - {wall_ms:.1f} ms"
+            except Exception:  # noqa: BLE001 - headless windows have no title
+                pass
+        self.frame += 1
+        if self.options.frames and self.frame >= self.options.frames:
+            self.wnd.close()
+
+    def on_close(self):
+        if self.frame_log is not None:
+            self.frame_log.close()
+
+    # --- input --------------------------------------------------------------------------------
+    def on_key_event(self, key, action, modifiers):
+        if action != glfw.PRESS:
+            return
+        number_keys = [glfw.KEY_1 + i for i in range(len(MODE_ORDER))]
+        keypad_keys = [glfw.KEY_KP_1 + i for i in range(len(MODE_ORDER))]
+        s = self.state
+        if key in number_keys or key in keypad_keys:
+            index = (number_keys if key in number_keys else keypad_keys).index(key)
+            self.mode_name = MODE_ORDER[index]
+            self.log(f"mode: {self.label()}")
+        elif key == glfw.KEY_SPACE:
+            self.paused = not self.paused
+            self.log("sun: paused" if self.paused else "sun: running")
+        elif key in (glfw.KEY_LEFT, glfw.KEY_RIGHT):
+            step = constants.SCRUB_SAMPLES / self.renderer.data.samples
+            s.phase = (s.phase + (step if key == glfw.KEY_RIGHT else -step)) % 1.0
+            self.log(f"phase: {s.phase:.4f}")
+        elif key in (glfw.KEY_EQUAL, glfw.KEY_KP_ADD, glfw.KEY_MINUS, glfw.KEY_KP_SUBTRACT):
+            steps = constants.SPEED_STEPS
+            i = min(range(len(steps)), key=lambda j: abs(steps[j] - self.speed))
+            i = min(i + 1, len(steps) - 1) if key in (glfw.KEY_EQUAL, glfw.KEY_KP_ADD) else max(i - 1, 0)
+            self.speed = steps[i]
+            self.log(f"speed: x{self.speed:g}")
+        elif key == glfw.KEY_B:
+            s.blur = not s.blur
+            self.log(f"blur: {'on' if s.blur else 'off'}")
+        elif key == glfw.KEY_G:
+            s.sigmoid = not s.sigmoid
+            self.log(f"sigmoid: {'on' if s.sigmoid else 'off'}")
+        elif key == glfw.KEY_I:
+            s.implementation = "thesis" if s.implementation == "fast" else "fast"
+            self.log(f"implementation: gpu-idct/{s.implementation}")
+        elif key == glfw.KEY_L:
+            s.light_only = not s.light_only
+            self.log(f"light only: {'on' if s.light_only else 'off'}")
+        elif key == glfw.KEY_C:
+            candidates = [m for m in MODE_ORDER[:5] if m != s.compare[0]]
+            right = candidates[(candidates.index(s.compare[1]) + 1) % len(candidates)] \
+                if s.compare[1] in candidates else candidates[0]
+            s.compare = (s.compare[0], right)
+            self.log(f"compare: {s.compare[0]} | {s.compare[1]}")
+        elif key == glfw.KEY_P:
+            self.log(f"screenshot: {self.screenshot()}")
+        elif key == glfw.KEY_H:
+            if self.hud is not None:
+                self.hud.show_help = not self.hud.show_help
+            self.log("help: " + ("on" if self.hud is None or self.hud.show_help else "off"))
+            if self.hud is None:
+                for line in HELP_LINES:
+                    print(line)
+        elif key == glfw.KEY_ESCAPE:
+            self.log("quit")
+            self.wnd.close()
+        elif key in (glfw.KEY_W, glfw.KEY_S):
+            self.camera.move(MOVE_STEP_M if key == glfw.KEY_W else -MOVE_STEP_M, 0.0)
+        elif key in (glfw.KEY_A, glfw.KEY_D):
+            self.camera.move(0.0, MOVE_STEP_M if key == glfw.KEY_D else -MOVE_STEP_M)
+
+    def on_mouse_drag_event(self, x, y, dx, dy):
+        self.camera.rotate(dx, dy)
+
+    def on_mouse_scroll_event(self, x_offset, y_offset):
+        self.camera.zoom(y_offset)
+
+    def screenshot(self) -> Path:
+        from PIL import Image
+
+        from viewer.contact import save_png
+
+        fbo = self.wnd.fbo
+        w, h = fbo.size
+        image = Image.frombytes("RGB", (w, h), fbo.read(components=3)).transpose(Image.Transpose.FLIP_TOP_BOTTOM)
+        path = Path(self.options.screenshot_dir) / f"dynlight-{self.mode_name}-{self.frame:06d}.png"
+        save_png(image, path)
+        return path
+
+
+def run(options: ViewOptions, window_args: list[str]) -> None:
+    """Open the window (``window_args`` for moderngl-window, e.g. ['--window', 'headless'])."""
+    DynlightApp.options = options
+    mglw.run_window_config(DynlightApp, args=window_args)

@@ -1,0 +1,158 @@
+"""Headless rendering (EGL): screenshots, the all-modes contact sheet and a frame-time table.
+
+Used by `dynlight shot`, by the main job where no display exists, and by tests.
+"""
+
+from __future__ import annotations
+
+import statistics
+from pathlib import Path
+
+import numpy as np
+
+from viewer.errors import UserError
+from viewer.render.camera import OrbitCamera
+from viewer.render.gl import release_framebuffer
+from viewer.render.modes import MODES, FrameState
+
+# Names a user may give: the SPEC's mode names, plus the gpu-idct implementations spelled out.
+SHOT_MODES = ("nearest", "lerp", "cpu-idct", "gpu-idct", "gpu-idct/fast", "gpu-idct/thesis", "shadowmap",
+              "split", "difference")
+
+
+def parse_mode(name: str) -> tuple[str, str | None]:
+    """'gpu-idct/thesis' -> ('gpu-idct', 'thesis'); 'lerp' -> ('lerp', None)."""
+    base, _, impl = name.partition("/")
+    if base not in MODES or (impl and (base != "gpu-idct" or impl not in ("fast", "thesis"))):
+        raise UserError(f"unknown mode {name!r}: use one of {', '.join(SHOT_MODES)}")
+    return base, impl or None
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise UserError(f"--size must look like 1920x1080, got {text!r}") from None
+    if not (1 <= w <= 16384 and 1 <= h <= 16384):
+        raise UserError(f"--size must be between 1x1 and 16384x16384, got {text}")
+    return w, h
+
+
+def create_context():
+    """A headless OpenGL 3.3+ context through EGL, or a one-line UserError naming what is missing."""
+    import moderngl
+
+    try:
+        return moderngl.create_standalone_context(require=330, backend="egl")
+    except Exception as exc:  # noqa: BLE001 - any driver failure is reported in one line
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise UserError(f"cannot create a headless OpenGL 3.3 context through EGL ({first}); "
+                        "install Mesa's EGL and GL drivers (libegl1, libgl1-mesa-dri)") from None
+
+
+class Offscreen:
+    """A colour + depth framebuffer of a given size."""
+
+    def __init__(self, ctx, size):
+        self.colour = ctx.texture(size, 4)
+        self.depth = ctx.depth_renderbuffer(size)
+        self.fbo = ctx.framebuffer([self.colour], self.depth)
+        self.size = size
+
+    def image(self) -> np.ndarray:
+        """(H, W, 3) uint8, top row first."""
+        w, h = self.size
+        return np.frombuffer(self.fbo.read(components=3, alignment=1), np.uint8).reshape(h, w, 3)[::-1].copy()
+
+    def release(self):
+        release_framebuffer(self.fbo)
+        self.depth.release()
+        self.colour.release()
+
+
+def render_image(renderer, mode: str, state: FrameState, size, camera: OrbitCamera | None = None,
+                 target: Offscreen | None = None):
+    """Render one frame; returns ((H, W, 3) uint8, PassTimes)."""
+    base, impl = parse_mode(mode)
+    if impl:
+        state.implementation = impl
+    own = target is None
+    target = target or Offscreen(renderer.ctx, size)
+    camera = camera or OrbitCamera()
+    times = renderer.frame(base, state, camera.view_proj(size[0] / size[1]), target.fbo)
+    image = target.image()
+    if own:
+        target.release()
+    return image, times
+
+
+CONTACT_MODES = ("nearest", "lerp", "cpu-idct", "gpu-idct/fast", "gpu-idct/thesis", "shadowmap", "difference")
+CONTACT_PHASES = (0.15, 0.35, 0.65, 0.85)
+
+
+def contact_sheet(renderer, tile=(480, 270), modes=CONTACT_MODES, phases=CONTACT_PHASES, progress=True):
+    """A labelled PIL image: one row per mode, one column per phase."""
+    from PIL import Image, ImageDraw
+    from tqdm import tqdm
+
+    from viewer.sun import hour
+
+    label_h = 18
+    sheet = Image.new("RGB", (tile[0] * len(phases), (tile[1] + label_h) * len(modes)), (20, 20, 20))
+    draw = ImageDraw.Draw(sheet)
+    target = Offscreen(renderer.ctx, tile)
+    with tqdm(total=len(modes) * len(phases), desc="contact sheet", disable=not progress, leave=False) as bar:
+        for row, mode in enumerate(modes):
+            for col, phase in enumerate(phases):
+                state = FrameState(phase=phase)
+                image, _ = render_image(renderer, mode, state, tile, target=target)
+                x, y = col * tile[0], row * (tile[1] + label_h)
+                sheet.paste(Image.fromarray(image), (x, y + label_h))
+                h = float(hour(phase))
+                name = renderer.mode(parse_mode(mode)[0]).label(state)
+                draw.text((x + 4, y + 3), f"{name}   phase {phase:.2f} ({int(h):02d}:{int(h % 1 * 60):02d})",
+                          fill=(235, 235, 235))
+                bar.update(1)
+    target.release()
+    return sheet
+
+
+def frame_table(renderer, modes=CONTACT_MODES, size=(960, 540), frames=8, fps=60.0, cycle_s=64.0):
+    """Median per-frame wall and GPU ms of each mode, the sun moving at the default speed.
+
+    Returns rows (mode, wall_ms_median, gpu_ms_median, frames).
+    """
+    import time
+
+    target = Offscreen(renderer.ctx, size)
+    rows = []
+    for mode in modes:
+        count = 2 if mode.endswith("thesis") else frames  # the thesis's shader is slow by design
+        state = FrameState(phase=0.3)
+        render_image(renderer, mode, state, size, target=target)  # warm-up: uploads, compiles
+        walls, gpus = [], []
+        for _ in range(count):
+            state.phase = (state.phase + 1.0 / fps / cycle_s) % 1.0
+            start = time.perf_counter()
+            _, times = render_image(renderer, mode, state, size, target=target)
+            walls.append((time.perf_counter() - start) * 1e3)
+            gpus.append(sum(times.gpu_ms.values()))
+        rows.append((mode, statistics.median(walls), statistics.median(gpus), count))
+    target.release()
+    return rows
+
+
+def format_frame_table(rows, renderer_name: str, size) -> str:
+    lines = [f"frame time at {size[0]}x{size[1]} on {renderer_name} (median; wall clock around ctx.finish(), "
+             "GPU timer queries)", f"{'mode':<18} {'wall ms':>9} {'gpu ms':>9} {'frames':>7}"]
+    for mode, wall, gpu, count in rows:
+        lines.append(f"{mode:<18} {wall:>9.1f} {gpu:>9.1f} {count:>7}")
+    return "\n".join(lines)
+
+
+def save_image(image: np.ndarray, path: Path) -> None:
+    from PIL import Image
+
+    from viewer.contact import save_png
+
+    save_png(Image.fromarray(image), path)

@@ -54,8 +54,8 @@ def _add_view_options(p: argparse.ArgumentParser) -> None:
                    help="nearest, lerp, cpu-idct, gpu-idct, gpu-idct/fast, gpu-idct/thesis, shadowmap, split, "
                         "difference (default: gpu-idct)")
     p.add_argument("--phase", type=float, default=0.3, help="phase of the sun in [0, 1) (default: 0.3)")
-    p.add_argument("--coeffs", type=_positive_int, default=constants.COEFFS,
-                   help=f"K, DCT coefficients (default: {constants.COEFFS})")
+    p.add_argument("--coeffs", type=_positive_int, default=None,
+                   help=f"K, DCT coefficients (default: {constants.COEFFS}, or N if fewer samples)")
     p.add_argument("--quant", default=constants.QUANTIZER,
                    help=f"quantizer: thesis, affine8, float16 (default: {constants.QUANTIZER})")
     p.add_argument("--no-blur", action="store_true", help="start with the 5x5 blur off")
@@ -68,8 +68,8 @@ def _view_data(args):
 
     if not (0.0 <= args.phase < 1.0):
         raise UserError(f"--phase must be in [0, 1), got {args.phase}")
-    return load_view_data(args.scene, _settings(args), keep=args.coeffs, quantizer=args.quant,
-                          progress=not args.quiet)
+    keep = args.coeffs if args.coeffs is not None else min(constants.COEFFS, args.samples)
+    return load_view_data(args.scene, _settings(args), keep=keep, quantizer=args.quant, progress=not args.quiet)
 
 
 def _settings(args):

@@ -23,18 +23,55 @@ def test_bake_exports_pngs_and_stats(tmp_path):
     assert numbers["sun_rays"] > 0 and numbers["total_s"] > 0
 
 
-def test_main_job_bakes_once_then_uses_the_cache(tmp_path):
-    env = {"DYNLIGHT_CACHE_DIR": str(tmp_path / "cache")}
+def test_main_job_without_a_display_renders_every_mode_headless(tmp_path):
+    env = {"DYNLIGHT_CACHE_DIR": str(tmp_path / "cache"), "DISPLAY": "", "WAYLAND_DISPLAY": ""}
     sheet = tmp_path / "sheet.png"
     args = ["--resolution", "32", "--samples", "4", "--sky-rays", "4", "--quiet", "--out", sheet]
     first = run_cli(*args, env=env)
     assert first.returncode == 0, first.stderr
-    assert "first use" in first.stdout
+    assert "no display found; rendering headless" in first.stdout
+    assert "first use" in first.stdout and "encode: K = 4" in first.stdout
+    for mode in ("nearest", "lerp", "cpu-idct", "gpu-idct/fast", "gpu-idct/thesis", "shadowmap", "difference"):
+        assert any(line.startswith(mode + " ") for line in first.stdout.splitlines()), mode  # frame-time table
     image = np.asarray(Image.open(sheet))
-    assert image.ndim == 3 and image.std() > 10  # not blank
+    assert image.shape == (7 * (270 + 18), 4 * 480, 3) and image.std() > 10
     second = run_cli("view", *args, env=env)
-    assert second.returncode == 0 and "using cached" in second.stdout
-    assert len(list((tmp_path / "cache").iterdir())) == 1
+    assert second.returncode == 0 and "using cached" in second.stdout and "encode:" not in second.stdout
+    names = sorted(p.name for p in (tmp_path / "cache").iterdir())
+    assert len(names) == 3 and names[0].endswith("-k4-affine8-blur5.npz") and names[1].endswith("-k4-affine8-none.npz")
+
+
+def test_view_headless_frames_and_log(tmp_path):
+    log = tmp_path / "frames.csv"
+    proc = run_cli("view", "--window", "headless", "--frames", "3", "--resolution", "32", "--samples", "4",
+                   "--sky-rays", "4", "--quiet", "--mode", "shadowmap", "--log-frames", log,
+                   env={"DYNLIGHT_CACHE_DIR": str(tmp_path / "cache")})
+    assert proc.returncode == 0, proc.stderr
+    assert "mode: shadowmap" in proc.stdout
+    lines = log.read_text().splitlines()
+    assert lines[0].startswith("frame,mode,phase,gpu_upload_ms") and len(lines) == 4
+
+
+def test_shot_and_its_bad_input(tmp_path):
+    env = {"DYNLIGHT_CACHE_DIR": str(tmp_path / "cache")}
+    common = ["--resolution", "32", "--samples", "4", "--sky-rays", "4", "--quiet"]
+    out = tmp_path / "shot.png"
+    proc = run_cli("shot", "--mode", "gpu-idct/thesis", "--phase", "0.3", "--size", "64x48", "--out", out,
+                   *common, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert np.asarray(Image.open(out)).shape == (48, 64, 3)
+    for args, text in ((["--mode", "raytrace"], "unknown mode"), (["--size", "big"], "--size"),
+                       (["--phase", "1.5"], "--phase"), (["--camera", "1,2"], "--camera"),
+                       (["--quant", "jpeg"], "quantizer")):
+        bad = run_cli("shot", *args, "--out", tmp_path / "bad.png", *common, env=env)
+        lines = bad.stderr.strip().splitlines()
+        assert bad.returncode == 2 and len(lines) == 1 and text in lines[0], bad.stderr
+    assert not (tmp_path / "bad.png").exists()
+
+
+def test_view_glfw_without_a_display_is_a_clear_error(tmp_path):
+    proc = run_cli("view", "--window", "glfw", env={"DISPLAY": "", "WAYLAND_DISPLAY": ""})
+    assert proc.returncode == 2 and "no display" in proc.stderr
 
 
 def test_bench_bake_reports_throughput(tmp_path):

@@ -34,6 +34,7 @@ def bake_key(scene, settings) -> str:
     identity = {
         "format": constants.BAKE_FORMAT,
         "version": constants.BAKE_VERSION,
+        "algorithm": constants.BAKE_ALGORITHM,
         "scene": scene.source,
         "settings": settings.as_meta(),
         "lighting": [constants.SUN_RGB, constants.SKY_RGB, constants.SKY_NIGHT_FRACTION,

@@ -1,6 +1,7 @@
 #version 330
-// One lightmap texture holding the light at the current phase (values / 255): used by
-// `cpu-idct` (rebuilt on the CPU and uploaded) and `gpu-idct/fast` (expanded on the GPU).
+// The light from rebuilt lightmaps (values / 255): `cpu-idct` (rebuilt on the CPU and uploaded)
+// and `gpu-idct/fast` (expanded on the GPU). Two keyframes around the frame's phase are mixed
+// (viewer/render/keyframes.py); the sigmoid of eq. 4.2 is applied per fragment after the mix.
 #if defined VERTEX_SHADER
 #include "scene_vertex.glsl"
 #elif defined FRAGMENT_SHADER
@@ -12,12 +13,15 @@ in vec2 v_uv;
 in vec3 v_albedo;
 out vec4 f_colour;
 
-uniform sampler2D u_lightmap;
+uniform sampler2D u_lightmap0;  // keyframe before the phase
+uniform sampler2D u_lightmap1;  // keyframe after it
+uniform float u_mix;
 uniform bool u_sigmoid;
 uniform float u_sigmoid_a;
 
 void main() {
-    vec3 value = clamp(texture(u_lightmap, v_uv).rgb, 0.0, 1.0);
+    vec3 value = mix(texture(u_lightmap0, v_uv).rgb, texture(u_lightmap1, v_uv).rgb, u_mix);
+    value = clamp(value, 0.0, 1.0);
     if (u_sigmoid) value = contrast_curve(value, u_sigmoid_a);
     f_colour = shade_encoded(v_albedo, value);
 }

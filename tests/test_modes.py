@@ -8,6 +8,7 @@ import pytest
 from tests.conftest import make_view_data
 from viewer.headless import Offscreen, render_image
 from viewer.render.camera import top_down_camera
+from viewer.render.keyframes import KEYFRAMES_PER_SAMPLE
 from viewer.render.modes import MODE_ORDER, FrameState
 
 SIZE = (192, 108)
@@ -39,8 +40,11 @@ def test_lerp_equals_nearest_at_a_baked_sample(renderer, ctx, i):
 
 
 @pytest.mark.parametrize("blur", [False, True])
-@pytest.mark.parametrize("phase", [0.21, 0.47, 0.83])
-def test_cpu_and_both_gpu_idct_agree(renderer, ctx, phase, blur):
+@pytest.mark.parametrize("keyframe", [7, 15, 26])
+def test_cpu_and_both_gpu_idct_agree(renderer, ctx, keyframe, blur):
+    # at keyframe phases the amortized modes show an exact rebuild (between keyframes they mix
+    # two: tests/test_keyframes.py bounds that error)
+    phase = keyframe / (renderer.data.samples * KEYFRAMES_PER_SAMPLE)
     images = {m: shot(renderer, m, ctx, phase=phase, blur=blur, sigmoid=True)[0]
               for m in ("cpu-idct", "gpu-idct/fast", "gpu-idct/thesis")}
     for a, b in (("cpu-idct", "gpu-idct/fast"), ("cpu-idct", "gpu-idct/thesis"), ("gpu-idct/fast", "gpu-idct/thesis")):

@@ -1,5 +1,9 @@
-"""Mode `cpu-idct`: the CPU rebuilds the lightmap at the phase (one matrix product), uploads it,
-and the shader reads one texture (thesis section 4.4). Rebuilt only when the phase changed."""
+"""Mode `cpu-idct`: the CPU rebuilds the lightmap (one matrix product over the K coefficient
+layers, thesis section 4.4), uploads it, and the shader reads it.
+
+Rebuilds are amortized (viewer/render/keyframes.py): exact lightmaps at keyframe phases, a
+band of rows per frame, the two keyframes around the phase mixed on screen.
+"""
 
 from __future__ import annotations
 
@@ -8,11 +12,15 @@ import numpy as np
 from viewer.codec.dct import weights
 from viewer.render.camera import gl_bytes
 from viewer.render.gl import load_program, set_uniform
+from viewer.render.keyframes import KeyframeSchedule
 from viewer.render.modes.base import RenderMode, register
 
 
 def rebuild(coeffs_flat: np.ndarray, phase: float, n: int, center: float) -> np.ndarray:
-    """Light values / 255 at ``phase`` from (K, H*W*3) float32 coefficients -> (H*W*3,) float32."""
+    """Light values / 255 at ``phase`` from (K, X) float32 coefficients -> (X,) float32.
+
+    ``coeffs_flat`` may be a column slice (a band of rows) of the (K, H*W*3) layers.
+    """
     w = weights(phase * n, n, coeffs_flat.shape[0]).astype(np.float32)
     out = w @ coeffs_flat
     out += np.float32(center)
@@ -20,37 +28,65 @@ def rebuild(coeffs_flat: np.ndarray, phase: float, n: int, center: float) -> np.
     return out
 
 
-@register
-class CpuIdctMode(RenderMode):
-    name = "cpu-idct"
+class KeyframedMode(RenderMode):
+    """Shared by `cpu-idct` and `gpu-idct/fast`: keyframe textures, the schedule, the mix pass."""
 
     def prepare(self):
-        w, h = self.r.data.lightmap_size
-        self.lightmap = self.ctx.texture((w, h), 3, dtype="f2")
-        self.lightmap.filter = (self.ctx.LINEAR, self.ctx.LINEAR)
-        self.lightmap.repeat_x = self.lightmap.repeat_y = False
-        self.prog = load_program(self.ctx, "lightmap")
-        self._built_for = None
-
-    def update(self, state):
-        key = (state.phase, state.blur)
-        if key == self._built_for:
-            return
         data = self.r.data
-        with self.r.timer.measure("upload"):
-            values = rebuild(data.decoded("blur5" if state.blur else "none"), state.phase, data.samples,
-                             data.coeff_meta["center"])
-            self.lightmap.write(values.astype(np.float16).tobytes())
-        self._built_for = key
+        w, h = data.lightmap_size
+        self.size = (w, h)
+        self.slots = [self.make_slot(w, h) for _ in range(4)]
+        self.schedule = KeyframeSchedule(data.samples, h, slots=len(self.slots))
+        self.scene_prog = load_program(self.ctx, "lightmap")
+        self._blur = None
+        self.plan = None
+
+    def make_slot(self, w, h):
+        tex = self.ctx.texture((w, h), 3, dtype="f2")
+        tex.filter = (self.ctx.LINEAR, self.ctx.LINEAR)
+        tex.repeat_x = tex.repeat_y = False
+        return tex
+
+    def slot_texture(self, i):
+        return self.slots[i]
+
+    def keyframed_update(self, state, pass_name):
+        if state.blur != self._blur:
+            self.schedule.invalidate()
+            self._blur = state.blur
+        self.plan = self.schedule.plan(state.phase)
+        if self.plan.work:
+            with self.r.timer.measure(pass_name):
+                for slot, phase, row0, row1 in self.plan.work:
+                    self.rebuild_rows(slot, phase, row0, row1, state)
 
     def render(self, view_proj, state):
-        self.lightmap.use(0)
-        p = self.prog
+        p = self.scene_prog
+        self.slot_texture(self.plan.slot0).use(0)
+        self.slot_texture(self.plan.slot1).use(1)
+        set_uniform(p, "u_lightmap0", 0)
+        set_uniform(p, "u_lightmap1", 1)
+        set_uniform(p, "u_mix", float(self.plan.mix))
         p["u_view_proj"].write(gl_bytes(view_proj))
-        set_uniform(p, "u_lightmap", 0)
         self.r.set_sigmoid(p, state)
         self.r.set_shading(p, state)
         self.r.mesh.render(p)
 
     def release(self):
-        self.lightmap.release()
+        for tex in self.slots:
+            tex.release()
+
+
+@register
+class CpuIdctMode(KeyframedMode):
+    name = "cpu-idct"
+
+    def update(self, state):
+        self.keyframed_update(state, "upload")
+
+    def rebuild_rows(self, slot, phase, row0, row1, state):
+        data = self.r.data
+        w, _ = self.size
+        coeffs = data.decoded("blur5" if state.blur else "none")[:, row0 * w * 3: row1 * w * 3]
+        values = rebuild(coeffs, phase, data.samples, data.coeff_meta["center"])
+        self.slots[slot].write(values.astype(np.float16).tobytes(), viewport=(0, row0, w, row1 - row0))

@@ -1,0 +1,94 @@
+"""Amortized rebuilds: the schedule, and the mixed keyframes against an exact rebuild per frame."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from viewer.assets import read_bake
+from viewer.codec.codecfile import decoded_coeffs, encode_bake
+from viewer.render.keyframes import KeyframeSchedule
+from viewer.render.modes.cpu_idct import rebuild
+from tests.conftest import run_cli
+
+
+class Simulated:
+    """What cpu-idct does with its keyframe textures, with numpy arrays instead."""
+
+    def __init__(self, coeffs_flat, n, h, center):
+        self.c, self.n, self.h, self.center = coeffs_flat, n, h, center
+        self.row = coeffs_flat.shape[1] // h
+        self.schedule = KeyframeSchedule(n, h)
+        self.slots = [np.full(coeffs_flat.shape[1], np.nan, np.float32) for _ in self.schedule.slots]
+        self.rows_rebuilt = []
+
+    def frame(self, phase):
+        plan = self.schedule.plan(phase)
+        rows = 0
+        for slot, p, r0, r1 in plan.work:
+            a, b = r0 * self.row, r1 * self.row
+            self.slots[slot][a:b] = rebuild(self.c[:, a:b], p, self.n, self.center)
+            rows += r1 - r0
+        self.rows_rebuilt.append(rows)
+        return self.slots[plan.slot0] * (1 - plan.mix) + self.slots[plan.slot1] * plan.mix, plan
+
+
+@pytest.fixture(scope="module")
+def realistic(tmp_path_factory):
+    """128 samples and K = 32, as the viewer's defaults, on a small atlas."""
+    out = tmp_path_factory.mktemp("kf") / "b.npz"
+    assert run_cli("bake", "--resolution", "32", "--samples", "128", "--sky-rays", "8", "--quiet",
+                   "--out", out).returncode == 0
+    meta, arrays = read_bake(out)
+    cmeta, carrays = encode_bake(meta, arrays, 32, "affine8")
+    c = decoded_coeffs(cmeta, carrays)
+    return arrays, cmeta, c.reshape(32, -1)
+
+
+def test_mixed_keyframes_stay_within_the_codec_error(realistic):
+    arrays, meta, c = realistic
+    n, h = meta["N"], meta["H"]
+    mask = np.repeat(arrays["mask"].reshape(-1), 3)
+    # the codec's own error: rebuild at the baked phases against the baked samples
+    exact_at_samples = np.stack([rebuild(c, i / n, n, meta["center"]) for i in range(n)]) * 255
+    codec_error = np.abs(exact_at_samples - arrays["samples"].reshape(n, -1))[:, mask]
+    sim = Simulated(c, n, h, meta["center"])
+    fps, cycle_s = 30.0, 64.0
+    phase, worst, errors = 0.9, 0.0, []
+    for _ in range(int(fps * cycle_s * 0.2)):  # a fifth of a cycle, across the wrap
+        shown, _ = sim.frame(phase)
+        exact = rebuild(c, phase, n, meta["center"])
+        err = np.abs(shown - exact)[mask] * 255
+        assert np.isfinite(err).all(), "a frame showed rows that were never rebuilt"
+        worst = max(worst, float(err.max()))
+        errors.append(float(err.mean()))
+        phase = (phase + 1 / fps / cycle_s) % 1.0
+    assert worst <= np.percentile(codec_error, 99), (worst, np.percentile(codec_error, 99))
+    assert np.mean(errors) <= 0.1 * codec_error.mean()
+    # amortized: after the first frame only a fraction of the lightmap is rebuilt per frame
+    assert 2 * h <= sim.rows_rebuilt[0] <= 3 * h  # the two on screen at once, then a start on the next
+    assert max(sim.rows_rebuilt[1:]) < h / 2
+    assert np.mean(sim.rows_rebuilt[1:]) < h / 5
+
+
+def test_exact_at_keyframes_and_rebuilt_on_jumps():
+    c = np.random.default_rng(0).normal(size=(8, 16 * 4 * 3)).astype(np.float32)
+    sim = Simulated(c, 32, 16, 128.0)
+    spacing = sim.schedule.spacing
+    shown, plan = sim.frame(5 * spacing)
+    assert plan.mix == 0.0 and plan.synchronous_rows == 32
+    assert np.allclose(shown, rebuild(c, 5 * spacing, 32, 128.0))
+    shown, plan = sim.frame(0.61)  # a jump: both keyframes rebuilt at once
+    assert plan.synchronous_rows == 32
+    assert np.allclose(shown, (1 - plan.mix) * rebuild(c, np.floor(0.61 / spacing) * spacing, 32, 128.0)
+                       + plan.mix * rebuild(c, (np.floor(0.61 / spacing) + 1) * spacing, 32, 128.0), atol=1e-5)
+    # the last interval mixes toward phase 1.0, i.e. the DCT's mirrored continuation
+    shown, plan = sim.frame(1.0 - spacing / 2)
+    assert np.allclose(shown, 0.5 * rebuild(c, 1 - spacing, 32, 128.0) + 0.5 * rebuild(c, 1.0, 32, 128.0), atol=1e-5)
+
+
+def test_invalidate_forgets_keyframes():
+    s = KeyframeSchedule(16, 8)
+    s.plan(0.2)
+    s.invalidate()
+    assert s.plan(0.2).synchronous_rows == 16

@@ -1,0 +1,116 @@
+"""Amortized lightmap rebuilds: keyframes of the rebuilt light, a few rows per frame.
+
+The sun moves slowly (one sample interval per 500 ms by default), so a rebuilt lightmap can
+serve many frames. The light is rebuilt exactly at keyframe phases j * spacing
+(``spacing = 1 / (N * KEYFRAMES_PER_SAMPLE)``); every frame shows the linear mix of the two
+keyframes around its phase, and spends a row budget on the next keyframes, so that each is
+complete before the sun reaches it. The budget follows the sun's measured speed. A keyframe
+that is needed but not ready (first frame, a jump, a scrub backwards, a toggle) is rebuilt at
+once, in full.
+
+The mix differs from an exact rebuild at the frame's phase by the interpolation error of the
+band-limited DCT signal over one spacing; tests check it stays far inside the codec's own error.
+
+Keyframe indices run 0 .. M with M = 1 / spacing: index M is phase 1.0, evaluated at sample
+index N (the DCT's mirrored continuation past the last sample), so frames in the last interval
+match an exact rebuild there too; after the wrap the cycle needs keyframes 0 and 1 again.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+KEYFRAMES_PER_SAMPLE = 2  # keyframes per sample interval: 2 = every 250 ms at the default speed
+SLOTS = 4  # keyframe textures: the two on screen and two being prepared
+MIN_ROWS_PER_FRAME = 8  # rows rebuilt per frame even when the sun is paused
+SAFETY = 1.5  # rebuild this much faster than the sun strictly needs
+
+
+@dataclass
+class Slot:
+    index: int = -1  # keyframe index held (-1: none)
+    rows_done: int = 0  # rows rebuilt so far, from row 0 up
+
+
+@dataclass
+class KeyframePlan:
+    """What a mode must do this frame: rebuild rows, then draw mixing two slots."""
+
+    work: list = field(default_factory=list)  # (slot, keyframe phase, row0, row1), in order
+    slot0: int = 0
+    slot1: int = 0
+    mix: float = 0.0
+    synchronous_rows: int = 0  # rows rebuilt because a needed keyframe was not ready
+
+
+class KeyframeSchedule:
+    """Decides, frame by frame, which rows of which keyframes to rebuild. GL-free."""
+
+    def __init__(self, samples: int, rows: int, per_sample: int = KEYFRAMES_PER_SAMPLE, slots: int = SLOTS):
+        self.count = samples * per_sample  # M
+        self.spacing = 1.0 / self.count
+        self.rows = rows
+        self.slots = [Slot() for _ in range(slots)]
+        self.last_phase = None
+        self.speed = 0.0  # phase per frame, smoothed
+
+    def invalidate(self) -> None:
+        """Forget every keyframe (the coefficients or the blur changed)."""
+        for s in self.slots:
+            s.index, s.rows_done = -1, 0
+
+    def phase_of(self, index: int) -> float:
+        return index * self.spacing
+
+    def _successors(self, index: int):
+        while True:
+            index = index + 1 if index < self.count else 0
+            yield index
+
+    def _slot_for(self, index: int, keep: set) -> int:
+        for i, s in enumerate(self.slots):
+            if s.index == index:
+                return i
+        for i, s in enumerate(self.slots):
+            if s.index not in keep:
+                s.index, s.rows_done = index, 0
+                return i
+        raise RuntimeError("no free keyframe slot")
+
+    def plan(self, phase: float) -> KeyframePlan:
+        phase %= 1.0
+        if self.last_phase is not None:
+            step = (phase - self.last_phase) % 1.0
+            if step < 0.25:  # forward motion (a wrap counts too); scrubs back or big jumps do not
+                self.speed = 0.8 * self.speed + 0.2 * step
+        self.last_phase = phase
+        j0 = min(int(math.floor(phase / self.spacing)), self.count - 1)
+        j1 = j0 + 1
+        succ = self._successors(j1)
+        ahead = [next(succ) for _ in range(len(self.slots) - 2)]
+        keep = {j0, j1, *ahead}
+        out = KeyframePlan()
+        for j in (j0, j1):
+            i = self._slot_for(j, keep)
+            s = self.slots[i]
+            if s.rows_done < self.rows:
+                out.work.append((i, self.phase_of(j), s.rows_done, self.rows))
+                out.synchronous_rows += self.rows - s.rows_done
+                s.rows_done = self.rows
+        frames_per_keyframe = self.spacing / self.speed if self.speed > 0 else float("inf")
+        budget = max(MIN_ROWS_PER_FRAME, math.ceil(self.rows * SAFETY / max(frames_per_keyframe, 1.0)))
+        for j in ahead:
+            if budget <= 0:
+                break
+            i = self._slot_for(j, keep)
+            s = self.slots[i]
+            if s.rows_done < self.rows:
+                rows = min(budget, self.rows - s.rows_done)
+                out.work.append((i, self.phase_of(j), s.rows_done, s.rows_done + rows))
+                s.rows_done += rows
+                budget -= rows
+        out.slot0 = self._slot_for(j0, keep)
+        out.slot1 = self._slot_for(j1, keep)
+        out.mix = (phase - self.phase_of(j0)) / self.spacing
+        return out

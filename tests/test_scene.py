@@ -92,3 +92,27 @@ def test_corrupt_scene_file(tmp_path):
     bad.write_bytes(b"glTF\x02\x00\x00\x00garbage" * 3)
     with pytest.raises(UserError, match="broken.glb"):
         load_scene(str(bad))
+
+
+@pytest.mark.parametrize("level", [1, 2, 5])
+def test_subdivide_keeps_the_surface_and_its_uvs(level):
+    from viewer.bake.atlas import build_atlas
+    from viewer.scene import subdivide
+
+    s = builtin_scene("thesis-room")
+    uv = build_atlas(s, 64).uv
+    fine, fine_uv = subdivide(s, uv, level)
+    assert len(fine.faces) == len(s.faces) * level ** 2 and fine_uv.shape == (len(fine.faces), 3, 2)
+
+    def area(t):
+        return 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
+
+    assert area(fine.triangles).sum() == pytest.approx(area(s.triangles).sum(), rel=1e-6)
+    assert np.allclose(fine.face_normals, np.repeat(s.face_normals, level ** 2, axis=0), atol=1e-5)
+    # every new corner's UV is the UV of the same point of the original triangle
+    f = 3
+    sub = slice(f * level ** 2, (f + 1) * level ** 2)
+    base, base_uv = s.triangles[f], uv[f].astype(np.float64)
+    m = np.linalg.lstsq(np.c_[base, np.ones(3)], base_uv, rcond=None)[0]  # affine map, exact on the plane
+    pts = fine.triangles[sub].reshape(-1, 3)
+    assert np.allclose(np.c_[pts, np.ones(len(pts))] @ m, fine_uv[sub].reshape(-1, 2), atol=1e-5)

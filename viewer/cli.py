@@ -141,6 +141,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="truth phases per sample (default: 8, i.e. 1024 truth phases)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
+    p = sub.add_parser("bench", help="frame times of every mode: full screen, dolly, polygon scaling, memory")
+    _add_bake_options(p)
+    p.add_argument("--coeffs", type=_positive_int, default=None, help="K (default: 32, or N if fewer samples)")
+    p.add_argument("--quant", default=constants.QUANTIZER, help=f"quantizer (default: {constants.QUANTIZER})")
+    p.add_argument("--json", type=Path, help="write the report as JSON (SPEC.md)")
+    p.add_argument("--csv", type=Path, help="write every measured frame as CSV")
+    p.add_argument("--plots", type=Path, help="folder for the PNG plots")
+    p.add_argument("--report", type=Path, help="write a markdown report (docs/benchmarks.md)")
+    p.add_argument("--size", default="1920x1080", help="WxH (default: 1920x1080)")
+    p.add_argument("--seconds", type=float, default=4.0, help="seconds per mode in the full-screen run (default: 4)")
+    p.add_argument("--quick", action="store_true", help="a tiny run (320x180, few frames, 2 polygon sizes): smoke test")
+
     p = sub.add_parser("export-scenes", help="write the built-in scenes as glTF (.glb) files")
     p.add_argument("--out-dir", type=Path, default=None, help="folder (default: the package's assets/scenes)")
 
@@ -323,6 +335,31 @@ def _cmd_quality(args) -> int:
     return 0
 
 
+def _cmd_bench(args) -> int:
+    from dataclasses import replace
+
+    from viewer.bench import QUICK, BenchConfig, format_summary, run_bench, save_outputs
+    from viewer.cache import cached_bake_path
+    from viewer.headless import create_context, parse_size
+    from viewer.render.data import load_view_data
+    from viewer.scene import load_scene
+
+    config = QUICK if args.quick else replace(BenchConfig(), size=parse_size(args.size), seconds=args.seconds)
+    if not (0 < config.seconds <= 600):
+        raise UserError(f"--seconds must be in (0, 600], got {config.seconds}")
+    settings = _settings(args)
+    keep = args.coeffs if args.coeffs is not None else min(constants.COEFFS, args.samples)
+    data = load_view_data(args.scene, settings, keep=keep, quantizer=args.quant, progress=not args.quiet)
+    ctx = create_context()
+    report, rows = run_bench(data, config, ctx, bake_path=cached_bake_path(load_scene(args.scene), settings),
+                             progress=not args.quiet)
+    print(format_summary(report))
+    command = "dynlight bench" + (" --quick" if args.quick else "") + \
+              " --json docs/benchmarks.json --csv docs/benchmarks.csv --plots docs --report docs/benchmarks.md"
+    save_outputs(report, rows, args.json, args.csv, args.plots, args.report, command=command)
+    return 0
+
+
 def _cmd_export_scenes(args) -> int:
     from viewer.resources import asset_dir
     from viewer.scene import export_builtin_scenes
@@ -348,6 +385,7 @@ COMMANDS = {
     "encode": _cmd_encode,
     "expand": _cmd_expand,
     "quality": _cmd_quality,
+    "bench": _cmd_bench,
     "export-scenes": _cmd_export_scenes,
     "bench-bake": _cmd_bench_bake,
 }

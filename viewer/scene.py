@@ -279,3 +279,41 @@ def export_builtin_scenes(out_dir: Path) -> list[Path]:
 def describe(scene: Scene) -> str:
     return json.dumps({"name": scene.name, "triangles": int(len(scene.faces)),
                        "objects": scene.object_names})
+
+
+def subdivide(scene: Scene, uv: np.ndarray, level: int) -> tuple[Scene, np.ndarray]:
+    """Split every triangle into level^2 smaller ones, positions, normals and lightmap UVs alike.
+
+    The surfaces (and so the bake) stay exactly the same; only the polygon count grows, by
+    level^2 (benchmarks of polygon scaling). uv (F, 3, 2) -> (F * level^2, 3, 2).
+    """
+    s = int(level)
+    if s < 1:
+        raise ValueError("level must be >= 1")
+    corners = []  # barycentric weights of each small triangle's corners, (s*s, 3, 3)
+    for i in range(s):
+        for j in range(s - i):
+            a, b, c = (i, j), (i + 1, j), (i, j + 1)
+            corners.append([a, b, c])
+            if i + j < s - 1:
+                corners.append([(i + 1, j), (i + 1, j + 1), (i, j + 1)])
+    ij = np.asarray(corners, dtype=np.float64) / s  # (s*s, 3, 2): weights of corners 1 and 2
+    w = np.concatenate([1.0 - ij.sum(axis=2, keepdims=True), ij], axis=2)  # (s*s, 3, 3)
+    tri = scene.positions[scene.faces].astype(np.float64)  # (F, 3, 3)
+    nrm = scene.normals[scene.faces].astype(np.float64)
+    positions = np.einsum("tcw,fwd->ftcd", w, tri).reshape(-1, 3)
+    normals = np.einsum("tcw,fwd->ftcd", w, nrm).reshape(-1, 3)
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-30)
+    new_uv = np.einsum("tcw,fwd->ftcd", w, uv.astype(np.float64)).reshape(-1, 3, 2)
+    count = len(positions) // 3
+    out = Scene(
+        name=f"{scene.name}x{s * s}",
+        positions=positions.astype(np.float32),
+        faces=np.arange(count * 3, dtype=np.int32).reshape(-1, 3),
+        normals=normals.astype(np.float32),
+        face_object=np.repeat(scene.face_object, s * s),
+        object_names=list(scene.object_names),
+        albedo=scene.albedo.copy(),
+        source=f"{scene.source}/subdivided{s}",
+    )
+    return out, new_uv.astype(np.float32)

@@ -80,9 +80,11 @@ def set_uniform(prog, name: str, value) -> None:
 
 
 class SceneMesh:
-    """The scene as one interleaved vertex buffer: position, normal, lightmap UV, albedo.
+    """The scene as one indexed, interleaved vertex buffer: position, normal, lightmap UV, albedo.
 
-    Corners are not shared (F * 3 vertices), so per-face attributes stay exact.
+    Corners with the same attributes are merged, so a vertex shared by several triangles runs
+    the vertex shader once (it matters on software rasterizers, where vertex work is CPU work);
+    corners that differ in any attribute (a cube's edges) stay apart, so per-face data is exact.
     """
 
     FORMAT = "3f 3f 2f 3f"
@@ -95,9 +97,13 @@ class SceneMesh:
         positions = scene.positions[scene.faces].reshape(-1, 3)
         normals = scene.normals[scene.faces].reshape(-1, 3)
         albedo = np.repeat(scene.albedo[scene.face_object], 3, axis=0)
-        data = np.hstack([positions, normals, uv.reshape(-1, 2), albedo]).astype("f4")
-        self.vertex_count = len(data)
-        self.buffer = ctx.buffer(data.tobytes())
+        corners = np.ascontiguousarray(np.hstack([positions, normals, uv.reshape(-1, 2), albedo]).astype("f4"))
+        records = corners.view(np.dtype((np.void, corners.dtype.itemsize * corners.shape[1]))).ravel()
+        _, first, inverse = np.unique(records, return_index=True, return_inverse=True)
+        self.vertex_count = len(first)
+        self.index_count = len(corners)
+        self.buffer = ctx.buffer(corners[first].tobytes())
+        self.index_buffer = ctx.buffer(inverse.astype("u4").ravel().tobytes())
         self.ctx = ctx
         self._vaos: dict[int, object] = {}
 
@@ -107,7 +113,8 @@ class SceneMesh:
             names = [a if a in prog else None for a in self.ATTRIBUTES]
             # unused attributes become padding bytes ("3f" -> "12x")
             fmt = " ".join(part if name else f"{int(part[0]) * 4}x" for part, name in zip(self.FORMAT.split(), names))
-            self._vaos[prog.glo] = self.ctx.vertex_array(prog, [(self.buffer, fmt, *[n for n in names if n])])
+            self._vaos[prog.glo] = self.ctx.vertex_array(prog, [(self.buffer, fmt, *[n for n in names if n])],
+                                                         index_buffer=self.index_buffer, index_element_size=4)
         return self._vaos[prog.glo]
 
     def render(self, prog):
@@ -118,6 +125,7 @@ class SceneMesh:
             vao.release()
         self._vaos.clear()
         self.buffer.release()
+        self.index_buffer.release()
 
 
 def texture_array_rgb(ctx, layers: np.ndarray, dtype: str = "f1", filtered: bool = True):

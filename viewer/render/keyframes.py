@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 KEYFRAMES_PER_SAMPLE = 2  # keyframes per sample interval: 2 = every 250 ms at the default speed
 SLOTS = 4  # keyframe textures: the two on screen and two being prepared
 MIN_ROWS_PER_FRAME = 8  # rows rebuilt per frame even when the sun is paused
-SAFETY = 1.5  # rebuild this much faster than the sun strictly needs
+SAFETY = 1.25  # rebuild this much faster than the sun strictly needs
 
 
 @dataclass

@@ -2,7 +2,12 @@
 layers, thesis section 4.4), uploads it, and the shader reads it.
 
 Rebuilds are amortized (viewer/render/keyframes.py): exact lightmaps at keyframe phases, a
-band of rows per frame, the two keyframes around the phase mixed on screen.
+band of rows per frame, the two keyframes around the phase mixed on screen. Keyframes are half
+floats and hold the light before clipping; the clip and the sigmoid run per fragment after the
+mix, in the same order as the thesis's per-fragment IDCT, so every implementation agrees.
+(8-bit keyframes are ~30% cheaper to filter on llvmpipe, but clipping or curving per texel
+before the bilinear filter differs from the per-fragment result by up to tens of codes at sharp
+shadow edges.)
 """
 
 from __future__ import annotations

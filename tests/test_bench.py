@@ -1,0 +1,37 @@
+"""A smoke run of `dynlight bench --quick`: the shape of its output (no timed assertions)."""
+
+import csv
+import json
+
+from tests.conftest import run_cli
+
+
+def test_bench_quick_writes_every_output(tmp_path):
+    out = {k: tmp_path / f"b.{k}" for k in ("json", "csv", "md")}
+    proc = run_cli("bench", "--quick", "--resolution", "32", "--samples", "16", "--sky-rays", "4", "--quiet",
+                   "--json", out["json"], "--csv", out["csv"], "--plots", tmp_path / "plots", "--report", out["md"],
+                   env={"DYNLIGHT_CACHE_DIR": str(tmp_path / "cache")}, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(out["json"].read_text())
+    assert report["renderer"] and report["size"] == [320, 180]
+    assert set(report["modes"]) == {"nearest", "lerp", "cpu-idct", "gpu-idct/fast", "gpu-idct/thesis", "shadowmap"}
+    for mode, m in report["modes"].items():
+        assert m["wall_ms_median"] > 0 and m["gpu_ms_median"] >= 0 and m["frames"] >= 1, mode
+        assert "scene" in m["passes"]
+    assert "shadow" in report["modes"]["shadowmap"]["passes"]
+    assert report["software_rasterizer"] == ("llvmpipe" in report["renderer"].lower())
+    if report["software_rasterizer"]:
+        assert "meaningless" in report["warning"]
+    for mode in report["polygons"]:
+        assert [p["triangles"] for p in report["polygons"][mode]] == [32, 32 * 9]
+    assert len(report["dolly"]["lerp"]) == 2
+    t = report["targets"]
+    assert {"fastest_dynamic_vs_lerp", "thesis_vs_fast_gpu_idct", "cpu_rebuild_vs_read", "polygon_growth"} <= set(t)
+    assert report["memory"]["gpu_bytes"]["lerp"]["samples"] == 16 * report["memory"]["disk_bytes"][
+        "raw samples (N x H x W x 3 uint8)"] // 16
+    rows = list(csv.DictReader(open(out["csv"])))
+    assert {r["section"] for r in rows} == {"fullscreen", "dolly", "polygons"}
+    assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == ["bench-dolly.png", "bench-passes.png",
+                                                                   "bench-polygons.png"]
+    assert "## Targets" in out["md"].read_text()
+    assert "fastest dynamic" in proc.stdout

@@ -55,9 +55,16 @@ def gl_context():
     ctx.release()
 
 
+def make_current(ctx) -> None:
+    """Make ``ctx`` the current context: other tests (the app's headless window) create their own,
+    and GL calls go to whichever is current, whatever object they are made through."""
+    ctx.__enter__()
+
+
 @pytest.fixture
 def ctx(gl_context):
     """The session context; fails the test on any GL error before or after it."""
+    make_current(gl_context)
     assert gl_context.error == "GL_NO_ERROR", "GL error left over before the test"
     yield gl_context
     error = gl_context.error
@@ -95,6 +102,7 @@ def view_data(small_bake):
 def renderer(gl_context, view_data):
     from viewer.render.renderer import Renderer
 
+    make_current(gl_context)
     r = Renderer(gl_context, view_data)
     yield r
     r.release()

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from tests.conftest import SMALL_RESOLUTION, SMALL_SAMPLES
+from tests.conftest import SMALL_RESOLUTION, SMALL_SAMPLES, make_current
 from tests.golden.regenerate import BAKE_ARGS, CASES, HERE, render_cases
 
 
@@ -16,6 +16,7 @@ def test_golden_bake_settings_match_the_small_bake():
 
 @pytest.fixture(scope="module")
 def rendered(small_bake_path, gl_context):
+    make_current(gl_context)
     return render_cases(small_bake_path, gl_context)
 
 

@@ -170,7 +170,7 @@ def memory_report(data, renderer, bake_path=None) -> dict:
     gpu = {
         "nearest": {"samples": n * texel * 3},
         "lerp": {"samples": n * texel * 3},
-        "cpu-idct": {"keyframes (4 x RGB16F)": slot_count * texel * 3 * 2},
+        "cpu-idct": {"keyframes (4 x RGBA16F)": slot_count * texel * 4 * 2},
         "gpu-idct/fast": {"coefficients (blur5)": coeff_bytes, "keyframes (4 x RGBA16F)": slot_count * texel * 4 * 2},
         "gpu-idct/thesis": {"coefficients": coeff_bytes},
         "shadowmap": {"depth map": constants.SHADOW_TEX_SZ ** 2 * 4, "sky visibility (R32F)": texel * 4},

@@ -47,7 +47,8 @@ class KeyframedMode(RenderMode):
         self.plan = None
 
     def make_slot(self, w, h):
-        tex = self.ctx.texture((w, h), 3, dtype="f2")
+        # RGBA half floats: llvmpipe filters 4-channel textures much faster than 3-channel ones
+        tex = self.ctx.texture((w, h), 4, dtype="f2")
         tex.filter = (self.ctx.LINEAR, self.ctx.LINEAR)
         tex.repeat_x = tex.repeat_y = False
         return tex
@@ -94,4 +95,6 @@ class CpuIdctMode(KeyframedMode):
         w, _ = self.size
         coeffs = data.decoded("blur5" if state.blur else "none")[:, row0 * w * 3: row1 * w * 3]
         values = rebuild(coeffs, phase, data.samples, data.coeff_meta["center"])
-        self.slots[slot].write(values.astype(np.float16).tobytes(), viewport=(0, row0, w, row1 - row0))
+        rgba = np.ones(((row1 - row0) * w, 4), dtype=np.float16)
+        rgba[:, :3] = values.reshape(-1, 3)
+        self.slots[slot].write(rgba.tobytes(), viewport=(0, row0, w, row1 - row0))

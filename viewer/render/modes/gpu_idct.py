@@ -44,12 +44,6 @@ class GpuIdctMode(KeyframedMode):
             for blur in (False, True)}
         self.empty_vao = self.ctx.vertex_array(self.expand_prog, [])
 
-    def make_slot(self, w, h):
-        tex = self.ctx.texture((w, h), 4, dtype="f2")  # renderable
-        tex.filter = (self.ctx.LINEAR, self.ctx.LINEAR)
-        tex.repeat_x = tex.repeat_y = False
-        return tex
-
     def update(self, state):
         if state.implementation != "thesis":
             self.keyframed_update(state, "expand")

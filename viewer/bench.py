@@ -420,6 +420,48 @@ def write_plots(report: dict, folder: Path) -> list[Path]:
     return out
 
 
+def _pass_median(report, mode, name):
+    p = report["modes"][mode]["passes"].get(name)
+    return p["wall_ms"]["median"] if p else 0.0
+
+
+def bounds_section(report: dict) -> list[str]:
+    """What bounds each missed target, from this run's per-pass numbers."""
+    lerp_scene = _pass_median(report, "lerp", "scene")
+    fast_scene, fast_expand = _pass_median(report, "gpu-idct/fast", "scene"), _pass_median(report, "gpu-idct/fast", "expand")
+    cpu_scene, cpu_upload = _pass_median(report, "cpu-idct", "scene"), _pass_median(report, "cpu-idct", "upload")
+    polys = report["polygons"]
+    s = report["settings"]
+    fps = 1000.0 / report["modes"]["gpu-idct/fast"]["wall_ms_median"]
+    cycle_s = float(s["sun_speed"].split("per ")[1].split(" s")[0])
+    frames_per_keyframe = cycle_s * fps / (s["N"] * s["keyframes_per_sample"])
+    first_lerp, last_lerp = polys["lerp"][0]["wall_ms_median"], polys["lerp"][-1]["wall_ms_median"]
+    lines = ["### What bounds the missed targets", "",
+             f"* **dynamic / lerp**: `gpu-idct/fast` spends {fast_expand:.1f} ms a frame expanding a band of the next "
+             f"keyframe (K fetches per lightmap texel, executed by llvmpipe on the CPU) and {fast_scene:.1f} ms in the "
+             f"scene pass against lerp's {lerp_scene:.1f} ms: two half-float keyframe fetches plus the per-fragment "
+             f"sigmoid cost more than lerp's two 8-bit fetches. `cpu-idct` rebuilds a band with one BLAS product and "
+             f"uploads it ({cpu_upload:.1f} ms), and its scene pass ({cpu_scene:.1f} ms) pays llvmpipe's re-layout of the "
+             f"freshly written texture on first use. At {fps:.0f} frames per second here, a keyframe "
+             f"({s['keyframes_per_sample']} per sample interval) must be rebuilt within {frames_per_keyframe:.1f} frames, "
+             f"so each frame rebuilds about {min(1.0, 1.25 / frames_per_keyframe):.0%} of the lightmap. On a GPU the "
+             "expansion of 1M texels x 32 fetches takes a fraction of a millisecond.",
+             f"* **thesis / fast**: the thesis's per-fragment shader costs {report['modes']['gpu-idct/thesis']['wall_ms_median']:.0f} "
+             f"ms a frame; the ratio is bounded by the fast mode's own {report['modes']['gpu-idct/fast']['wall_ms_median']:.0f} ms "
+             "(above), not by the thesis's cost.",
+             f"* **polygon scaling**: every mode draws the scene, and llvmpipe transforms and rasterizes on the CPU: lerp "
+             f"itself goes from {first_lerp:.0f} to {last_lerp:.0f} ms between the smallest and the largest mesh. The "
+             "light's cost per keyframe does not depend on the polygon count (the expand and upload passes work on "
+             "lightmap texels); per frame it grows only because slower frames must each rebuild more rows to keep "
+             "pace with the sun (the CSV's per-pass columns). shadowmap draws the mesh twice and grows the most.",
+             "* **tried**: 8-bit keyframes (llvmpipe filters them ~30 % faster) with the clip and the sigmoid applied "
+             "per texel before filtering: the picture then differs from the per-fragment IDCT by up to tens of codes "
+             "at sharp shadow edges, beyond the 2/255 agreement the implementations keep, so half floats stayed; "
+             "3-channel keyframes (slower to filter than 4-channel ones here); an indexed mesh (shared vertices run "
+             "the vertex shader once, which helped every mode at 1e6 triangles).", ""]
+    return lines
+
+
 def format_markdown(report: dict, command: str, plots: list[Path], md_path: Path) -> str:
     def rel(p):
         try:
@@ -470,6 +512,7 @@ def format_markdown(report: dict, command: str, plots: list[Path], md_path: Path
     lines += ["", f"shadowmap frame time grows {t['polygon_growth']['shadowmap']:.2f}x over the same range; "
               + (f"it is slower than the fastest dynamic-lightmap mode from {cross:,} triangles on." if cross
                  else "it stays faster than the dynamic lightmaps over the measured range."), ""]
+    lines += bounds_section(report)
     lines += ["## Polygon scaling (wall median, ms)", "", "| triangles | " + " | ".join(report["polygons"]) + " |",
               "|---:|" + "---:|" * len(report["polygons"])]
     sizes = [p["triangles"] for p in next(iter(report["polygons"].values()))]

@@ -87,3 +87,10 @@ def test_bench_bake_reports_throughput(tmp_path):
 def test_help_and_version():
     assert run_cli("--version").stdout.startswith("dynlight ")
     assert "bake" in run_cli("--help").stdout
+
+
+def test_view_with_an_unusable_display_is_one_line(tmp_path):
+    proc = run_cli("view", "--window", "glfw", "--resolution", "32", "--samples", "4", "--sky-rays", "4", "--quiet",
+                   env={"DISPLAY": ":987", "DYNLIGHT_CACHE_DIR": str(tmp_path)})
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1 and "cannot open an OpenGL 3.3 core window" in lines[0], proc.stderr

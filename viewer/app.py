@@ -21,6 +21,7 @@ Mouse: drag to orbit, wheel to zoom; W/A/S/D move the orbit's centre.
 from __future__ import annotations
 
 import csv
+import logging
 import os
 import tempfile
 import time
@@ -90,6 +91,7 @@ class FrameLog:
 class DynlightApp(mglw.WindowConfig):
     __doc__ = __doc__
     gl_version = (3, 3)
+    log_level = logging.WARNING  # moderngl-window's INFO lines would drown the one-line key logs
     title = "dynlight"
     window_size = constants.WINDOW_SIZE
     aspect_ratio = None
@@ -254,5 +256,22 @@ class DynlightApp(mglw.WindowConfig):
 
 def run(options: ViewOptions, window_args: list[str]) -> None:
     """Open the window (``window_args`` for moderngl-window, e.g. ['--window', 'headless'])."""
+    from viewer.errors import UserError
+
+    import warnings
+
     DynlightApp.options = options
-    mglw.run_window_config(DynlightApp, args=window_args)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", glfw.GLFWError)  # reported below in one line
+            config = mglw.create_window_config_instance(DynlightApp, args=window_args)
+    except UserError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - no display, no GL 3.3, no EGL: one line, exit 2
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise UserError(f"cannot open an OpenGL {DynlightApp.gl_version[0]}.{DynlightApp.gl_version[1]} core "
+                        f"window ({type(exc).__name__}: {first})") from None
+    try:
+        mglw.run_window_config_instance(config)
+    finally:
+        config.on_close()

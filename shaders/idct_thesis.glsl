@@ -5,14 +5,9 @@
 #if defined VERTEX_SHADER
 #include "scene_vertex.glsl"
 #elif defined FRAGMENT_SHADER
-#include "shading.glsl"
+#include "scene_fragment.glsl"
 #include "sigmoid.glsl"
 #include "dct.glsl"
-in vec3 v_position;
-in vec3 v_normal;
-in vec2 v_uv;
-in vec3 v_albedo;
-out vec4 f_colour;
 
 uniform sampler2DArray u_coeffs;
 uniform float u_index;              // fractional sample index: phase * NUM_SAMPLES

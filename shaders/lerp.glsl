@@ -5,12 +5,7 @@
 #if defined VERTEX_SHADER
 #include "scene_vertex.glsl"
 #elif defined FRAGMENT_SHADER
-#include "shading.glsl"
-in vec3 v_position;
-in vec3 v_normal;
-in vec2 v_uv;
-in vec3 v_albedo;
-out vec4 f_colour;
+#include "scene_fragment.glsl"
 
 uniform sampler2DArray u_samples;
 uniform int u_layer0;  // sample before the phase

@@ -5,13 +5,8 @@
 #if defined VERTEX_SHADER
 #include "scene_vertex.glsl"
 #elif defined FRAGMENT_SHADER
-#include "shading.glsl"
+#include "scene_fragment.glsl"
 #include "sigmoid.glsl"
-in vec3 v_position;
-in vec3 v_normal;
-in vec2 v_uv;
-in vec3 v_albedo;
-out vec4 f_colour;
 
 uniform sampler2D u_lightmap0;  // keyframe before the phase
 uniform sampler2D u_lightmap1;  // keyframe after it

@@ -24,26 +24,33 @@ void main() {{
 """
 
 
-def test_srgb_glsl_matches_python(ctx):
-    include = (shader_dir() / "include" / "srgb.glsl").read_text()
-    prog = ctx.program(vertex_shader=VERTEX, fragment_shader=FRAGMENT.format(include=include))
-    width = 256
-    prog["width"].value = width
+def render_row(ctx, fragment_source: str, width: int, uniforms: dict) -> np.ndarray:
+    """Run a fragment shader over a (width x 1) float target; returns (width, 4) float32."""
+    prog = ctx.program(vertex_shader=VERTEX, fragment_shader=fragment_source)
+    for name, value in dict(uniforms, width=width).items():
+        prog[name].value = value
     quad = ctx.buffer(np.array([-1, -1, 3, -1, -1, 3], dtype="f4"))
     vao = ctx.vertex_array(prog, [(quad, "2f", "in_pos")])
     target = ctx.texture((width, 1), 4, dtype="f4")
     fbo = ctx.framebuffer(color_attachments=[target])
     fbo.use()
     vao.render()
-    got = np.frombuffer(fbo.read(components=4, dtype="f4"), dtype="f4").reshape(width, 4)
+    out = np.frombuffer(fbo.read(components=4, dtype="f4"), dtype="f4").reshape(width, 4).copy()
+    release_framebuffer(fbo)
+    for obj in (target, vao, quad, prog):
+        obj.release()
+    return out
+
+
+def test_srgb_glsl_matches_python(ctx):
+    include = (shader_dir() / "include" / "srgb.glsl").read_text()
+    width = 256
+    got = render_row(ctx, FRAGMENT.format(include=include), width, {})
     x = np.arange(width) / (width - 1)
     assert np.allclose(got[:, 0], srgb_eotf(x), atol=2e-6)
     assert np.allclose(got[:, 1], srgb_oetf(x), atol=2e-6)
     assert np.allclose(got[:, 2], srgb_eotf(x), atol=2e-6)
     assert np.allclose(got[:, 3], srgb_oetf(x), atol=2e-6)
-    release_framebuffer(fbo)
-    for obj in (target, vao, quad, prog):
-        obj.release()
 
 
 PROBE_FRAGMENT = """
@@ -66,21 +73,7 @@ def render_probe(ctx, width, index, a, n):
 
     include = _resolve_includes('#include "dct.glsl"\n#include "sigmoid.glsl"\n')
     source = PROBE_FRAGMENT.format(include=include).replace("#version 330", f"#version 330\n#define NUM_SAMPLES {n}")
-    prog = ctx.program(vertex_shader=VERTEX, fragment_shader=source)
-    prog["width"].value = width
-    prog["u_x"].value = index
-    prog["u_a"].value = a
-    quad = ctx.buffer(np.array([-1, -1, 3, -1, -1, 3], dtype="f4"))
-    vao = ctx.vertex_array(prog, [(quad, "2f", "in_pos")])
-    target = ctx.texture((width, 1), 4, dtype="f4")
-    fbo = ctx.framebuffer(color_attachments=[target])
-    fbo.use()
-    vao.render()
-    out = np.frombuffer(fbo.read(components=4, dtype="f4"), dtype="f4").reshape(width, 4).copy()
-    release_framebuffer(fbo)
-    for obj in (target, vao, quad, prog):
-        obj.release()
-    return out
+    return render_row(ctx, source, width, {"u_x": index, "u_a": a})
 
 
 def test_dct_weights_and_sigmoid_glsl_match_python(ctx):

@@ -16,8 +16,11 @@ class SplitMode(RenderMode):
     name = "split"
     difference = False
 
+    def labels(self, state):
+        return tuple(self.r.mode(m).label(state) for m in state.compare)
+
     def label(self, state):
-        a, b = (self.r.mode(m).label(state) for m in state.compare)
+        a, b = self.labels(state)
         return f"{self.name}: {a} | {b}"
 
     def prepare(self):
@@ -74,5 +77,5 @@ class DifferenceMode(SplitMode):
     difference = True
 
     def label(self, state):
-        a, b = (self.r.mode(m).label(state) for m in state.compare)
+        a, b = self.labels(state)
         return f"{self.name}: |{a} - {b}| x {constants.DIFF_GAIN:g}"

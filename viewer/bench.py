@@ -192,8 +192,7 @@ def memory_report(data, renderer, bake_path=None) -> dict:
 
 
 def run_bench(data, config: BenchConfig, ctx, bake_path=None, progress=True, log=print) -> tuple[dict, list]:
-    from tqdm import tqdm
-
+    from viewer.progress import progress_bar
     from viewer.render.renderer import Renderer
     from viewer.scene import subdivide
 
@@ -202,7 +201,7 @@ def run_bench(data, config: BenchConfig, ctx, bake_path=None, progress=True, log
     software = is_software_renderer(ctx)
     rows: list = []
     total_steps = len(BENCH_MODES) * (2 + len(config.dolly_distances) + len(config.subdivision_levels))
-    bar = tqdm(total=total_steps, desc="bench", disable=not progress, leave=False)
+    bar = progress_bar(total_steps, "bench", progress)
 
     # --- full screen, sun moving ---------------------------------------------------------
     full = Runner(renderer, config.size, rows, "fullscreen", config.cycle_s)

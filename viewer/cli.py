@@ -275,9 +275,8 @@ def _cmd_shot(args) -> int:
 
 
 def _cmd_encode(args) -> int:
-    from tqdm import tqdm
-
     from viewer.assets import read_bake, write_npz
+    from viewer.progress import progress_bar
     from viewer.codec.codecfile import check_encode_options, encode_bake
 
     if args.out.suffix != ".npz":
@@ -285,7 +284,7 @@ def _cmd_encode(args) -> int:
     meta, arrays = read_bake(args.bakefile)
     check_encode_options(arrays["samples"].shape[0], args.coeffs, args.quant, args.prefilter)
     h = arrays["samples"].shape[1]
-    with tqdm(total=h, desc="encode", unit="row", disable=args.quiet, leave=False) as bar:
+    with progress_bar(h, "encode", not args.quiet, unit="row") as bar:
         cmeta, carrays = encode_bake(meta, arrays, args.coeffs, args.quant, args.prefilter, progress=bar.update)
     write_npz(args.out, carrays, cmeta)
     raw = arrays["samples"].nbytes

@@ -43,13 +43,16 @@ def save_png(image, target: Path) -> None:
 def export_samples(samples: np.ndarray, out_dir: Path, progress: bool = True) -> list[Path]:
     """Write each sample as ``sample_NNN.png`` in ``out_dir``."""
     from PIL import Image
-    from tqdm import tqdm
+
+    from viewer.progress import progress_bar
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
-    for i in tqdm(range(len(samples)), desc="export", disable=not progress, leave=False):
-        target = out_dir / f"sample_{i:03d}.png"
-        save_png(Image.fromarray(samples[i]), target)
-        paths.append(target)
+    with progress_bar(len(samples), "export", progress, unit="image") as bar:
+        for i in range(len(samples)):
+            target = out_dir / f"sample_{i:03d}.png"
+            save_png(Image.fromarray(samples[i]), target)
+            paths.append(target)
+            bar.update(1)
     return paths

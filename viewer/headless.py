@@ -93,7 +93,8 @@ CONTACT_PHASES = (0.15, 0.35, 0.65, 0.85)
 def contact_sheet(renderer, tile=(480, 270), modes=CONTACT_MODES, phases=CONTACT_PHASES, progress=True):
     """A labelled PIL image: one row per mode, one column per phase."""
     from PIL import Image, ImageDraw
-    from tqdm import tqdm
+
+    from viewer.progress import progress_bar
 
     from viewer.sun import hour
 
@@ -101,7 +102,7 @@ def contact_sheet(renderer, tile=(480, 270), modes=CONTACT_MODES, phases=CONTACT
     sheet = Image.new("RGB", (tile[0] * len(phases), (tile[1] + label_h) * len(modes)), (20, 20, 20))
     draw = ImageDraw.Draw(sheet)
     target = Offscreen(renderer.ctx, tile)
-    with tqdm(total=len(modes) * len(phases), desc="contact sheet", disable=not progress, leave=False) as bar:
+    with progress_bar(len(modes) * len(phases), "contact sheet", progress, unit="tile") as bar:
         for row, mode in enumerate(modes):
             for col, phase in enumerate(phases):
                 state = FrameState(phase=phase)

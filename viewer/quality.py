@@ -195,10 +195,9 @@ def evaluate(method: Method, truth: np.ndarray, geometry: dict, samples: int, fa
 
 def run_quality(scene_spec: str, resolution: int, samples: int, factor: int, json_path: Path | None,
                 report_path: Path | None, plot_path: Path | None, progress: bool = True, log=print) -> dict:
-    from tqdm import tqdm
-
     from viewer.bake import BakeSettings
     from viewer.cache import load_or_bake
+    from viewer.progress import progress_bar
     from viewer.scene import load_scene
 
     scene = load_scene(scene_spec)
@@ -207,8 +206,10 @@ def run_quality(scene_spec: str, resolution: int, samples: int, factor: int, jso
     _, truth_meta, truth_arrays = load_or_bake(scene, settings, progress=progress, log=log)
     methods, geometry, _ = build_methods(truth_meta, truth_arrays, samples, factor)
     results = []
-    for method in tqdm(methods, desc="quality", disable=not progress, leave=False):
-        results.append(evaluate(method, truth_arrays["samples"], geometry, samples, factor))
+    with progress_bar(len(methods), "quality", progress, unit="method") as bar:
+        for method in methods:
+            results.append(evaluate(method, truth_arrays["samples"], geometry, samples, factor))
+            bar.update(1)
     report = {
         "truth": {"scene": scene.name, "resolution": resolution, "samples": samples, "factor": factor,
                   "phases": samples * factor, "covered_texels": int(len(geometry["covered"])),

@@ -20,6 +20,7 @@ from viewer.bake.gbuffer import rasterize
 from viewer.bake.raytrace import OcclusionTracer, sky_visibility, sun_visibility
 from viewer.color import ENCODE_LUT_SIZE, encode_index_u8
 from viewer.errors import UserError
+from viewer.progress import progress_bar
 from viewer.scene import Scene
 from viewer.sun import sample_phases, sky_scale, toward_sun
 
@@ -82,17 +83,6 @@ class BakeResult:
     stats: BakeStats
 
 
-def _bar(total, desc, enabled):
-    import sys
-
-    from tqdm import tqdm
-
-    # on a terminal a live bar; in logs (CI, pipes) one line every few seconds
-    interval = 0.1 if sys.stderr.isatty() else 5.0
-    return tqdm(total=total, desc=desc, unit="step", disable=not enabled, leave=False, dynamic_ncols=True,
-                mininterval=interval)
-
-
 _NORMAL_CELLS = 16  # octahedral cells per side for grouping texels by normal (~11 deg each)
 
 
@@ -147,7 +137,7 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True) -> BakeRes
     tracer = OcclusionTracer(triangles)
 
     t0 = time.perf_counter()
-    with _bar(settings.sky_rays, "sky", progress) as bar:
+    with progress_bar(settings.sky_rays, "sky", progress, unit="ray set") as bar:
         sky = sky_visibility(tracer, origins, normal_sorted, settings.sky_rays, progress=bar.update)
     stats.sky_s = time.perf_counter() - t0
     stats.sky_rays, stats.sky_embree_s = tracer.rays, tracer.embree_s
@@ -168,7 +158,7 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True) -> BakeRes
     ends = np.append(group_starts[1:], len(order))
 
     t0 = time.perf_counter()
-    with _bar(n, "bake", progress) as bar:
+    with progress_bar(n, "bake", progress, unit="sample") as bar:
         for i in range(n):
             sun = suns[i].astype(np.float32)
             ndotl = normal_sorted @ sun

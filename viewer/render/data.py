@@ -54,10 +54,9 @@ class ViewData:
 
 
 def _cached_encoding(bake_path: Path, bake_meta, bake_arrays, keep, quantizer, prefilter, progress, log):
-    from tqdm import tqdm
-
     from viewer.assets import write_npz
     from viewer.codec.codecfile import encode_bake, read_coeffs
+    from viewer.progress import progress_bar
 
     path = bake_path.with_name(f"{bake_path.stem}-k{keep}-{quantizer}-{prefilter}.npz")
     if path.exists():
@@ -69,7 +68,7 @@ def _cached_encoding(bake_path: Path, bake_meta, bake_arrays, keep, quantizer, p
             print(f"dynlight: warning: {exc}; encoding again", file=sys.stderr)
     log(f"encode: K = {keep}, {quantizer}, prefilter {prefilter} (first use; cached)")
     h = bake_arrays["samples"].shape[1]
-    with tqdm(total=h, desc="encode", unit="row", disable=not progress, leave=False) as bar:
+    with progress_bar(h, "encode", progress, unit="row") as bar:
         meta, arrays = encode_bake(bake_meta, bake_arrays, keep, quantizer, prefilter, progress=bar.update)
     write_npz(path, arrays, meta)
     return meta, arrays

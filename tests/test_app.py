@@ -77,7 +77,7 @@ def test_speed_keys(app, capsys):
 
 def test_toggles(app, capsys):
     s = app.state
-    blur, sigmoid, impl = s.blur, s.sigmoid, s.implementation
+    blur, sigmoid = s.blur, s.sigmoid
     press(app, Keys.B)
     press(app, Keys.G)
     press(app, Keys.I)

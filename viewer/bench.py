@@ -22,7 +22,6 @@ import csv
 import json
 import os
 import platform
-import statistics
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path

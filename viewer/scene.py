@@ -12,7 +12,6 @@ are left out, so they take no room in the lightmap atlas.
 from __future__ import annotations
 
 import hashlib
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -274,11 +273,6 @@ def export_builtin_scenes(out_dir: Path) -> list[Path]:
         atomic_write_bytes(target, blob)
         written.append(target)
     return written
-
-
-def describe(scene: Scene) -> str:
-    return json.dumps({"name": scene.name, "triangles": int(len(scene.faces)),
-                       "objects": scene.object_names})
 
 
 def subdivide(scene: Scene, uv: np.ndarray, level: int) -> tuple[Scene, np.ndarray]:

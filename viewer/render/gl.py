@@ -11,7 +11,6 @@ from __future__ import annotations
 import re
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -62,11 +61,6 @@ def load_program(ctx, name: str, defines: dict | None = None):
         cache[key] = ctx.program(vertex_shader=shader_source(name, "VERTEX_SHADER", defines),
                                  fragment_shader=shader_source(name, "FRAGMENT_SHADER", defines))
     return cache[key]
-
-
-def release_programs(ctx) -> None:
-    for prog in _PROGRAM_CACHE.pop(id(ctx), {}).values():
-        prog.release()
 
 
 def set_uniform(prog, name: str, value) -> None:
@@ -159,12 +153,6 @@ class PassTimes:
 
     gpu_ms: dict = field(default_factory=dict)
     wall_ms: dict = field(default_factory=dict)
-
-    def add(self, other: "PassTimes") -> None:
-        for k, v in other.gpu_ms.items():
-            self.gpu_ms[k] = self.gpu_ms.get(k, 0.0) + v
-        for k, v in other.wall_ms.items():
-            self.wall_ms[k] = self.wall_ms.get(k, 0.0) + v
 
 
 class PassTimer:

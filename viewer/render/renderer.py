@@ -60,16 +60,6 @@ class Renderer:
             self._coeffs[prefilter] = (texture_array_rgb(self.ctx, layers, dtype), scale, offset)
         return self._coeffs[prefilter]
 
-    def gpu_bytes(self) -> dict:
-        """Bytes of the textures each kind of data takes on the GPU (as allocated, RGB)."""
-        out = {"mesh": self.mesh.buffer.size}
-        if self._samples is not None:
-            out["samples"] = self.data.bake["samples"].nbytes
-        for name, (tex, _, _) in self._coeffs.items():
-            bytes_per_value = 2 if tex.dtype == "f2" else 1
-            out[f"coeffs/{name}"] = int(np.prod(tex.size)) * 3 * bytes_per_value
-        return out
-
     def mode(self, name: str):
         if name not in self._modes:
             if name not in MODES:

@@ -14,8 +14,6 @@ Two implementations, selectable at run time (key I):
 
 from __future__ import annotations
 
-import numpy as np
-
 from viewer import constants
 from viewer.codec.dct import weights
 from viewer.render.camera import gl_bytes

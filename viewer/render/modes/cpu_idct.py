@@ -83,12 +83,28 @@ class KeyframedMode(RenderMode):
             tex.release()
 
 
+_BLAS = None
+
+
+def single_threaded_blas():
+    """A context limiting BLAS to one thread: OpenBLAS's idle threads spin for a while after a
+    call and steal the cores a software rasterizer is about to draw with (measured: the next
+    scene pass of cpu-idct took 49 instead of 35 ms at 1920x1080 on llvmpipe, 2 cores)."""
+    global _BLAS
+    from threadpoolctl import ThreadpoolController
+
+    if _BLAS is None:
+        _BLAS = ThreadpoolController()
+    return _BLAS.limit(limits=1, user_api="blas")
+
+
 @register
 class CpuIdctMode(KeyframedMode):
     name = "cpu-idct"
 
     def update(self, state):
-        self.keyframed_update(state, "upload")
+        with single_threaded_blas():
+            self.keyframed_update(state, "upload")
 
     def rebuild_rows(self, slot, phase, row0, row1, state):
         data = self.r.data

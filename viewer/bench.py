@@ -438,9 +438,9 @@ def bounds_section(report: dict) -> list[str]:
              f"* **dynamic / lerp**: `gpu-idct/fast` spends {fast_expand:.1f} ms a frame expanding a band of the next "
              f"keyframe (K fetches per lightmap texel, executed by llvmpipe on the CPU) and {fast_scene:.1f} ms in the "
              f"scene pass against lerp's {lerp_scene:.1f} ms: two half-float keyframe fetches plus the per-fragment "
-             f"sigmoid cost more than lerp's two 8-bit fetches. `cpu-idct` rebuilds a band with one BLAS product and "
-             f"uploads it ({cpu_upload:.1f} ms), and its scene pass ({cpu_scene:.1f} ms) pays llvmpipe's re-layout of the "
-             f"freshly written texture on first use. At {fps:.0f} frames per second here, a keyframe "
+             f"sigmoid cost more than lerp's two 8-bit fetches. `cpu-idct` rebuilds a band with one single-threaded "
+             f"BLAS product (idle OpenBLAS threads spin and steal the rasterizer's cores), converts and uploads it "
+             f"({cpu_upload:.1f} ms), then reads the same two half-float keyframes ({cpu_scene:.1f} ms). At {fps:.0f} frames per second here, a keyframe "
              f"({s['keyframes_per_sample']} per sample interval) must be rebuilt within {frames_per_keyframe:.1f} frames, "
              f"so each frame rebuilds about {min(1.0, 1.25 / frames_per_keyframe):.0%} of the lightmap. On a GPU the "
              "expansion of 1M texels x 32 fetches takes a fraction of a millisecond.",
@@ -454,7 +454,9 @@ def bounds_section(report: dict) -> list[str]:
              "pace with the sun (the CSV's per-pass columns). shadowmap draws the mesh twice and grows the most.",
              "* **tried**: 8-bit keyframes (llvmpipe filters them ~30 % faster) with the clip and the sigmoid applied "
              "per texel before filtering: the picture then differs from the per-fragment IDCT by up to tens of codes "
-             "at sharp shadow edges, beyond the 2/255 agreement the implementations keep, so half floats stayed; "
+             "at sharp shadow edges, beyond the 2/255 agreement the implementations keep; 8-bit keyframes over an "
+             "extended range [-32, 288) with the clip and the sigmoid per fragment: still up to 4 codes off (ringing "
+             "beyond the range, 1.25-code steps), so half floats stayed; "
              "3-channel keyframes (slower to filter than 4-channel ones here); an indexed mesh (shared vertices run "
              "the vertex shader once, which helped every mode at 1e6 triangles).", ""]
     return lines

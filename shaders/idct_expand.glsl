@@ -13,6 +13,7 @@ out vec4 f_value;
 uniform sampler2DArray u_coeffs;
 uniform vec3 u_weight[NUM_COEFFS];  // w_k(phase) * dequantization scale of layer k
 uniform vec3 u_bias;                // sum_k w_k * dequantization offset_k + center
+uniform vec2 u_encode;              // light value (codes) -> stored [0, 1] over KEYFRAME_RANGE
 
 void main() {
     ivec2 texel = ivec2(gl_FragCoord.xy);
@@ -20,6 +21,6 @@ void main() {
     for (int k = 0; k < NUM_COEFFS; ++k) {
         sum += u_weight[k] * texelFetch(u_coeffs, ivec3(texel, k), 0).rgb;
     }
-    f_value = vec4(sum / 255.0, 1.0);
+    f_value = vec4(clamp(sum * u_encode.x + u_encode.y, 0.0, 1.0), 1.0);
 }
 #endif

@@ -11,12 +11,13 @@
 uniform sampler2D u_lightmap0;  // keyframe before the phase
 uniform sampler2D u_lightmap1;  // keyframe after it
 uniform float u_mix;
+uniform vec2 u_decode;          // stored texel -> value / 255 (the keyframes' encoding)
 uniform bool u_sigmoid;
 uniform float u_sigmoid_a;
 
 void main() {
-    vec3 value = mix(texture(u_lightmap0, v_uv).rgb, texture(u_lightmap1, v_uv).rgb, u_mix);
-    value = clamp(value, 0.0, 1.0);
+    vec3 stored = mix(texture(u_lightmap0, v_uv).rgb, texture(u_lightmap1, v_uv).rgb, u_mix);
+    vec3 value = clamp(stored * u_decode.x + u_decode.y, 0.0, 1.0);
     if (u_sigmoid) value = contrast_curve(value, u_sigmoid_a);
     f_colour = shade_encoded(v_albedo, value);
 }

@@ -170,7 +170,7 @@ def memory_report(data, renderer, bake_path=None) -> dict:
         "nearest": {"samples": n * texel * 3},
         "lerp": {"samples": n * texel * 3},
         "cpu-idct": {"keyframes (4 x RGBA16F)": slot_count * texel * 4 * 2},
-        "gpu-idct/fast": {"coefficients (blur5)": coeff_bytes, "keyframes (4 x RGBA16F)": slot_count * texel * 4 * 2},
+        "gpu-idct/fast": {"coefficients (blur5)": coeff_bytes, "keyframes (4 x RGB10_A2)": slot_count * texel * 4},
         "gpu-idct/thesis": {"coefficients": coeff_bytes},
         "shadowmap": {"depth map": constants.SHADOW_TEX_SZ ** 2 * 4, "sky visibility (R32F)": texel * 4},
     }
@@ -437,8 +437,8 @@ def bounds_section(report: dict) -> list[str]:
     lines = ["### What bounds the missed targets", "",
              f"* **dynamic / lerp**: `gpu-idct/fast` spends {fast_expand:.1f} ms a frame expanding a band of the next "
              f"keyframe (K fetches per lightmap texel, executed by llvmpipe on the CPU) and {fast_scene:.1f} ms in the "
-             f"scene pass against lerp's {lerp_scene:.1f} ms: two half-float keyframe fetches plus the per-fragment "
-             f"sigmoid cost more than lerp's two 8-bit fetches. `cpu-idct` rebuilds a band with one single-threaded "
+             f"scene pass against lerp's {lerp_scene:.1f} ms: two 10-bit keyframe fetches plus the per-fragment "
+             f"clip and sigmoid cost more than lerp's two 8-bit fetches. `cpu-idct` rebuilds a band with one single-threaded "
              f"BLAS product (idle OpenBLAS threads spin and steal the rasterizer's cores), converts and uploads it "
              f"({cpu_upload:.1f} ms), then reads the same two half-float keyframes ({cpu_scene:.1f} ms). At {fps:.0f} frames per second here, a keyframe "
              f"({s['keyframes_per_sample']} per sample interval) must be rebuilt within {frames_per_keyframe:.1f} frames, "
@@ -456,7 +456,9 @@ def bounds_section(report: dict) -> list[str]:
              "per texel before filtering: the picture then differs from the per-fragment IDCT by up to tens of codes "
              "at sharp shadow edges, beyond the 2/255 agreement the implementations keep; 8-bit keyframes over an "
              "extended range [-32, 288) with the clip and the sigmoid per fragment: still up to 4 codes off (ringing "
-             "beyond the range, 1.25-code steps), so half floats stayed; "
+             "beyond the range, 1.25-code steps); 10-bit RGB10_A2 keyframes over [-64, 320) keep within 2 codes "
+             "and are what gpu-idct/fast uses (3 ms cheaper a frame than half floats here); cpu-idct keeps half "
+             "floats, since uploading floats into a 10-bit texture costs more than it saves; "
              "3-channel keyframes (slower to filter than 4-channel ones here); an indexed mesh (shared vertices run "
              "the vertex shader once, which helped every mode at 1e6 triangles).", ""]
     return lines

@@ -25,6 +25,10 @@ KEYFRAMES_PER_SAMPLE = 2  # keyframes per sample interval: 2 = every 250 ms at t
 SLOTS = 4  # keyframe textures: the two on screen and two being prepared
 MIN_ROWS_PER_FRAME = 8  # rows rebuilt per frame even when the sun is paused
 SAFETY = 1.25  # rebuild this much faster than the sun strictly needs
+# gpu-idct/fast stores keyframes as 10-bit unorm over this range of light values (codes; the
+# samples span 0..255): wide enough for the DCT's ringing, so the clip and the sigmoid still run
+# per fragment after the bilinear filter, exactly as the per-fragment IDCT does them.
+KEYFRAME_RANGE = (-64.0, 320.0)
 
 
 @dataclass

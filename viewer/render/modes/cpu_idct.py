@@ -36,6 +36,8 @@ def rebuild(coeffs_flat: np.ndarray, phase: float, n: int, center: float) -> np.
 class KeyframedMode(RenderMode):
     """Shared by `cpu-idct` and `gpu-idct/fast`: keyframe textures, the schedule, the mix pass."""
 
+    decode = (1.0, 0.0)  # stored texel -> light value / 255 (half floats store value / 255 as is)
+
     def prepare(self):
         data = self.r.data
         w, h = data.lightmap_size
@@ -73,6 +75,7 @@ class KeyframedMode(RenderMode):
         set_uniform(p, "u_lightmap0", 0)
         set_uniform(p, "u_lightmap1", 1)
         set_uniform(p, "u_mix", float(self.plan.mix))
+        set_uniform(p, "u_decode", self.decode)
         p["u_view_proj"].write(gl_bytes(view_proj))
         self.r.set_sigmoid(p, state)
         self.r.set_shading(p, state)

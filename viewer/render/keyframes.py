@@ -21,7 +21,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-KEYFRAMES_PER_SAMPLE = 2  # keyframes per sample interval: 2 = every 250 ms at the default speed
+KEYFRAMES_PER_SAMPLE = 1  # keyframes per sample interval (every 500 ms at the default speed): the mix is
+#                          then within 2.5 codes of an exact rebuild (mean 0.05), the codec itself errs
+#                          by 0.95 codes on average (p99 9.8); 2 per sample cut that by 4 and double the work
 SLOTS = 4  # keyframe textures: the two on screen and two being prepared
 MIN_ROWS_PER_FRAME = 8  # rows rebuilt per frame even when the sun is paused
 SAFETY = 1.25  # rebuild this much faster than the sun strictly needs

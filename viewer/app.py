@@ -34,7 +34,7 @@ import moderngl_window as mglw
 from viewer import constants
 from viewer.codec.sigmoid import contrast_a
 from viewer.render.camera import OrbitCamera
-from viewer.render.gl import PASS_NAMES
+from viewer.render.gl import PASS_NAMES, is_software_renderer
 from viewer.render.modes import MODE_ORDER, FrameState
 from viewer.sun import hour
 
@@ -115,6 +115,7 @@ class DynlightApp(mglw.WindowConfig):
         self.frame_log = FrameLog(o.log_frames) if o.log_frames else None
         self.frame = 0
         self.last_wall_ms = 0.0
+        self.software = is_software_renderer(self.ctx)
         self._title_at = 0.0
         self.log(f"mode: {self.label()}")
 
@@ -139,8 +140,9 @@ class DynlightApp(mglw.WindowConfig):
         ]
         passes = "  ".join(f"{p} {times.wall_ms[p]:.1f}/{times.gpu_ms.get(p, 0.0):.1f}" for p in PASS_NAMES
                            if p in times.wall_ms)
-        lines.append(f"ms wall/gpu: {passes}")
-        lines.append(f"frame {self.last_wall_ms:.1f} ms wall (timer queries are meaningless on llvmpipe)")
+        lines.append(f"this frame, ms wall/gpu: {passes}")
+        lines.append(f"last frame {self.last_wall_ms:.1f} ms wall"
+                     + (" (timer queries are meaningless on llvmpipe)" if self.software else ""))
         return lines
 
     # --- the loop -----------------------------------------------------------------------------

@@ -94,3 +94,14 @@ def test_view_with_an_unusable_display_is_one_line(tmp_path):
                    env={"DISPLAY": ":987", "DYNLIGHT_CACHE_DIR": str(tmp_path)})
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode == 2 and len(lines) == 1 and "cannot open an OpenGL 3.3 core window" in lines[0], proc.stderr
+
+
+def test_shot_from_a_bake_file(small_bake_path, tmp_path):
+    out = tmp_path / "shot.png"
+    proc = run_cli("shot", "--bake-file", small_bake_path, "--mode", "cpu-idct", "--size", "64x36", "--quiet",
+                   "--out", out, env={"DYNLIGHT_CACHE_DIR": str(tmp_path / "cache")})
+    assert proc.returncode == 0, proc.stderr
+    assert np.asarray(Image.open(out)).shape == (36, 64, 3)
+    wrong = run_cli("shot", "--bake-file", small_bake_path, "--scene", "five-cubes", "--out", out, "--quiet",
+                    env={"DYNLIGHT_CACHE_DIR": str(tmp_path / "cache")})
+    assert wrong.returncode == 2 and "baked from 'thesis-room'" in wrong.stderr

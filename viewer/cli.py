@@ -61,6 +61,9 @@ def _add_view_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-blur", action="store_true", help="start with the 5x5 blur off")
     p.add_argument("--no-sigmoid", action="store_true", help="start with the sigmoid off")
     p.add_argument("--light-only", action="store_true", help="show the light alone (albedo 1)")
+    p.add_argument("--bake-file", type=Path, default=None,
+                   help="use this bake file (from `dynlight bake`) instead of the cached bake; --scene must "
+                        "name the scene it was baked from")
 
 
 def _view_data(args):
@@ -68,8 +71,8 @@ def _view_data(args):
 
     if not (0.0 <= args.phase < 1.0):
         raise UserError(f"--phase must be in [0, 1), got {args.phase}")
-    keep = args.coeffs if args.coeffs is not None else min(constants.COEFFS, args.samples)
-    return load_view_data(args.scene, _settings(args), keep=keep, quantizer=args.quant, progress=not args.quiet)
+    return load_view_data(args.scene, _settings(args), keep=args.coeffs, quantizer=args.quant,
+                          bake_file=args.bake_file, progress=not args.quiet)
 
 
 def _settings(args):
@@ -347,8 +350,7 @@ def _cmd_bench(args) -> int:
     if not (0 < config.seconds <= 600):
         raise UserError(f"--seconds must be in (0, 600], got {config.seconds}")
     settings = _settings(args)
-    keep = args.coeffs if args.coeffs is not None else min(constants.COEFFS, args.samples)
-    data = load_view_data(args.scene, settings, keep=keep, quantizer=args.quant, progress=not args.quiet)
+    data = load_view_data(args.scene, settings, keep=args.coeffs, quantizer=args.quant, progress=not args.quiet)
     ctx = create_context()
     report, rows = run_bench(data, config, ctx, bake_path=cached_bake_path(load_scene(args.scene), settings),
                              progress=not args.quiet)

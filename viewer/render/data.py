@@ -74,10 +74,13 @@ def _cached_encoding(bake_path: Path, bake_meta, bake_arrays, keep, quantizer, p
     return meta, arrays
 
 
-def load_view_data(scene_spec: str = "thesis-room", settings=None, keep: int = constants.COEFFS,
+def load_view_data(scene_spec: str = "thesis-room", settings=None, keep: int | None = None,
                    quantizer: str = constants.QUANTIZER, bake_file: Path | None = None,
                    progress: bool = True, log=print) -> ViewData:
-    """Scene + bake (cached, or ``bake_file``) + plain and blur5-prefiltered encodings (cached)."""
+    """Scene + bake (cached, or ``bake_file``) + plain and blur5-prefiltered encodings (cached).
+
+    ``keep`` (K) defaults to min(COEFFS, N).
+    """
     from viewer.assets import read_bake
     from viewer.bake import BakeSettings
     from viewer.cache import load_or_bake
@@ -92,19 +95,21 @@ def load_view_data(scene_spec: str = "thesis-room", settings=None, keep: int = c
         path = Path(bake_file)
     else:
         path, bake_meta, bake = load_or_bake(scene, settings or BakeSettings(), progress=progress, log=log)
+    if keep is None:
+        keep = min(constants.COEFFS, bake["samples"].shape[0])
     check_encode_options(bake["samples"].shape[0], keep, quantizer, "none")
     coeffs = {}
     meta = None
     for prefilter in ("none", "blur5"):
-        m, arrays = _cached_encoding(path if bake_file is None else _encoding_dir(path), bake_meta, bake,
+        m, arrays = _cached_encoding(path if bake_file is None else _user_bake_key_path(path), bake_meta, bake,
                                      keep, quantizer, prefilter, progress, log)
         coeffs[prefilter] = arrays
         meta = meta or m
     return ViewData(scene=scene, bake_meta=bake_meta, bake=bake, coeff_meta=meta, coeffs=coeffs)
 
 
-def _encoding_dir(bake_file: Path) -> Path:
-    """Encodings of a user's bake file go to the cache, named after the file's contents."""
+def _user_bake_key_path(bake_file: Path) -> Path:
+    """Where the encodings of a user's bake file are cached: named after the file's contents."""
     import hashlib
 
     from viewer.cache import cache_dir

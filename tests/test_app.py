@@ -95,6 +95,8 @@ def test_toggles(app, capsys):
 def test_screenshot_help_and_quit(app, tmp_path, capsys):
     frame(app)
     press(app, Keys.P)
+    assert not list(tmp_path.glob("dynlight-*.png"))  # taken at the end of the next frame
+    frame(app)
     shots = list(tmp_path.glob("dynlight-*.png"))
     assert len(shots) == 1
     from PIL import Image

@@ -105,3 +105,37 @@ def test_shot_from_a_bake_file(small_bake_path, tmp_path):
     wrong = run_cli("shot", "--bake-file", small_bake_path, "--scene", "five-cubes", "--out", out, "--quiet",
                     env={"DYNLIGHT_CACHE_DIR": str(tmp_path / "cache")})
     assert wrong.returncode == 2 and "baked from 'thesis-room'" in wrong.stderr
+
+
+def test_unwritable_outputs_are_refused_before_any_work(small_bake_path, tmp_path):
+    folder = tmp_path / "a-folder.npz"
+    folder.mkdir()
+    (tmp_path / "d.png").write_text("a file, not a folder")
+    small = ["--resolution", "16", "--samples", "2", "--quiet"]
+    for args in (["encode", small_bake_path, "--out", folder, "--quiet"],
+                 ["expand", small_bake_path, "--phase", "0.1", "--out", tmp_path / "d.png" / "x.png"],
+                 ["bake", *small, "--out", tmp_path / "b.npz", "--stats", tmp_path],
+                 ["view", "--window", "headless", "--speed", "nan", *small],
+                 ["shot", "--camera", "0,30,-1", "--out", tmp_path / "s.png", *small]):
+        proc = run_cli(*args, env={"DYNLIGHT_CACHE_DIR": str(tmp_path / "cache")})
+        lines = proc.stderr.strip().splitlines()
+        assert proc.returncode == 2 and len(lines) == 1 and lines[0].startswith("dynlight: error:"), (args, proc.stderr)
+    assert not (tmp_path / "b.npz").exists() and not (tmp_path / "s.png").exists()
+
+
+def test_an_interrupted_view_leaves_no_frame_log(tmp_path, monkeypatch, view_data):
+    import viewer.app as app
+
+    log = tmp_path / "frames.csv"
+    options = app.ViewOptions(data=view_data, mode="lerp", frames=50, log_frames=log)
+
+    def interrupted(config):
+        config.on_render(0.0, 1 / 60)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(app.mglw, "run_window_config_instance", interrupted)
+    try:
+        app.run(options, ["--window", "headless", "--backend", "egl", "--size", "64x36"])
+    except KeyboardInterrupt:
+        pass
+    assert sorted(p.name for p in tmp_path.iterdir()) == []

@@ -81,11 +81,23 @@ class FrameLog:
                               f"{sum(times.gpu_ms.values()):.3f}", f"{wall_ms:.3f}"])
 
     def close(self):
+        """Commit the log (fsync, usual permissions, rename into place)."""
         if self.fh.closed:
             return
+        self.fh.flush()
+        os.fsync(self.fh.fileno())
         self.fh.close()
-        os.chmod(self.tmp, 0o644)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(self.tmp, 0o666 & ~umask)
         os.replace(self.tmp, self.path)
+
+    def abort(self):
+        """Drop the log of a run that failed or was interrupted: nothing under the target name."""
+        if not self.fh.closed:
+            self.fh.close()
+        if os.path.exists(self.tmp):
+            os.unlink(self.tmp)
 
 
 class DynlightApp(mglw.WindowConfig):
@@ -114,6 +126,7 @@ class DynlightApp(mglw.WindowConfig):
         self.hud = Hud(self.ctx) if o.hud else None
         self.frame_log = FrameLog(o.log_frames) if o.log_frames else None
         self.frame = 0
+        self.want_screenshot = False  # taken at the end of the next frame, before the buffer swap
         self.last_wall_ms = 0.0
         self.software = is_software_renderer(self.ctx)
         self._title_at = 0.0
@@ -158,6 +171,9 @@ class DynlightApp(mglw.WindowConfig):
                 self.hud.render(self.status_lines(times), HELP_LINES, fbo)
         self.ctx.finish()
         wall_ms = (time.perf_counter() - start) * 1e3
+        if self.want_screenshot:
+            self.want_screenshot = False
+            self.log(f"screenshot: {self.screenshot()}")
         self.last_wall_ms = wall_ms
         if self.hud is not None:
             self.hud.history.append(wall_ms)
@@ -221,7 +237,7 @@ class DynlightApp(mglw.WindowConfig):
             s.compare = (s.compare[0], right)
             self.log(f"compare: {s.compare[0]} | {s.compare[1]}")
         elif key == glfw.KEY_P:
-            self.log(f"screenshot: {self.screenshot()}")
+            self.want_screenshot = True  # the back buffer is undefined after a swap: read it next frame
         elif key == glfw.KEY_H:
             if self.hud is not None:
                 self.hud.show_help = not self.hud.show_help
@@ -275,5 +291,8 @@ def run(options: ViewOptions, window_args: list[str]) -> None:
                         f"window ({type(exc).__name__}: {first})") from None
     try:
         mglw.run_window_config_instance(config)
-    finally:
-        config.on_close()
+    except BaseException:
+        if config.frame_log is not None:
+            config.frame_log.abort()
+        raise
+    config.on_close()

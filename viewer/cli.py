@@ -23,6 +23,21 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
+def _check_out(path: Path | None, what: str = "--out") -> None:
+    """Refuse an output path that cannot be written, before any work is done."""
+    import os
+
+    if path is None:
+        return
+    path = Path(path)
+    if path.is_dir():
+        raise UserError(f"{what} {path} is a directory")
+    parent = path.parent if str(path.parent) else Path(".")
+    existing = next((p for p in [parent, *parent.parents] if p.exists()), None)
+    if existing is None or not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
+        raise UserError(f"{what} {path}: cannot write in {parent}")
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -170,10 +185,10 @@ def _cmd_bake(args) -> int:
     from viewer.contact import export_samples
     from viewer.scene import load_scene
 
-    if args.out.exists() and args.out.is_dir():
-        raise UserError(f"--out {args.out} is a directory")
+    _check_out(args.out)
     if args.out.suffix != ".npz":
         raise UserError(f"--out must name a .npz file, got {args.out}")
+    _check_out(args.stats, "--stats")
     settings = _settings(args)
     scene = load_scene(args.scene)
     start = time.perf_counter()
@@ -204,8 +219,14 @@ def _has_display() -> bool:
 def _cmd_view(args) -> int:
     from viewer.headless import parse_mode, parse_size
 
+    import math
+
     mode, impl = parse_mode(args.mode or "gpu-idct")
     size = parse_size(args.size) if args.size else constants.WINDOW_SIZE
+    if not (math.isfinite(args.speed) and 0.0 <= args.speed <= max(constants.SPEED_STEPS)):
+        raise UserError(f"--speed must be in [0, {max(constants.SPEED_STEPS):g}], got {args.speed}")
+    _check_out(args.log_frames, "--log-frames")
+    _check_out(args.out)
     window = args.window
     if window == "glfw" and not _has_display():
         raise UserError("no display found (DISPLAY is not set): use --window headless, or run under Xvfb")
@@ -247,6 +268,8 @@ def _headless_main_job(args) -> int:
 
 
 def _cmd_shot(args) -> int:
+    import numpy as np
+
     from viewer.headless import create_context, parse_mode, parse_size, render_image, save_image
     from viewer.render.camera import OrbitCamera
     from viewer.render.modes import FrameState
@@ -257,12 +280,16 @@ def _cmd_shot(args) -> int:
     size = parse_size(args.size)
     if args.out.suffix.lower() != ".png":
         raise UserError(f"--out must name a .png file, got {args.out}")
+    _check_out(args.out)
     camera = OrbitCamera()
     if args.camera:
         try:
-            camera.yaw_deg, camera.pitch_deg, camera.distance = (float(v) for v in args.camera.split(","))
+            yaw, pitch, distance = (float(v) for v in args.camera.split(","))
         except ValueError:
             raise UserError(f"--camera must be yaw,pitch,distance, got {args.camera!r}") from None
+        if not (np.isfinite([yaw, pitch, distance]).all() and distance > 0 and -90 <= pitch <= 90):
+            raise UserError(f"--camera needs finite values, a pitch in [-90, 90] and a distance > 0, got {args.camera}")
+        camera.yaw_deg, camera.pitch_deg, camera.distance = yaw, pitch, distance
     data = _view_data(args)
     ctx = create_context()
     renderer = Renderer(ctx, data)
@@ -282,6 +309,7 @@ def _cmd_encode(args) -> int:
     from viewer.progress import progress_bar
     from viewer.codec.codecfile import check_encode_options, encode_bake
 
+    _check_out(args.out)
     if args.out.suffix != ".npz":
         raise UserError(f"--out must name a .npz file, got {args.out}")
     meta, arrays = read_bake(args.bakefile)
@@ -308,6 +336,7 @@ def _cmd_expand(args) -> int:
     suffix = args.out.suffix.lower()
     if suffix not in (".png", ".npy"):
         raise UserError(f"--out must end in .png or .npy, got {args.out}")
+    _check_out(args.out)
     meta, arrays = read_coeffs(args.codedfile)
     image = expand(meta, decoded_coeffs(meta, arrays), args.phase)
     if suffix == ".png":
@@ -332,6 +361,8 @@ def _cmd_quality(args) -> int:
         raise UserError(f"--samples must be at least 64 (dct-64 is one of the methods), got {args.samples}")
     if args.factor < 2:
         raise UserError(f"--factor must be at least 2 (truth phases between samples), got {args.factor}")
+    for path, what in ((args.json, "--json"), (args.report, "--report"), (args.plot, "--plot")):
+        _check_out(path, what)
     run_quality(args.scene, args.resolution, args.samples, args.factor, args.json, args.report, args.plot,
                 progress=not args.quiet)
     return 0
@@ -346,6 +377,8 @@ def _cmd_bench(args) -> int:
     from viewer.render.data import load_view_data
     from viewer.scene import load_scene
 
+    for path, what in ((args.json, "--json"), (args.csv, "--csv"), (args.report, "--report")):
+        _check_out(path, what)
     config = QUICK if args.quick else replace(BenchConfig(), size=parse_size(args.size), seconds=args.seconds)
     if not (0 < config.seconds <= 600):
         raise UserError(f"--seconds must be in (0, 600], got {config.seconds}")
@@ -375,6 +408,7 @@ def _cmd_bench_bake(args) -> int:
     from viewer.bench_bake import run_bake_benchmark
 
     settings = _settings(args)
+    _check_out(args.json, "--json")
     run_bake_benchmark(args.scene, settings, args.json, progress=not args.quiet)
     return 0
 
@@ -398,8 +432,6 @@ def main(argv: list[str] | None = None) -> int:
     if not argv or argv[0].startswith("-") and argv[0] not in ("-h", "--help", "--version"):
         argv = ["view", *argv]
     args = parser.parse_args(argv)
-    if args.command is None:
-        args = parser.parse_args(["view"])
     try:
         return COMMANDS[args.command](args)
     except UserError as exc:
@@ -408,3 +440,6 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("dynlight: interrupted; nothing was written", file=sys.stderr)
         return 130
+    except OSError as exc:  # a path that could not be read or written
+        print(f"dynlight: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "), file=sys.stderr)
+        return 2

@@ -90,7 +90,8 @@ class OrbitCamera:
     # interaction -------------------------------------------------------------------
     def rotate(self, dx_px: float, dy_px: float, deg_per_px: float = 0.3) -> None:
         self.yaw_deg -= dx_px * deg_per_px
-        self.pitch_deg = float(np.clip(self.pitch_deg + dy_px * deg_per_px, -5.0, 89.9))
+        # below the pole, where z stays "up" and yaw keeps turning the view
+        self.pitch_deg = float(np.clip(self.pitch_deg + dy_px * deg_per_px, -5.0, 89.0))
 
     def zoom(self, steps: float) -> None:
         self.distance = float(np.clip(self.distance * 0.9 ** steps, 0.5, 150.0))

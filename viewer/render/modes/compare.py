@@ -29,12 +29,23 @@ class SplitMode(RenderMode):
         self._targets = {}
 
     def _target(self, index, size):
-        key = (index, size)
-        if key not in self._targets:
+        """The off-screen target of side ``index``, made again when the window's size changed."""
+        old = self._targets.get(index)
+        if old is not None and old[0].size != tuple(size):
+            self._release_target(old)
+            old = None
+        if old is None:
             colour = self.ctx.texture(size, 4)
             depth = self.ctx.depth_renderbuffer(size)
-            self._targets[key] = (colour, depth, self.ctx.framebuffer([colour], depth))
-        return self._targets[key]
+            self._targets[index] = (colour, depth, self.ctx.framebuffer([colour], depth))
+        return self._targets[index]
+
+    @staticmethod
+    def _release_target(target):
+        colour, depth, fbo = target
+        release_framebuffer(fbo)
+        depth.release()
+        colour.release()
 
     def update(self, state):
         for m in state.compare:
@@ -64,10 +75,8 @@ class SplitMode(RenderMode):
         self.ctx.enable(self.ctx.DEPTH_TEST)
 
     def release(self):
-        for colour, depth, fbo in self._targets.values():
-            release_framebuffer(fbo)
-            depth.release()
-            colour.release()
+        for target in self._targets.values():
+            self._release_target(target)
         self.vao.release()
 
 

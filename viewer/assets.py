@@ -116,7 +116,7 @@ def read_npz(path: Path, kind: str = "file") -> tuple[dict, dict[str, np.ndarray
 # --- bake files (SPEC.md) ---------------------------------------------------------------
 
 BAKE_KEYS = {
-    # key: (dtype, shape as a function of (N, H, W), meaning)
+    # key: (dtype, shape as a function of (N, H, W)); meanings in SPEC.md and README.md
     "samples": (np.uint8, lambda n, h, w: (n, h, w, 3)),
     "phase": (np.float32, lambda n, h, w: (n,)),
     "toward_sun": (np.float32, lambda n, h, w: (n, 3)),

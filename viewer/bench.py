@@ -32,6 +32,7 @@ from viewer import __version__, constants
 from viewer.assets import atomic_path, atomic_write_bytes
 from viewer.render.camera import OrbitCamera, top_down_camera
 from viewer.render.gl import PASS_NAMES, is_software_renderer
+from viewer.render.keyframes import KEYFRAMES_PER_SAMPLE, SLOTS
 from viewer.render.modes import FrameState
 
 BENCH_MODES = ("nearest", "lerp", "cpu-idct", "gpu-idct/fast", "gpu-idct/thesis", "shadowmap")
@@ -165,7 +166,7 @@ def memory_report(data, renderer, bake_path=None) -> dict:
     n, k = data.samples, data.keep
     texel = w * h
     coeff_bytes = int(data.coeffs["none"]["coeffs"].nbytes)
-    slot_count = 4
+    slot_count = SLOTS
     gpu = {
         "nearest": {"samples": n * texel * 3},
         "lerp": {"samples": n * texel * 3},
@@ -300,7 +301,7 @@ def run_bench(data, config: BenchConfig, ctx, bake_path=None, progress=True, log
         "settings": {"K": data.keep, "N": data.samples, "quantizer": data.quantizer,
                      "lightmap": list(data.lightmap_size), "blur": True, "sigmoid": True,
                      "sun_speed": f"one cycle per {config.cycle_s:g} s (wall clock)",
-                     "keyframes_per_sample": __import__("viewer.render.keyframes", fromlist=["x"]).KEYFRAMES_PER_SAMPLE},
+                     "keyframes_per_sample": KEYFRAMES_PER_SAMPLE},
         "fullscreen_coverage": coverage,
         "modes": modes,
         "dolly": dolly_out,

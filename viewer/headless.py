@@ -129,13 +129,16 @@ def frame_table(renderer, modes=CONTACT_MODES, size=(960, 540), frames=8, fps=60
     rows = []
     for mode in modes:
         count = 2 if mode.endswith("thesis") else frames  # the thesis's shader is slow by design
-        state = FrameState(phase=0.3)
-        render_image(renderer, mode, state, size, target=target)  # warm-up: uploads, compiles
+        base, impl = parse_mode(mode)
+        state = FrameState(phase=0.3, implementation=impl or "fast")
+        view_proj = OrbitCamera().view_proj(size[0] / size[1])
+        renderer.frame(base, state, view_proj, target.fbo)  # warm-up: uploads, compiles
         walls, gpus = [], []
         for _ in range(count):
             state.phase = (state.phase + 1.0 / fps / cycle_s) % 1.0
             start = time.perf_counter()
-            _, times = render_image(renderer, mode, state, size, target=target)
+            times = renderer.frame(base, state, view_proj, target.fbo)
+            renderer.ctx.finish()
             walls.append((time.perf_counter() - start) * 1e3)
             gpus.append(sum(times.gpu_ms.values()))
         rows.append((mode, statistics.median(walls), statistics.median(gpus), count))

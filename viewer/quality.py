@@ -161,7 +161,7 @@ def evaluate(method: Method, truth: np.ndarray, geometry: dict, samples: int, fa
                 ref[row] = sigmoid(ref[row] / 255.0, t) * 255.0
         mse[j] = ((got - ref) ** 2).mean(axis=(1, 2))
     between = np.arange(total) % factor != 0
-    wrap = np.arange(total) >= (samples - 1) * factor
+    wrap = np.arange(total) > (samples - 1) * factor  # strictly after the last sample
     ssim_j = (np.linspace(0, samples - 1, SSIM_PHASES).round().astype(int) * factor + factor // 2)
     ssim_values = []
     for j in ssim_j:

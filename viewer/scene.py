@@ -198,8 +198,9 @@ def _albedo_of(mesh) -> tuple[float, float, float]:
         colour = None
     if colour is None:
         return (0.8, 0.8, 0.8)
-    c = np.asarray(colour, dtype=np.float64).ravel()[:3]
-    if c.max() > 1.0:
+    raw = np.asarray(colour)
+    c = raw.astype(np.float64).ravel()[:3]
+    if np.issubdtype(raw.dtype, np.integer):  # trimesh keeps colours as uint8
         c = c / 255.0
     return tuple(float(v) for v in np.clip(c, 0.0, 1.0))
 

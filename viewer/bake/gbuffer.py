@@ -141,13 +141,8 @@ def _candidates(uv_texels: np.ndarray, width: int, height: int):
     return np.concatenate(out_t), np.concatenate(out_tri), np.concatenate(out_score)
 
 
-def jitter_offsets(count: int, texel_count: int, seed: int = constants.JITTER_SEED) -> np.ndarray:
-    """Sub-texel offsets in [-0.5, 0.5)^2 texels: a Halton (2, 3) set, rotated per texel.
-
-    (count, texel_count, 2) float64. Stratified inside each texel, decorrelated between
-    texels (Cranley-Patterson rotation from a fixed seed), so the same inputs give the same
-    points.
-    """
+def halton(count: int) -> np.ndarray:
+    """The first ``count`` points of the Halton (2, 3) sequence (skipping 0). (count, 2) in [0, 1)."""
     def radical_inverse(i, base):
         f, r = 1.0, 0.0
         while i > 0:
@@ -156,9 +151,19 @@ def jitter_offsets(count: int, texel_count: int, seed: int = constants.JITTER_SE
             i //= base
         return r
 
-    halton = np.array([[radical_inverse(i + 1, 2), radical_inverse(i + 1, 3)] for i in range(count)])
+    return np.array([[radical_inverse(i + 1, 2), radical_inverse(i + 1, 3)] for i in range(count)]).reshape(-1, 2)
+
+
+def jitter_offsets(count: int, texel_count: int, seed: int = constants.JITTER_SEED) -> np.ndarray:
+    """Sub-texel offsets in [-0.5, 0.5)^2 texels: a Halton (2, 3) set, rotated per texel.
+
+    (count, texel_count, 2) float64. Stratified inside each texel, decorrelated between
+    texels (Cranley-Patterson rotation from a fixed seed), so the same inputs give the same
+    points.
+    """
+    points = halton(count)
     rotation = np.random.default_rng(seed).random((texel_count, 2))
-    return np.mod(halton[:, None, :] + rotation[None, :, :], 1.0) - 0.5
+    return np.mod(points[:, None, :] + rotation[None, :, :], 1.0) - 0.5
 
 
 def rasterize(uv: np.ndarray, triangles: np.ndarray, corner_normals: np.ndarray, face_normals: np.ndarray,

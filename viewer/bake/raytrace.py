@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from viewer import constants
-from viewer.bake.gbuffer import jitter_offsets
+from viewer.bake.gbuffer import halton
 
 
 class OcclusionTracer:
@@ -81,7 +81,7 @@ def sky_visibility(tracer: OcclusionTracer, origins: np.ndarray, normals: np.nda
     the set itself. Ray k leaves from jittered point k mod M.
     """
     t, m = origins.shape[:2]
-    h = jitter_offsets(rays, 1, seed=0)[:, 0] + 0.5  # the unrotated Halton set, (rays, 2)
+    h = halton(rays)  # one stratified set, (rays, 2); per texel it is rotated about the normal
     n = normals.astype(np.float64)
     tx, ty = _orthonormal_basis(n)
     angle = np.random.default_rng(constants.JITTER_SEED + 1).random(t) * 2.0 * np.pi

@@ -101,6 +101,16 @@ def read_coeffs(path) -> tuple[dict, dict]:
     mask = arrays.get("mask")
     if mask is None or mask.dtype != np.bool_ or mask.shape != (h, w):
         raise UserError(f"encoded file {path}: 'mask' must be ({h}, {w}) bool")
+    uv = arrays.get("uv")
+    if uv is None or uv.dtype != np.float32 or uv.ndim != 3 or uv.shape[1:] != (3, 2):
+        raise UserError(f"encoded file {path} lacks a (F, 3, 2) float32 'uv' array")
+    center = meta.get("center")
+    if not isinstance(center, (int, float)) or isinstance(center, bool) or not np.isfinite(center):
+        raise UserError(f"encoded file {path} has no finite numeric 'center' in its meta")
+    if meta.get("prefilter") not in PREFILTERS:
+        raise UserError(f"encoded file {path} names unknown prefilter {meta.get('prefilter')!r}")
+    if coeffs.dtype.kind == "f" and not np.isfinite(coeffs).all():
+        raise UserError(f"encoded file {path}: 'coeffs' holds non-finite values")
     return meta, arrays
 
 

@@ -47,8 +47,7 @@ class ViewData:
         from viewer.codec.codecfile import decoded_coeffs
 
         if prefilter not in self._decoded:
-            meta = dict(self.coeff_meta, prefilter=prefilter)
-            c = decoded_coeffs(meta, self.coeffs[prefilter])
+            c = decoded_coeffs(self.coeff_meta, self.coeffs[prefilter])
             self._decoded[prefilter] = np.ascontiguousarray(c.reshape(c.shape[0], -1))
         return self._decoded[prefilter]
 

@@ -17,7 +17,7 @@ import numpy as np
 from viewer.codec.dct import weights
 from viewer.render.camera import gl_bytes
 from viewer.render.gl import load_program, set_uniform
-from viewer.render.keyframes import KeyframeSchedule
+from viewer.render.keyframes import SLOTS, KeyframeSchedule
 from viewer.render.modes.base import RenderMode, register
 
 
@@ -42,7 +42,7 @@ class KeyframedMode(RenderMode):
         data = self.r.data
         w, h = data.lightmap_size
         self.size = (w, h)
-        self.slots = [self.make_slot(w, h) for _ in range(4)]
+        self.slots = [self.make_slot(w, h) for _ in range(SLOTS)]
         self.schedule = KeyframeSchedule(data.samples, h, slots=len(self.slots))
         self.scene_prog = load_program(self.ctx, "lightmap")
         self._blur = None

@@ -192,6 +192,9 @@ def test_bad_encode_and_expand_input(small_bake_path, tmp_path):
     (lambda m, a: a.update(coeffs=a["coeffs"].astype(np.float16)), "uint8"),
     (lambda m, a: m.update(quantizer="mp3"), "quantizer"),
     (lambda m, a: m.update(format="dynlight-bake"), "format"),
+    (lambda m, a: m.pop("center"), "center"),
+    (lambda m, a: m.update(prefilter="blur9"), "prefilter"),
+    (lambda m, a: a.pop("uv"), "uv"),
 ])
 def test_corrupt_or_mismatched_coeff_files(small_bake_path, tmp_path, change, text):
     good = tmp_path / "good.npz"
@@ -201,3 +204,13 @@ def test_corrupt_or_mismatched_coeff_files(small_bake_path, tmp_path, change, te
     bad = tmp_path / "bad.npz"
     write_npz(bad, arrays, meta)
     assert one_line_error(run_cli("expand", bad, "--phase", "0.1", "--out", tmp_path / "x.png"), text)
+
+
+def test_non_finite_float16_coefficients_are_refused(small_bake_path, tmp_path):
+    good = tmp_path / "good.npz"
+    assert run_cli("encode", small_bake_path, "--coeffs", "4", "--quant", "float16", "--quiet", "--out", good).returncode == 0
+    meta, arrays = read_coeffs(good)
+    arrays["coeffs"][0, 0, 0, 0] = np.nan
+    bad = tmp_path / "bad.npz"
+    write_npz(bad, arrays, meta)
+    assert one_line_error(run_cli("expand", bad, "--phase", "0.1", "--out", tmp_path / "x.png"), "non-finite")

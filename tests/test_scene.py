@@ -68,6 +68,18 @@ def test_committed_gltf_matches_the_code(name, tmp_path):
             assert np.allclose(by_name[obj], albedo, atol=1 / 255 + 1e-6)
 
 
+def test_dark_gltf_colours_stay_dark(tmp_path):
+    import trimesh
+    from trimesh.visual.material import PBRMaterial
+    from trimesh.visual.texture import TextureVisuals
+
+    mesh = trimesh.Trimesh(vertices=[[0, 0, 0], [1, 0, 0], [0, 1, 0]], faces=[[0, 1, 2]], process=False,
+                           visual=TextureVisuals(material=PBRMaterial(baseColorFactor=[0.004, 0.004, 0.0, 1.0])))
+    path = tmp_path / "dark.glb"
+    path.write_bytes(trimesh.Scene(mesh).export(file_type="glb"))
+    assert load_scene(str(path)).albedo.max() < 0.01
+
+
 def test_obj_file_loads_with_its_material_colour(tmp_path):
     (tmp_path / "m.mtl").write_text("newmtl red\nKd 0.9 0.1 0.1\n")
     (tmp_path / "tri.obj").write_text(

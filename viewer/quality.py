@@ -40,7 +40,7 @@ from scipy import ndimage
 
 from viewer.assets import atomic_write_bytes
 from viewer.codec.codecfile import decoded_coeffs, encode_bake
-from viewer.codec.dct import weights
+from viewer.codec.dct import reconstruct
 from viewer.codec.sigmoid import sigmoid
 from viewer.sun import hour
 
@@ -105,8 +105,7 @@ def _dct_method(name, bake_meta, bake_arrays, covered, factor, keep, quant, pref
     n = meta["N"]
 
     def at(j):
-        wts = weights(j / factor, n, k).astype(np.float32)
-        out = (wts @ coeffs_c).reshape(len(j), -1, c) + np.float32(meta["center"])
+        out = reconstruct(coeffs_c, j / factor, n).reshape(len(j), -1, c) + np.float32(meta["center"])
         return np.clip(out, 0, 255, out=out)
 
     return Method(name, "dct", keep, stored, at, sigmoid=use_sigmoid,

@@ -23,7 +23,6 @@ from __future__ import annotations
 import csv
 import logging
 import os
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,6 +31,7 @@ import glfw
 import moderngl_window as mglw
 
 from viewer import constants
+from viewer.assets import commit_temp, temp_beside
 from viewer.codec.sigmoid import contrast_a
 from viewer.render.camera import OrbitCamera
 from viewer.render.gl import PASS_NAMES, is_software_renderer
@@ -67,9 +67,8 @@ class FrameLog:
 
     def __init__(self, path: Path):
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, self.tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
-        self.fh = os.fdopen(fd, "w", newline="")
+        self.tmp = temp_beside(self.path)
+        self.fh = open(self.tmp, "w", newline="")
         self.writer = csv.writer(self.fh)
         self.writer.writerow(self.COLUMNS)
 
@@ -84,13 +83,8 @@ class FrameLog:
         """Commit the log (fsync, usual permissions, rename into place)."""
         if self.fh.closed:
             return
-        self.fh.flush()
-        os.fsync(self.fh.fileno())
         self.fh.close()
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(self.tmp, 0o666 & ~umask)
-        os.replace(self.tmp, self.path)
+        commit_temp(self.tmp, self.path)
 
     def abort(self):
         """Drop the log of a run that failed or was interrupted: nothing under the target name."""

@@ -25,6 +25,25 @@ from viewer.errors import UserError
 _ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)
 
 
+def temp_beside(target: Path) -> Path:
+    """A new empty temporary file in ``target``'s folder (made if missing)."""
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    os.close(fd)
+    return Path(tmp)
+
+
+def commit_temp(tmp: Path, target: Path) -> None:
+    """Give ``tmp`` the usual permissions, fsync it and rename it over ``target``."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600
+    with open(tmp, "rb+") as fh:
+        os.fsync(fh.fileno())
+    os.replace(tmp, target)
+
+
 @contextlib.contextmanager
 def atomic_path(target: Path):
     """Yield a temporary path beside ``target``; on success rename it over ``target``.
@@ -32,18 +51,10 @@ def atomic_path(target: Path):
     On any exception (KeyboardInterrupt included) the temporary file is removed and the
     target is left untouched.
     """
-    target = Path(target)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    os.close(fd)
+    tmp = temp_beside(target)
     try:
-        yield Path(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual permissions
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
+        yield tmp
+        commit_temp(tmp, Path(target))
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)

@@ -33,6 +33,7 @@ def run_bake_benchmark(scene_spec: str, settings, json_path: Path | None, progre
         write_s = time.perf_counter() - t0
         file_bytes = os.path.getsize(target)
     s = result.stats
+    derived = s.as_dict()
     traced_s = s.sun_s + s.sky_s
     rays = s.sun_rays + s.sky_rays
     embree_s = s.sun_embree_s + s.sky_embree_s
@@ -52,9 +53,9 @@ def run_bake_benchmark(scene_spec: str, settings, json_path: Path | None, progre
         "bake_rays_per_s": rays / traced_s,
         "embree_raw_rays_per_s": rays / embree_s,
         "throughput_ratio": (rays / traced_s) / (rays / embree_s),
-        "sun_rays_per_s": s.sun_rays / s.sun_s,
-        "sun_embree_raw_rays_per_s": s.sun_rays / s.sun_embree_s,
-        "sun_throughput_ratio": s.sun_embree_s / s.sun_s,
+        "sun_rays_per_s": derived["sun_rays_per_s"],
+        "sun_embree_raw_rays_per_s": derived["sun_embree_rays_per_s"],
+        "sun_throughput_ratio": derived["sun_throughput_ratio"],
         "sky_throughput_ratio": s.sky_embree_s / s.sky_s,
         "goals": {"throughput_ratio_min": 0.70, "bake_s_max": 60.0},
     }

@@ -375,7 +375,6 @@ def _cmd_bench(args) -> int:
     from viewer.cache import cached_bake_path
     from viewer.headless import create_context, parse_size
     from viewer.render.data import load_view_data
-    from viewer.scene import load_scene
 
     for path, what in ((args.json, "--json"), (args.csv, "--csv"), (args.report, "--report")):
         _check_out(path, what)
@@ -385,7 +384,7 @@ def _cmd_bench(args) -> int:
     settings = _settings(args)
     data = load_view_data(args.scene, settings, keep=args.coeffs, quantizer=args.quant, progress=not args.quiet)
     ctx = create_context()
-    report, rows = run_bench(data, config, ctx, bake_path=cached_bake_path(load_scene(args.scene), settings),
+    report, rows = run_bench(data, config, ctx, bake_path=cached_bake_path(data.scene, settings),
                              progress=not args.quiet)
     print(format_summary(report))
     command = "dynlight bench" + (" --quick" if args.quick else "") + \

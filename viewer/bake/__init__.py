@@ -7,7 +7,7 @@ per sample: sun visibility, lighting, sRGB encoding, dilation -> file.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -64,15 +64,13 @@ class BakeStats:
     sky_embree_s: float = 0.0
     covered_texels: int = 0
     shared_texels: int = 0
-    extra: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
-        d = {k: v for k, v in self.__dict__.items() if k != "extra"}
+        d = dict(self.__dict__)
         d["sun_rays_per_s"] = self.sun_rays / self.sun_s if self.sun_s else 0.0
         d["sun_embree_rays_per_s"] = self.sun_rays / self.sun_embree_s if self.sun_embree_s else 0.0
         d["sun_throughput_ratio"] = (d["sun_rays_per_s"] / d["sun_embree_rays_per_s"]
                                      if d["sun_embree_rays_per_s"] else 0.0)
-        d.update(self.extra)
         return d
 
 
@@ -165,7 +163,7 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True) -> BakeRes
             direct = np.zeros(len(order), dtype=np.float32)
             facing = np.maximum.reduceat(ndotl, group_starts) > 0.0
             for a, b in zip(group_starts[facing], ends[facing]):
-                direct[a:b] = sun_visibility(tracer, origins[a:b], None, sun)
+                direct[a:b] = sun_visibility(tracer, origins[a:b], sun)
             np.maximum(ndotl, 0.0, out=ndotl)
             direct *= ndotl
             # linear light, pre-scaled to the sRGB table's index

@@ -102,14 +102,13 @@ def sky_visibility(tracer: OcclusionTracer, origins: np.ndarray, normals: np.nda
     return (free / rays).astype(np.float32)
 
 
-def sun_visibility(tracer: OcclusionTracer, origins: np.ndarray, lit: np.ndarray | None,
-                   direction: np.ndarray) -> np.ndarray:
+def sun_visibility(tracer: OcclusionTracer, origins: np.ndarray, direction: np.ndarray) -> np.ndarray:
     """Fraction of each texel's jittered points that see the sun.
 
-    origins (T, M, 3) float32 C-contiguous; lit (L,) int64 texel indices to trace, or None
-    for all T (no copy); direction (3,) unit -> (L,) or (T,) float32 in [0, 1].
+    origins (T, M, 3) float32 C-contiguous (traced in place, no copy); direction (3,) unit
+    -> (T,) float32 in [0, 1].
     """
     m = origins.shape[1]
-    o = (origins if lit is None else origins[lit]).reshape(-1, 3)
+    o = origins.reshape(-1, 3)
     blocked = tracer.occluded(o, constant_directions(direction, len(o))).reshape(-1, m)
     return 1.0 - _count_per_row(blocked).astype(np.float32) * np.float32(1.0 / m)

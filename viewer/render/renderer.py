@@ -11,6 +11,7 @@ import numpy as np
 
 from viewer import constants
 from viewer.codec.sigmoid import contrast_a
+from viewer.render.camera import gl_bytes
 from viewer.render.gl import PassTimer, SceneMesh, check_context, set_uniform, texture_array_rgb
 from viewer.render.modes import MODES, FrameState
 from viewer.sun import hour
@@ -73,6 +74,14 @@ class Renderer:
     def set_shading(self, prog, state: FrameState) -> None:
         set_uniform(prog, "u_light_only", bool(state.light_only))
         set_uniform(prog, "u_exposure", float(state.exposure))
+
+    def draw_scene(self, prog, view_proj, state: FrameState, sigmoid: bool = False) -> None:
+        """The scene pass every mode ends with: camera, (sigmoid), shading uniforms, the mesh."""
+        prog["u_view_proj"].write(gl_bytes(view_proj))
+        if sigmoid:
+            self.set_sigmoid(prog, state)
+        self.set_shading(prog, state)
+        self.mesh.render(prog)
 
     def set_sigmoid(self, prog, state: FrameState) -> None:
         set_uniform(prog, "u_sigmoid", bool(state.sigmoid))

@@ -15,7 +15,6 @@ from __future__ import annotations
 import numpy as np
 
 from viewer.codec.dct import weights
-from viewer.render.camera import gl_bytes
 from viewer.render.gl import load_program, set_uniform
 from viewer.render.keyframes import SLOTS, KeyframeSchedule
 from viewer.render.modes.base import RenderMode, register
@@ -76,10 +75,7 @@ class KeyframedMode(RenderMode):
         set_uniform(p, "u_lightmap1", 1)
         set_uniform(p, "u_mix", float(self.plan.mix))
         set_uniform(p, "u_decode", self.decode)
-        p["u_view_proj"].write(gl_bytes(view_proj))
-        self.r.set_sigmoid(p, state)
-        self.r.set_shading(p, state)
-        self.r.mesh.render(p)
+        self.r.draw_scene(p, view_proj, state, sigmoid=True)
 
     def release(self):
         for tex in self.slots:

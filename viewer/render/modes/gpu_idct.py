@@ -17,7 +17,6 @@ from __future__ import annotations
 
 from viewer import constants
 from viewer.codec.dct import weights
-from viewer.render.camera import gl_bytes
 from viewer.render.gl import release_framebuffer, load_program, set_uniform
 from viewer.render.modes.base import register
 from viewer.render.keyframes import KEYFRAME_RANGE
@@ -96,10 +95,7 @@ class GpuIdctMode(KeyframedMode):
         p["u_scale"].write(scale.astype("f4").tobytes())
         p["u_offset"].write(offset.astype("f4").tobytes())
         set_uniform(p, "u_center", float(data.coeff_meta["center"]))
-        p["u_view_proj"].write(gl_bytes(view_proj))
-        self.r.set_sigmoid(p, state)
-        self.r.set_shading(p, state)
-        self.r.mesh.render(p)
+        self.r.draw_scene(p, view_proj, state, sigmoid=True)
 
     def release(self):
         self.empty_vao.release()

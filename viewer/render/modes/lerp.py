@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from viewer.render.camera import gl_bytes
 from viewer.render.gl import load_program, set_uniform
 from viewer.render.modes.base import RenderMode, register
 
@@ -33,13 +32,11 @@ class LerpMode(RenderMode):
             t = 0.0
         self.samples.use(0)
         p = self.prog
-        p["u_view_proj"].write(gl_bytes(view_proj))
         set_uniform(p, "u_samples", 0)
         set_uniform(p, "u_layer0", i0)
         set_uniform(p, "u_layer1", i1)
         set_uniform(p, "u_mix", t)
-        self.r.set_shading(p, state)
-        self.r.mesh.render(p)
+        self.r.draw_scene(p, view_proj, state)
 
 
 @register

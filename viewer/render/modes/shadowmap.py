@@ -58,15 +58,13 @@ class ShadowMapMode(RenderMode):
         self.sky.use(1)
         set_uniform(p, "u_shadow_map", 0)
         set_uniform(p, "u_sky_visibility", 1)
-        p["u_view_proj"].write(gl_bytes(view_proj))
         p["u_light_view_proj"].write(gl_bytes(self.light_view_proj))
         set_uniform(p, "u_toward_sun", tuple(float(v) for v in self.toward_sun))
         set_uniform(p, "u_sun_rgb", tuple(constants.SUN_RGB))
         scale = float(sky_scale(state.phase % 1.0))
         set_uniform(p, "u_sky_rgb", tuple(c * scale for c in constants.SKY_RGB))
         set_uniform(p, "u_depth_bias", constants.SHADOW_DEPTH_BIAS_M / self.depth_range_m)
-        self.r.set_shading(p, state)
-        self.r.mesh.render(p)
+        self.r.draw_scene(p, view_proj, state)
 
     def release(self):
         release_framebuffer(self.depth_fbo)

@@ -3,7 +3,8 @@
 // The K DCT weights of the frame's phase, times each layer's dequantization scale, arrive as
 // one vec3 per layer (computed once per frame on the CPU by viewer.codec.weights), so each
 // texel costs K fetches and K multiply-adds: no cosines, no per-fragment work on screen.
-// The 5x5 blur, when on, is already in the (prefiltered) layers.
+// The 5x5 blur, when on, is already in the (prefiltered) layers. The keyframe is RGBA8 (light / 255,
+// clipped), the sigmoid runs later per fragment (lightmap.glsl).
 #if defined VERTEX_SHADER
 #include "fullscreen_vertex.glsl"
 #elif defined FRAGMENT_SHADER
@@ -13,7 +14,6 @@ out vec4 f_value;
 uniform sampler2DArray u_coeffs;
 uniform vec3 u_weight[NUM_COEFFS];  // w_k(phase) * dequantization scale of layer k
 uniform vec3 u_bias;                // sum_k w_k * dequantization offset_k + center
-uniform vec2 u_encode;              // light value (codes) -> stored [0, 1] over KEYFRAME_RANGE
 
 void main() {
     ivec2 texel = ivec2(gl_FragCoord.xy);
@@ -21,6 +21,6 @@ void main() {
     for (int k = 0; k < NUM_COEFFS; ++k) {
         sum += u_weight[k] * texelFetch(u_coeffs, ivec3(texel, k), 0).rgb;
     }
-    f_value = vec4(clamp(sum * u_encode.x + u_encode.y, 0.0, 1.0), 1.0);
+    f_value = vec4(clamp(sum * (1.0 / 255.0), 0.0, 1.0), 1.0);  // RGBA8: rounded to 1/255 on write
 }
 #endif

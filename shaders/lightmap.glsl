@@ -1,7 +1,9 @@
 #version 330
 // The light from rebuilt lightmaps (values / 255): `cpu-idct` (rebuilt on the CPU and uploaded)
 // and `gpu-idct/fast` (expanded on the GPU). Two keyframes around the frame's phase are mixed
-// (viewer/render/keyframes.py); the sigmoid of eq. 4.2 is applied per fragment after the mix.
+// (viewer/render/keyframes.py); the sigmoid of eq. 4.2 is applied per fragment after the
+// bilinear filter and the mix, in the order of the per-fragment IDCT. The keyframes are RGBA8
+// and already clipped to [0, 1], so the mix needs no clamp.
 #if defined VERTEX_SHADER
 #include "scene_vertex.glsl"
 #elif defined FRAGMENT_SHADER
@@ -11,13 +13,11 @@
 uniform sampler2D u_lightmap0;  // keyframe before the phase
 uniform sampler2D u_lightmap1;  // keyframe after it
 uniform float u_mix;
-uniform vec2 u_decode;          // stored texel -> value / 255 (the keyframes' encoding)
 uniform bool u_sigmoid;
 uniform float u_sigmoid_a;
 
 void main() {
-    vec3 stored = mix(texture(u_lightmap0, v_uv).rgb, texture(u_lightmap1, v_uv).rgb, u_mix);
-    vec3 value = clamp(stored * u_decode.x + u_decode.y, 0.0, 1.0);
+    vec3 value = mix(texture(u_lightmap0, v_uv).rgb, texture(u_lightmap1, v_uv).rgb, u_mix);
     if (u_sigmoid) value = contrast_curve(value, u_sigmoid_a);
     f_colour = shade_encoded(v_albedo, value);
 }

@@ -105,7 +105,7 @@ def test_screenshot_help_and_quit(app, tmp_path, capsys):
     assert image.shape == (120, 200, 3) and image.std() > 5
     press(app, Keys.H)
     assert app.hud.show_help
-    hud = np.asarray(app.hud.draw_image(app.status_lines(app.renderer.timer.times), ["Space pause"]))
+    hud = np.asarray(app.hud.draw_image(app.status_lines(), ["Space pause"]))
     assert hud.shape[1] > 100 and hud[..., 3].max() == 255  # drawn text
     press(app, Keys.ESCAPE)
     assert app.wnd.is_closing
@@ -122,6 +122,9 @@ def test_frame_log_has_a_row_per_frame(app, tmp_path):
     rows = list(csv.DictReader(open(tmp_path / "frames.csv")))
     assert [r["frame"] for r in rows] == ["0", "1", "2", "3", "4"]
     assert rows[0]["mode"] == "lerp" and rows[-1]["mode"] == "shadowmap"
-    assert float(rows[-1]["wall_shadow_ms"]) > 0 and float(rows[-1]["wall_ms"]) > 0
+    assert float(rows[-1]["gpu_shadow_ms"]) >= 0 and float(rows[-1]["wall_ms"]) > 0
     assert rows[0]["gpu_shadow_ms"] == ""  # lerp has no shadow pass
+    # the per-pass wall clock is sampled (it drains the pipeline): frame 0 has it, frame 1 not
+    assert float(rows[0]["wall_scene_ms"]) > 0 and rows[1]["wall_scene_ms"] == ""
+    assert all(float(r["gpu_scene_ms"]) >= 0 for r in rows)
     assert float(rows[1]["phase"]) > float(rows[0]["phase"])

@@ -8,7 +8,7 @@ import pytest
 from viewer.assets import read_bake
 from viewer.codec.codecfile import decoded_coeffs, encode_bake
 from viewer.render.keyframes import KeyframeSchedule
-from viewer.render.modes.cpu_idct import rebuild
+from viewer.render.modes.cpu_idct import rebuild, rebuild_codes, to_texels
 from tests.conftest import run_cli
 
 
@@ -27,7 +27,8 @@ class Simulated:
         rows = 0
         for slot, p, r0, r1 in plan.work:
             a, b = r0 * self.row, r1 * self.row
-            self.slots[slot][a:b] = rebuild(self.c[:, a:b], p, self.n, self.center)
+            texels = to_texels(rebuild_codes(self.c[:, a:b], p, self.n, self.center))  # stored as RGBA8
+            self.slots[slot][a:b] = texels[:, :3].reshape(-1) / np.float32(255)
             rows += r1 - r0
         self.rows_rebuilt.append(rows)
         return self.slots[plan.slot0] * (1 - plan.mix) + self.slots[plan.slot1] * plan.mix, plan
@@ -63,12 +64,18 @@ def test_mixed_keyframes_stay_within_the_codec_error(realistic):
         worst = max(worst, float(err.max()))
         errors.append(float(err.mean()))
         phase = (phase + 1 / fps / cycle_s) % 1.0
+    print(f"mixed RGBA8 keyframes vs exact: worst {worst:.2f} codes, mean {np.mean(errors):.3f}; codec: "
+          f"mean {codec_error.mean():.3f}, p99 {np.percentile(codec_error, 99):.2f}")
     assert worst <= np.percentile(codec_error, 99), (worst, np.percentile(codec_error, 99))
-    assert np.mean(errors) <= 0.1 * codec_error.mean()
+    # rounding to 8 bits adds a quarter of a code on average, the mix a little more
+    assert np.mean(errors) <= 0.5 * codec_error.mean(), (np.mean(errors), codec_error.mean())
     # amortized: after the first frame only a fraction of the lightmap is rebuilt per frame
     assert 2 * h <= sim.rows_rebuilt[0] <= 3 * h  # the two on screen at once, then a start on the next
     assert max(sim.rows_rebuilt[1:]) < h / 2
     assert np.mean(sim.rows_rebuilt[1:]) < h / 5
+
+
+HALF_CODE = 0.5 / 255 + 1e-6  # the keyframes are rounded to 8 bits
 
 
 def test_exact_at_keyframes_and_rebuilt_on_jumps():
@@ -77,14 +84,14 @@ def test_exact_at_keyframes_and_rebuilt_on_jumps():
     spacing = sim.schedule.spacing
     shown, plan = sim.frame(5 * spacing)
     assert plan.mix == 0.0 and plan.synchronous_rows == 32
-    assert np.allclose(shown, rebuild(c, 5 * spacing, 32, 128.0))
+    assert np.allclose(shown, rebuild(c, 5 * spacing, 32, 128.0), rtol=0, atol=HALF_CODE)
     shown, plan = sim.frame(0.61)  # a jump: both keyframes rebuilt at once
     assert plan.synchronous_rows == 32
     assert np.allclose(shown, (1 - plan.mix) * rebuild(c, np.floor(0.61 / spacing) * spacing, 32, 128.0)
-                       + plan.mix * rebuild(c, (np.floor(0.61 / spacing) + 1) * spacing, 32, 128.0), atol=1e-5)
+                       + plan.mix * rebuild(c, (np.floor(0.61 / spacing) + 1) * spacing, 32, 128.0), rtol=0, atol=HALF_CODE)
     # the last interval mixes toward phase 1.0, i.e. the DCT's mirrored continuation
     shown, plan = sim.frame(1.0 - spacing / 2)
-    assert np.allclose(shown, 0.5 * rebuild(c, 1 - spacing, 32, 128.0) + 0.5 * rebuild(c, 1.0, 32, 128.0), atol=1e-5)
+    assert np.allclose(shown, 0.5 * rebuild(c, 1 - spacing, 32, 128.0) + 0.5 * rebuild(c, 1.0, 32, 128.0), rtol=0, atol=HALF_CODE)
 
 
 def test_invalidate_forgets_keyframes():
@@ -92,3 +99,11 @@ def test_invalidate_forgets_keyframes():
     s.plan(0.2)
     s.invalidate()
     assert s.plan(0.2).synchronous_rows == 16
+
+
+def test_keyframe_texels_are_clipped_and_rounded():
+    codes = np.array([-51.0, 0.0, 0.4, 0.6, 127.5, 254.4, 255.0, 331.5, 7.0], np.float32)
+    texels = to_texels(codes)
+    assert texels.dtype == np.uint8 and texels.shape == (3, 4)
+    assert texels[:, :3].reshape(-1).tolist() == [0, 0, 0, 1, 128, 254, 255, 255, 7]
+    assert (texels[:, 3] == 255).all()

@@ -38,6 +38,7 @@ from viewer.render.gl import PASS_NAMES, is_software_renderer
 from viewer.render.modes import MODE_ORDER, FrameState
 from viewer.sun import hour
 
+PASS_WALL_EVERY = 8  # frames between frames whose passes are timed with the wall clock
 HELP_LINES = [line.strip() for line in __doc__.split("Hotkeys")[1].splitlines()[2:] if line.strip()]
 MOVE_STEP_M = 0.5  # W/A/S/D step, metres
 
@@ -122,6 +123,7 @@ class DynlightApp(mglw.WindowConfig):
         self.frame = 0
         self.want_screenshot = False  # taken at the end of the next frame, before the buffer swap
         self.last_wall_ms = 0.0
+        self.last_pass_times: tuple[dict, dict] = ({}, {})  # (wall, gpu) ms of the last sampled frame
         self.software = is_software_renderer(self.ctx)
         self._title_at = 0.0
         self.log(f"mode: {self.label()}")
@@ -135,7 +137,7 @@ class DynlightApp(mglw.WindowConfig):
         if self.hud is not None:
             self.hud.say(text)
 
-    def status_lines(self, times) -> list[str]:
+    def status_lines(self) -> list[str]:
         s, d = self.state, self.renderer.data
         h = float(hour(s.phase))
         lines = [
@@ -145,9 +147,9 @@ class DynlightApp(mglw.WindowConfig):
             f"K = {d.keep} of N = {d.samples} ({d.quantizer})  blur {'on' if s.blur else 'off'}  "
             f"sigmoid {'on' if s.sigmoid else 'off'} (a = {contrast_a(h):+.2f})  impl {s.implementation}",
         ]
-        passes = "  ".join(f"{p} {times.wall_ms[p]:.1f}/{times.gpu_ms.get(p, 0.0):.1f}" for p in PASS_NAMES
-                           if p in times.wall_ms)
-        lines.append(f"this frame, ms wall/gpu: {passes}")
+        wall, gpu = self.last_pass_times
+        passes = "  ".join(f"{p} {wall[p]:.1f}/{gpu.get(p, 0.0):.1f}" for p in PASS_NAMES if p in wall)
+        lines.append(f"passes, ms wall/gpu (every {PASS_WALL_EVERY} frames): {passes}")
         lines.append(f"last frame {self.last_wall_ms:.1f} ms wall"
                      + (" (timer queries are meaningless on llvmpipe)" if self.software else ""))
         return lines
@@ -159,12 +161,17 @@ class DynlightApp(mglw.WindowConfig):
             self.state.phase = (self.state.phase + frame_time * self.speed / self.options.cycle_s) % 1.0
         fbo = self.wnd.fbo
         aspect = fbo.size[0] / max(fbo.size[1], 1)
+        # the per-pass wall clock drains the pipeline around each pass, which costs time of its
+        # own (PassTimer): sampled every PASS_WALL_EVERY frames; timer queries on every frame
+        self.renderer.timer.wall_passes = self.frame % PASS_WALL_EVERY == 0
         times = self.renderer.frame(self.mode_name, self.state, self.camera.view_proj(aspect), fbo)
         if self.hud is not None:
             with self.renderer.timer.measure("hud"):
-                self.hud.render(self.status_lines(times), HELP_LINES, fbo)
+                self.hud.render(self.status_lines(), HELP_LINES, fbo)
         self.ctx.finish()
         wall_ms = (time.perf_counter() - start) * 1e3
+        if times.wall_ms:
+            self.last_pass_times = (dict(times.wall_ms), dict(times.gpu_ms))
         if self.want_screenshot:
             self.want_screenshot = False
             self.log(f"screenshot: {self.screenshot()}")

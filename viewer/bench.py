@@ -88,26 +88,38 @@ class Runner:
         for _ in range(warmup):
             self.renderer.frame(base, state, view_proj, fbo)
         recorded = []
+        timer = self.renderer.timer
         start = last = time.perf_counter()
-        while True:
-            now = time.perf_counter()
-            state.phase = (state.phase + (now - last) / self.cycle_s) % 1.0
-            last = now
-            times = self.renderer.frame(base, state, view_proj, fbo)
-            self.renderer.ctx.finish()
-            wall = (time.perf_counter() - now) * 1e3
-            row = {"section": self.section, "mode": mode, "frame": len(recorded), "phase": state.phase,
-                   "wall_ms": wall, "gpu_ms": sum(times.gpu_ms.values()), **(extra or {})}
-            for p in PASS_NAMES:
-                row[f"wall_{p}_ms"] = times.wall_ms.get(p)
-                row[f"gpu_{p}_ms"] = times.gpu_ms.get(p)
-            recorded.append(row)
-            if frames is not None and len(recorded) >= frames:
-                break
-            if seconds is not None and time.perf_counter() - start >= seconds and len(recorded) >= 3:
-                break
+        try:
+            while True:
+                now = time.perf_counter()
+                state.phase = (state.phase + (now - last) / self.cycle_s) % 1.0
+                last = now
+                # odd frames drain the pipeline around each pass for the per-pass wall clock;
+                # even frames are timed whole, as they run in the viewer (see PassTimer); a
+                # one-frame run is instrumented
+                timer.wall_passes = len(recorded) % 2 == 1 or frames == 1
+                times = self.renderer.frame(base, state, view_proj, fbo)
+                self.renderer.ctx.finish()
+                wall = (time.perf_counter() - now) * 1e3
+                recorded.append(self._row(mode, len(recorded), state.phase, wall, times, timer.wall_passes, extra))
+                if frames is not None and len(recorded) >= frames:
+                    break
+                if seconds is not None and time.perf_counter() - start >= seconds and len(recorded) >= 4:
+                    break
+        finally:
+            timer.wall_passes = True
         self.rows.extend(recorded)
         return recorded
+
+    def _row(self, mode, frame, phase, wall, times, instrumented, extra):
+        row = {"section": self.section, "mode": mode, "frame": frame, "phase": phase,
+               "instrumented": instrumented, "wall_ms": wall, "gpu_ms": sum(times.gpu_ms.values()),
+               **(extra or {})}
+        for p in PASS_NAMES:
+            row[f"wall_{p}_ms"] = times.wall_ms.get(p)
+            row[f"gpu_{p}_ms"] = times.gpu_ms.get(p)
+        return row
 
     def coverage(self, mode, camera) -> float:
         """Fraction of pixels the scene covers in this view."""
@@ -123,12 +135,14 @@ class Runner:
 
 
 def summarize(rows) -> dict:
-    out = {"wall_ms_median": _stats([r["wall_ms"] for r in rows])["median"],
-           "wall_ms_p95": _stats([r["wall_ms"] for r in rows])["p95"],
-           "wall_ms_mean": _stats([r["wall_ms"] for r in rows])["mean"],
-           "gpu_ms_median": _stats([r["gpu_ms"] for r in rows])["median"],
-           "gpu_ms_p95": _stats([r["gpu_ms"] for r in rows])["p95"],
-           "frames": len(rows), "passes": {}}
+    """Frame statistics from the frames timed whole (all frames if there are none), GPU query and
+    per-pass statistics from the frames that have them."""
+    whole = [r["wall_ms"] for r in rows if not r.get("instrumented")] or [r["wall_ms"] for r in rows]
+    frame = _stats(whole)
+    gpu = _stats([r["gpu_ms"] for r in rows])
+    out = {"wall_ms_median": frame["median"], "wall_ms_p95": frame["p95"], "wall_ms_mean": frame["mean"],
+           "gpu_ms_median": gpu["median"], "gpu_ms_p95": gpu["p95"],
+           "frames": len(rows), "frames_timed_whole": len(whole), "passes": {}}
     for p in PASS_NAMES:
         walls = [r[f"wall_{p}_ms"] for r in rows if r.get(f"wall_{p}_ms") is not None]
         if walls:

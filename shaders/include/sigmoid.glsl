@@ -5,6 +5,6 @@ float contrast_curve(float x, float a) {
     return clamp(x + a * x * (x - 0.5) * (x - 1.0), 0.0, 1.0);
 }
 
-vec3 contrast_curve(vec3 x, float a) {
-    return vec3(contrast_curve(x.r, a), contrast_curve(x.g, a), contrast_curve(x.b, a));
+vec3 contrast_curve(vec3 x, float a) {  // the same, on three channels at once
+    return clamp(x + a * x * (x - 0.5) * (x - 1.0), 0.0, 1.0);
 }

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import re
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -147,32 +146,65 @@ def texture_2d(ctx, image: np.ndarray, dtype: str = "f1", filtered: bool = True)
 PASS_NAMES = ("upload", "shadow", "expand", "scene", "hud")  # columns of frame logs and reports
 
 
-@dataclass
 class PassTimes:
-    """Milliseconds per pass for one frame: GPU timer queries and wall clock around ctx.finish()."""
+    """Milliseconds per pass for one frame: GPU timer queries and wall clock around ctx.finish().
 
-    gpu_ms: dict = field(default_factory=dict)
-    wall_ms: dict = field(default_factory=dict)
+    ``wall_ms`` holds the passes timed with the wall clock (none on frames timed without
+    per-pass drains, see PassTimer.wall_passes). ``gpu_ms`` reads the frame's timer queries on
+    first access, which waits for the GPU: read it after the frame, not between its passes.
+    """
+
+    def __init__(self, gpu_ms: dict | None = None, wall_ms: dict | None = None):
+        self.wall_ms = dict(wall_ms or {})
+        self._gpu_ms = dict(gpu_ms or {})
+        self._pending: list = []  # (pass name, query) not read yet
+
+    @property
+    def gpu_ms(self) -> dict:
+        for name, query in self._pending:
+            self._gpu_ms[name] = self._gpu_ms.get(name, 0.0) + query.elapsed / 1e6
+        self._pending.clear()
+        return self._gpu_ms
 
 
 class PassTimer:
-    """Times passes with a GPU timer query *and* a wall clock around ``ctx.finish()``.
+    """Times passes with a GPU timer query *and*, when ``wall_passes``, a wall clock around
+    ``ctx.finish()``.
 
     Timer queries are right on real GPUs and meaningless on software rasterizers such as
     llvmpipe (a few ms whatever the work); the wall clock, with the pipeline drained before and
     after each pass, is meaningful everywhere. Reports say which clock a number comes from.
+
+    Draining costs time of its own: a GPU stalls, and llvmpipe, which bins a whole frame before
+    rasterizing it tile by tile, must then write the cleared target to memory and read it back
+    (measured here: about 5 ms per pass at 1920x1080). So frame times come from frames with
+    ``wall_passes = False`` (queries only, the wall clock around the whole frame), and the
+    per-pass wall clock from other frames (the benchmark alternates, the viewer samples).
     """
 
     def __init__(self, ctx):
         self.ctx = ctx
-        self._queries: dict[str, object] = {}
+        self.wall_passes = True
+        self._queries: dict[str, list] = {}
+        self._used: dict[str, int] = {}
         self.times = PassTimes()
 
     def begin_frame(self) -> None:
+        self.times.gpu_ms  # read the previous frame's queries before they are reused
         self.times = PassTimes()
+        self._used.clear()
 
     def measure(self, name: str):
         return _PassScope(self, name)
+
+    def _query(self, name: str):
+        """A query for ``name`` not used yet in this frame (a pass may run twice per frame)."""
+        pool = self._queries.setdefault(name, [])
+        i = self._used.get(name, 0)
+        self._used[name] = i + 1
+        if i == len(pool):
+            pool.append(self.ctx.query(time=True))
+        return pool[i]
 
 
 class _PassScope:
@@ -180,22 +212,21 @@ class _PassScope:
         self.timer, self.name = timer, name
 
     def __enter__(self):
-        ctx = self.timer.ctx
-        if self.name not in self.timer._queries:
-            self.timer._queries[self.name] = ctx.query(time=True)
-        self.query = self.timer._queries[self.name]
-        ctx.finish()
-        self.start = time.perf_counter()
+        self.wall = self.timer.wall_passes
+        self.query = self.timer._query(self.name)
+        if self.wall:
+            self.timer.ctx.finish()
+            self.start = time.perf_counter()
         self.query.__enter__()
         return self
 
     def __exit__(self, *exc):
         self.query.__exit__(*exc)
-        self.timer.ctx.finish()
-        wall = (time.perf_counter() - self.start) * 1e3
         t = self.timer.times
-        t.wall_ms[self.name] = t.wall_ms.get(self.name, 0.0) + wall
-        t.gpu_ms[self.name] = t.gpu_ms.get(self.name, 0.0) + self.query.elapsed / 1e6
+        t._pending.append((self.name, self.query))
+        if self.wall:
+            self.timer.ctx.finish()
+            t.wall_ms[self.name] = t.wall_ms.get(self.name, 0.0) + (time.perf_counter() - self.start) * 1e3
         return False
 
 

@@ -27,10 +27,14 @@ KEYFRAMES_PER_SAMPLE = 1  # keyframes per sample interval (every 500 ms at the d
 SLOTS = 4  # keyframe textures: the two on screen and two being prepared
 MIN_ROWS_PER_FRAME = 8  # rows rebuilt per frame even when the sun is paused
 SAFETY = 1.25  # rebuild this much faster than the sun strictly needs
-# gpu-idct/fast stores keyframes as 10-bit unorm over this range of light values (codes; the
-# samples span 0..255): wide enough for the DCT's ringing, so the clip and the sigmoid still run
-# per fragment after the bilinear filter, exactly as the per-fragment IDCT does them.
-KEYFRAME_RANGE = (-64.0, 320.0)
+# Keyframes are RGBA8 textures holding the rebuilt light clipped to the samples' range, as a baked
+# lightmap would (light value / 255); the sigmoid runs per fragment after the bilinear filter and
+# the mix, in the order of the per-fragment IDCT. 8 bits per texel add 0.2-0.35 codes of mean error
+# (max 4, near noon, where the curve's slope 2.2 amplifies a code step) against an exact rebuild,
+# a third of the codec's own mean error; llvmpipe filters RGBA8 in fixed point, 4-5 ms a fetch
+# cheaper at 1920x1080 than RGB10_A2 or half floats (bench notes in docs/benchmarks.md).
+KEYFRAME_FORMAT = "RGBA8"
+KEYFRAME_LEVELS = 255  # stored texel = round(clip(value / 255, 0, 1) * 255)
 
 
 @dataclass

@@ -2,12 +2,11 @@
 layers, thesis section 4.4), uploads it, and the shader reads it.
 
 Rebuilds are amortized (viewer/render/keyframes.py): exact lightmaps at keyframe phases, a
-band of rows per frame, the two keyframes around the phase mixed on screen. Keyframes are half
-floats and hold the light before clipping; the clip and the sigmoid run per fragment after the
-mix, in the same order as the thesis's per-fragment IDCT, so every implementation agrees.
-(8-bit keyframes are ~30% cheaper to filter on llvmpipe, but clipping or curving per texel
-before the bilinear filter differs from the per-fragment result by up to tens of codes at sharp
-shadow edges.)
+band of rows per frame, the two keyframes around the phase mixed on screen. Keyframes are RGBA8
+lightmaps (the light clipped to the samples' range, viewer/render/keyframes.py); the sigmoid
+runs per fragment after the filter and the mix, in the order of the thesis's per-fragment IDCT.
+(Curving per texel instead, before the bilinear filter, would differ from the per-fragment
+result by up to 64 codes at sharp shadow edges near noon.)
 """
 
 from __future__ import annotations
@@ -16,26 +15,39 @@ import numpy as np
 
 from viewer.codec.dct import weights
 from viewer.render.gl import load_program, set_uniform
-from viewer.render.keyframes import SLOTS, KeyframeSchedule
+from viewer.render.keyframes import KEYFRAME_LEVELS, SLOTS, KeyframeSchedule
 from viewer.render.modes.base import RenderMode, register
 
 
-def rebuild(coeffs_flat: np.ndarray, phase: float, n: int, center: float) -> np.ndarray:
-    """Light values / 255 at ``phase`` from (K, X) float32 coefficients -> (X,) float32.
-
-    ``coeffs_flat`` may be a column slice (a band of rows) of the (K, H*W*3) layers.
-    """
+def rebuild_codes(coeffs_flat: np.ndarray, phase: float, n: int, center: float) -> np.ndarray:
+    """Light values (codes, 0..255 over the samples' range) at ``phase`` from (K, X) float32
+    coefficients -> (X,) float32. ``coeffs_flat`` may be a column slice (a band of rows) of the
+    (K, H*W*3) layers."""
     w = weights(phase * n, n, coeffs_flat.shape[0]).astype(np.float32)
     out = w @ coeffs_flat
     out += np.float32(center)
+    return out
+
+
+def rebuild(coeffs_flat: np.ndarray, phase: float, n: int, center: float) -> np.ndarray:
+    """Light values / 255 at ``phase`` (see rebuild_codes) -> (X,) float32."""
+    out = rebuild_codes(coeffs_flat, phase, n, center)
     out *= np.float32(1.0 / 255.0)
     return out
 
 
+def to_texels(codes: np.ndarray) -> np.ndarray:
+    """Light values in codes (X * 3,) float32 -> (X, 4) RGBA8 keyframe texels: clipped to
+    0..255, rounded to nearest (halves up). Overwrites ``codes``."""
+    rgba = np.full((codes.size // 3, 4), KEYFRAME_LEVELS, dtype=np.uint8)
+    codes += np.float32(0.5)
+    np.clip(codes, 0.0, float(KEYFRAME_LEVELS), out=codes)
+    rgba[:, :3] = codes.reshape(-1, 3)  # truncation of the non-negative halves-up values
+    return rgba
+
+
 class KeyframedMode(RenderMode):
     """Shared by `cpu-idct` and `gpu-idct/fast`: keyframe textures, the schedule, the mix pass."""
-
-    decode = (1.0, 0.0)  # stored texel -> light value / 255 (half floats store value / 255 as is)
 
     def prepare(self):
         data = self.r.data
@@ -48,8 +60,8 @@ class KeyframedMode(RenderMode):
         self.plan = None
 
     def make_slot(self, w, h):
-        # RGBA half floats: llvmpipe filters 4-channel textures much faster than 3-channel ones
-        tex = self.ctx.texture((w, h), 4, dtype="f2")
+        # RGBA8 (KEYFRAME_FORMAT): 4 channels, as llvmpipe filters them faster than 3
+        tex = self.ctx.texture((w, h), 4, dtype="f1")
         tex.filter = (self.ctx.LINEAR, self.ctx.LINEAR)
         tex.repeat_x = tex.repeat_y = False
         return tex
@@ -74,7 +86,6 @@ class KeyframedMode(RenderMode):
         set_uniform(p, "u_lightmap0", 0)
         set_uniform(p, "u_lightmap1", 1)
         set_uniform(p, "u_mix", float(self.plan.mix))
-        set_uniform(p, "u_decode", self.decode)
         self.r.draw_scene(p, view_proj, state, sigmoid=True)
 
     def release(self):
@@ -109,7 +120,5 @@ class CpuIdctMode(KeyframedMode):
         data = self.r.data
         w, _ = self.size
         coeffs = data.decoded("blur5" if state.blur else "none")[:, row0 * w * 3: row1 * w * 3]
-        values = rebuild(coeffs, phase, data.samples, data.coeff_meta["center"])
-        rgba = np.ones(((row1 - row0) * w, 4), dtype=np.float16)
-        rgba[:, :3] = values.reshape(-1, 3)
-        self.slots[slot].write(rgba.tobytes(), viewport=(0, row0, w, row1 - row0))
+        codes = rebuild_codes(coeffs, phase, data.samples, data.coeff_meta["center"])
+        self.slots[slot].write(to_texels(codes), viewport=(0, row0, w, row1 - row0))

@@ -9,8 +9,8 @@ Two implementations, selectable at run time (key I):
   the layers into a lightmap-sized keyframe texture, a band of rows per frame (K fetches per
   texel, independent of the screen size and the polygon count, viewer/render/keyframes.py);
   the blur is pre-applied to the layers (prefilter blur5); the scene pass mixes the two
-  keyframes around the phase, like `cpu-idct`. Keyframes are 10-bit RGB10_A2 over
-  KEYFRAME_RANGE (viewer/render/keyframes.py), so the clip and the sigmoid stay per fragment.
+  keyframes around the phase, like `cpu-idct`, with the same RGBA8 keyframes
+  (viewer/render/keyframes.py); the sigmoid stays per fragment.
 """
 
 from __future__ import annotations
@@ -19,10 +19,7 @@ from viewer import constants
 from viewer.codec.dct import weights
 from viewer.render.gl import release_framebuffer, load_program, set_uniform
 from viewer.render.modes.base import register
-from viewer.render.keyframes import KEYFRAME_RANGE
 from viewer.render.modes.cpu_idct import KeyframedMode
-
-GL_RGB10_A2 = 0x8059
 
 IMPLEMENTATIONS = ("fast", "thesis")
 
@@ -33,16 +30,6 @@ class GpuIdctMode(KeyframedMode):
 
     def label(self, state):
         return f"{self.name}/{state.implementation}"
-
-    # 10-bit keyframes over KEYFRAME_RANGE: value / 255 = texel * scale + offset
-    decode = ((KEYFRAME_RANGE[1] - KEYFRAME_RANGE[0]) / 255.0, KEYFRAME_RANGE[0] / 255.0)
-
-    def make_slot(self, w, h):
-        # RGB10_A2: renderable, filtered about as cheaply as RGBA8 by llvmpipe, 0.38-code steps
-        tex = self.ctx.texture((w, h), 4, dtype="f1", internal_format=GL_RGB10_A2)
-        tex.filter = (self.ctx.LINEAR, self.ctx.LINEAR)
-        tex.repeat_x = tex.repeat_y = False
-        return tex
 
     def prepare(self):
         super().prepare()
@@ -75,8 +62,6 @@ class GpuIdctMode(KeyframedMode):
         set_uniform(p, "u_coeffs", 0)
         p["u_weight"].write(weight.tobytes())
         set_uniform(p, "u_bias", tuple(float(b) for b in bias))
-        lo, hi = KEYFRAME_RANGE
-        set_uniform(p, "u_encode", (1.0 / (hi - lo), -lo / (hi - lo)))
         self.empty_vao.render(vertices=3)
         fbo.scissor = None
         previous.use()

@@ -56,8 +56,10 @@ def test_mixed_keyframes_stay_within_the_codec_error(realistic):
     sim = Simulated(c, n, h, meta["center"])
     fps, cycle_s = 30.0, 64.0
     phase, worst, errors = 0.9, 0.0, []
-    for _ in range(int(fps * cycle_s * 0.2)):  # a fifth of a cycle, across the wrap
-        shown, _ = sim.frame(phase)
+    for i in range(int(fps * cycle_s * 0.2)):  # a fifth of a cycle, across the wrap
+        shown, plan = sim.frame(phase)
+        if i > 0:
+            assert plan.synchronous_rows == 0, i  # the budget keeps ahead of the sun: no stalls
         exact = rebuild(c, phase, n, meta["center"])
         err = np.abs(shown - exact)[mask] * 255
         assert np.isfinite(err).all(), "a frame showed rows that were never rebuilt"

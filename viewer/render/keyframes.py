@@ -26,7 +26,7 @@ KEYFRAMES_PER_SAMPLE = 1  # keyframes per sample interval (every 500 ms at the d
 #                          by 0.95 codes on average (p99 9.8); 2 per sample cut that by 4 and double the work
 SLOTS = 4  # keyframe textures: the two on screen and two being prepared
 MIN_ROWS_PER_FRAME = 8  # rows rebuilt per frame even when the sun is paused
-SAFETY = 1.25  # rebuild this much faster than the sun strictly needs
+SAFETY = 1.1  # rebuild this much faster than the sun strictly needs (two keyframes ahead give slack)
 # Keyframes are RGBA8 textures holding the rebuilt light clipped to the samples' range, as a baked
 # lightmap would (light value / 255); the sigmoid runs per fragment after the bilinear filter and
 # the mix, in the order of the per-fragment IDCT. 8 bits per texel add 0.2-0.35 codes of mean error
@@ -93,7 +93,7 @@ class KeyframeSchedule:
         if self.last_phase is not None:
             step = (phase - self.last_phase) % 1.0
             if step < 0.25:  # forward motion (a wrap counts too); scrubs back or big jumps do not
-                self.speed = 0.8 * self.speed + 0.2 * step
+                self.speed = step if self.speed == 0 else 0.8 * self.speed + 0.2 * step
         self.last_phase = phase
         j0 = min(int(math.floor(phase / self.spacing)), self.count - 1)
         j1 = j0 + 1
@@ -110,6 +110,12 @@ class KeyframeSchedule:
                 s.rows_done = self.rows
         frames_per_keyframe = self.spacing / self.speed if self.speed > 0 else float("inf")
         budget = max(MIN_ROWS_PER_FRAME, math.ceil(self.rows * SAFETY / max(frames_per_keyframe, 1.0)))
+        # and enough to finish the next keyframe before the sun reaches it (after a start, a
+        # jump or a speed-up the steady rate alone would fall behind and stall a frame later)
+        nxt = self.slots[self._slot_for(ahead[0], keep)] if ahead else None
+        if nxt is not None and self.speed > 0 and nxt.rows_done < self.rows:
+            frames_left = max((self.phase_of(j1) - phase) / self.speed, 1.0)
+            budget = max(budget, math.ceil((self.rows - nxt.rows_done) * SAFETY / frames_left))
         for j in ahead:
             if budget <= 0:
                 break

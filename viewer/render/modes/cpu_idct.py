@@ -55,7 +55,7 @@ class KeyframedMode(RenderMode):
         self.size = (w, h)
         self.slots = [self.make_slot(w, h) for _ in range(SLOTS)]
         self.schedule = KeyframeSchedule(data.samples, h, slots=len(self.slots))
-        self.scene_prog = load_program(self.ctx, "lightmap")
+        self.scene_progs = {on: load_program(self.ctx, "lightmap", {"SIGMOID": int(on)}) for on in (False, True)}
         self._blur = None
         self.plan = None
 
@@ -80,7 +80,7 @@ class KeyframedMode(RenderMode):
                     self.rebuild_rows(slot, phase, row0, row1, state)
 
     def render(self, view_proj, state):
-        p = self.scene_prog
+        p = self.scene_progs[bool(state.sigmoid)]
         self.slot_texture(self.plan.slot0).use(0)
         self.slot_texture(self.plan.slot1).use(1)
         set_uniform(p, "u_lightmap0", 0)

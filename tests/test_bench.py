@@ -29,8 +29,22 @@ def test_bench_quick_writes_every_output(tmp_path):
     assert {"fastest_dynamic_vs_lerp", "thesis_vs_fast_gpu_idct", "cpu_rebuild_vs_read", "polygon_growth"} <= set(t)
     assert report["memory"]["gpu_bytes"]["lerp"]["samples"] == 16 * report["memory"]["disk_bytes"][
         "raw samples (N x H x W x 3 uint8)"] // 16
+    assert "geometry" in report["polygons"] and "geometry" not in report["modes"]
+    above = t["polygon_light_cost_above_geometry"]
+    for m in ("lerp", "cpu-idct", "gpu-idct/fast"):  # the frame minus the geometry reference, as reported
+        first, last = report["polygons"][m][0]["wall_ms_median"], report["polygons"][m][-1]["wall_ms_median"]
+        geo = report["polygons"]["geometry"]
+        assert abs(above[m]["largest_ms"] - (last - geo[-1]["wall_ms_median"])) < 1e-9
+        assert abs(above[m]["smallest_ms"] - (first - geo[0]["wall_ms_median"])) < 1e-9
+    assert set(t["polygon_growth_floor_from_geometry"]) == {"cpu-idct", "gpu-idct/fast"}
     rows = list(csv.DictReader(open(out["csv"])))
     assert {r["section"] for r in rows} == {"fullscreen", "dolly", "polygons"}
+    # half the frames of a run are timed whole (no per-pass drains), the others per pass
+    full = [r for r in rows if r["section"] == "fullscreen" and r["mode"] == "lerp"]
+    whole = [r for r in full if r["instrumented"] == "False"]
+    assert whole and all(r["wall_scene_ms"] == "" for r in whole)
+    assert all(float(r["wall_scene_ms"]) > 0 for r in full if r["instrumented"] == "True")
+    assert report["modes"]["lerp"]["frames_timed_whole"] == len(whole)
     assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == ["bench-dolly.png", "bench-passes.png",
                                                                    "bench-polygons.png"]
     assert "## Targets" in out["md"].read_text()

@@ -31,13 +31,14 @@ import numpy as np
 from viewer import __version__, constants
 from viewer.assets import atomic_path, atomic_write_bytes
 from viewer.render.camera import OrbitCamera, top_down_camera
-from viewer.render.gl import PASS_NAMES, is_software_renderer
-from viewer.render.keyframes import KEYFRAMES_PER_SAMPLE, SLOTS
+from viewer.render.gl import PASS_NAMES, is_software_renderer, load_program
+from viewer.render.keyframes import KEYFRAME_FORMAT, KEYFRAMES_PER_SAMPLE, SLOTS
 from viewer.render.modes import FrameState
 
 BENCH_MODES = ("nearest", "lerp", "cpu-idct", "gpu-idct/fast", "gpu-idct/thesis", "shadowmap")
 DYNAMIC_MODES = ("cpu-idct", "gpu-idct/fast")
 SLOW_MODES = ("gpu-idct/thesis",)
+GEOMETRY = "geometry"  # polygon scaling's reference: the mesh drawn with its albedo alone (shaders/unlit.glsl)
 
 
 @dataclass
@@ -81,12 +82,12 @@ class Runner:
         """Frames with the sun moving at the default speed; returns the recorded rows."""
         from viewer.headless import parse_mode
 
-        base, impl = parse_mode(mode)
+        base, impl = (GEOMETRY, None) if mode == GEOMETRY else parse_mode(mode)
         state = FrameState(phase=phase, implementation=impl or "fast", blur=True, sigmoid=True)
         view_proj = camera.view_proj(self.size[0] / self.size[1])
         fbo = self.target.fbo
         for _ in range(warmup):
-            self.renderer.frame(base, state, view_proj, fbo)
+            self._frame(base, state, view_proj, fbo)
         recorded = []
         timer = self.renderer.timer
         start = last = time.perf_counter()
@@ -99,7 +100,7 @@ class Runner:
                 # even frames are timed whole, as they run in the viewer (see PassTimer); a
                 # one-frame run is instrumented
                 timer.wall_passes = len(recorded) % 2 == 1 or frames == 1
-                times = self.renderer.frame(base, state, view_proj, fbo)
+                times = self._frame(base, state, view_proj, fbo)
                 self.renderer.ctx.finish()
                 wall = (time.perf_counter() - now) * 1e3
                 recorded.append(self._row(mode, len(recorded), state.phase, wall, times, timer.wall_passes, extra))
@@ -111,6 +112,19 @@ class Runner:
             timer.wall_passes = True
         self.rows.extend(recorded)
         return recorded
+
+    def _frame(self, base, state, view_proj, fbo):
+        if base != GEOMETRY:
+            return self.renderer.frame(base, state, view_proj, fbo)
+        # the geometry reference: the same mesh, depth test and target, the albedo alone
+        r, ctx = self.renderer, self.renderer.ctx
+        r.timer.begin_frame()
+        fbo.use()
+        ctx.enable(ctx.DEPTH_TEST | ctx.CULL_FACE)
+        fbo.clear(*constants.BACKGROUND_RGB, 1.0, depth=1.0)
+        with r.timer.measure("scene"):
+            r.draw_scene(load_program(ctx, "unlit"), view_proj, state)
+        return r.timer.times
 
     def _row(self, mode, frame, phase, wall, times, instrumented, extra):
         row = {"section": self.section, "mode": mode, "frame": frame, "phase": phase,
@@ -184,8 +198,9 @@ def memory_report(data, renderer, bake_path=None) -> dict:
     gpu = {
         "nearest": {"samples": n * texel * 3},
         "lerp": {"samples": n * texel * 3},
-        "cpu-idct": {"keyframes (4 x RGBA16F)": slot_count * texel * 4 * 2},
-        "gpu-idct/fast": {"coefficients (blur5)": coeff_bytes, "keyframes (4 x RGB10_A2)": slot_count * texel * 4},
+        "cpu-idct": {f"keyframes ({slot_count} x {KEYFRAME_FORMAT})": slot_count * texel * 4},
+        "gpu-idct/fast": {"coefficients (blur5)": coeff_bytes,
+                          f"keyframes ({slot_count} x {KEYFRAME_FORMAT})": slot_count * texel * 4},
         "gpu-idct/thesis": {"coefficients": coeff_bytes},
         "shadowmap": {"depth map": constants.SHADOW_TEX_SZ ** 2 * 4, "sky visibility (R32F)": texel * 4},
     }
@@ -247,7 +262,7 @@ def run_bench(data, config: BenchConfig, ctx, bake_path=None, progress=True, log
     dolly.release()
 
     # --- polygon scaling ---------------------------------------------------------------------
-    polygons = {m: [] for m in BENCH_MODES}
+    polygons = {m: [] for m in (GEOMETRY,) + BENCH_MODES}
     for level in config.subdivision_levels:
         scene, uv = subdivide(data.scene, data.bake["uv"], level)
         sub_data = replace(data, scene=scene, bake=dict(data.bake, uv=uv), _decoded=data._decoded)
@@ -256,7 +271,7 @@ def run_bench(data, config: BenchConfig, ctx, bake_path=None, progress=True, log
         sub_renderer._samples, sub_renderer._coeffs = renderer.samples_texture(), renderer._coeffs
         runner = Runner(sub_renderer, config.size, rows, "polygons", config.cycle_s)
         triangles = len(scene.faces)
-        for mode in BENCH_MODES:
+        for mode in (GEOMETRY,) + BENCH_MODES:
             slow = mode in SLOW_MODES
             recorded = runner.run(mode, camera, frames=1 if slow else None,
                                   seconds=None if slow else config.polygon_seconds,
@@ -278,10 +293,17 @@ def run_bench(data, config: BenchConfig, ctx, bake_path=None, progress=True, log
     # --- targets (ratios within this run) -------------------------------------------------------
     lerp_mean = modes["lerp"]["wall_ms_mean"]
     fastest = min(DYNAMIC_MODES, key=lambda m: modes[m]["wall_ms_mean"])
-    growth = {}
-    for m in BENCH_MODES:
+    growth, above = {}, {}
+    geo_first, geo_last = polygons[GEOMETRY][0]["wall_ms_median"], polygons[GEOMETRY][-1]["wall_ms_median"]
+    for m in (GEOMETRY,) + BENCH_MODES:
         first, last = polygons[m][0]["wall_ms_median"], polygons[m][-1]["wall_ms_median"]
         growth[m] = last / first if first else None
+        if m != GEOMETRY:  # the light's own cost: the frame minus the geometry reference's
+            above[m] = {"smallest_ms": first - geo_first, "largest_ms": last - geo_last,
+                        "growth": (last - geo_last) / (first - geo_first) if first > geo_first else None}
+    # the least growth any lighting could show here: the smallest frame plus what the geometry alone adds
+    floor = {m: (polygons[m][0]["wall_ms_median"] + geo_last - geo_first) / polygons[m][0]["wall_ms_median"]
+             for m in DYNAMIC_MODES}
     crossover = None
     for i, entry in enumerate(polygons["shadowmap"]):
         best_dynamic = min(polygons[m][i]["wall_ms_median"] for m in DYNAMIC_MODES)
@@ -297,6 +319,9 @@ def run_bench(data, config: BenchConfig, ctx, bake_path=None, progress=True, log
         "cpu_rebuild_vs_read": {"ratio": cpu["ratio"], "goal_max": 1.5, "clock": "wall"},
         "polygon_growth": {m: growth[m] for m in BENCH_MODES},
         "polygon_growth_goal_max": 1.10,
+        "polygon_growth_geometry": growth[GEOMETRY],
+        "polygon_growth_floor_from_geometry": floor,
+        "polygon_light_cost_above_geometry": above,
         "shadowmap_slower_than_dynamic_from_triangles": crossover,
     }
     for t in ("fastest_dynamic_vs_lerp", "cpu_rebuild_vs_read"):
@@ -349,6 +374,8 @@ def format_summary(report: dict) -> str:
         f"{'met' if t['cpu_rebuild_vs_read']['met'] else 'MISSED'})",
         "  frame time growth over the polygon range: " + ", ".join(
             f"{m} {g:.2f}" for m, g in t["polygon_growth"].items() if g is not None) + " (goal <= 1.10 for dynamic modes)",
+        f"  geometry alone (albedo, no light) grows {t['polygon_growth_geometry']:.2f}x; least growth a free light "
+        "could show: " + ", ".join(f"{m} {f:.2f}" for m, f in t["polygon_growth_floor_from_geometry"].items()),
         f"  shadowmap slower than the dynamic lightmaps from {t['shadowmap_slower_than_dynamic_from_triangles']} triangles"
         if t["shadowmap_slower_than_dynamic_from_triangles"] else
         "  shadowmap never slower than the dynamic lightmaps in the measured range",
@@ -439,44 +466,73 @@ def _pass_median(report, mode, name):
 
 
 def bounds_section(report: dict) -> list[str]:
-    """What bounds each missed target, from this run's per-pass numbers."""
+    """Where the time goes for each target, from this run's numbers, and what was tried."""
+    t = report["targets"]
+    modes = report["modes"]
     lerp_scene = _pass_median(report, "lerp", "scene")
     fast_scene, fast_expand = _pass_median(report, "gpu-idct/fast", "scene"), _pass_median(report, "gpu-idct/fast", "expand")
     cpu_scene, cpu_upload = _pass_median(report, "cpu-idct", "scene"), _pass_median(report, "cpu-idct", "upload")
     polys = report["polygons"]
     s = report["settings"]
-    fps = 1000.0 / report["modes"]["gpu-idct/fast"]["wall_ms_median"]
+    fastest = t["fastest_dynamic_vs_lerp"]["mode"]
+    fps = 1000.0 / modes[fastest]["wall_ms_median"]
     cycle_s = float(s["sun_speed"].split("per ")[1].split(" s")[0])
     frames_per_keyframe = cycle_s * fps / (s["N"] * s["keyframes_per_sample"])
-    first_lerp, last_lerp = polys["lerp"][0]["wall_ms_median"], polys["lerp"][-1]["wall_ms_median"]
-    lines = ["### What bounds the missed targets", "",
-             f"* **dynamic / lerp**: `gpu-idct/fast` spends {fast_expand:.1f} ms a frame expanding a band of the next "
-             f"keyframe (K fetches per lightmap texel, executed by llvmpipe on the CPU) and {fast_scene:.1f} ms in the "
-             f"scene pass against lerp's {lerp_scene:.1f} ms: two 10-bit keyframe fetches plus the per-fragment "
-             f"clip and sigmoid cost more than lerp's two 8-bit fetches. `cpu-idct` rebuilds a band with one single-threaded "
-             f"BLAS product (idle OpenBLAS threads spin and steal the rasterizer's cores), converts and uploads it "
-             f"({cpu_upload:.1f} ms), then reads the same two half-float keyframes ({cpu_scene:.1f} ms). At {fps:.0f} frames per second here, a keyframe "
-             f"({s['keyframes_per_sample']} per sample interval) must be rebuilt within {frames_per_keyframe:.1f} frames, "
-             f"so each frame rebuilds about {min(1.0, 1.25 / frames_per_keyframe):.0%} of the lightmap. On a GPU the "
-             "expansion of 1M texels x 32 fetches takes a fraction of a millisecond.",
-             f"* **thesis / fast**: the thesis's per-fragment shader costs {report['modes']['gpu-idct/thesis']['wall_ms_median']:.0f} "
-             f"ms a frame; the ratio is bounded by the fast mode's own {report['modes']['gpu-idct/fast']['wall_ms_median']:.0f} ms "
-             "(above), not by the thesis's cost.",
-             f"* **polygon scaling**: every mode draws the scene, and llvmpipe transforms and rasterizes on the CPU: lerp "
-             f"itself goes from {first_lerp:.0f} to {last_lerp:.0f} ms between the smallest and the largest mesh. The "
-             "light's cost per keyframe does not depend on the polygon count (the expand and upload passes work on "
-             "lightmap texels); per frame it grows only because slower frames must each rebuild more rows to keep "
-             "pace with the sun (the CSV's per-pass columns). shadowmap draws the mesh twice and grows the most.",
-             "* **tried**: 8-bit keyframes (llvmpipe filters them ~30 % faster) with the clip and the sigmoid applied "
-             "per texel before filtering: the picture then differs from the per-fragment IDCT by up to tens of codes "
-             "at sharp shadow edges, beyond the 2/255 agreement the implementations keep; 8-bit keyframes over an "
-             "extended range [-32, 288) with the clip and the sigmoid per fragment: still up to 4 codes off (ringing "
-             "beyond the range, 1.25-code steps); 10-bit RGB10_A2 keyframes over [-64, 320) keep within 2 codes "
-             "and are what gpu-idct/fast uses (3 ms cheaper a frame than half floats here); cpu-idct keeps half "
-             "floats, since uploading floats into a 10-bit texture costs more than it saves; "
-             "3-channel keyframes (slower to filter than 4-channel ones here); an indexed mesh (shared vertices run "
-             "the vertex shader once, which helped every mode at 1e6 triangles).", ""]
-    return lines
+    geo = polys[GEOMETRY]
+    above = t["polygon_light_cost_above_geometry"]
+
+    def verdict(ok):
+        return "met" if ok else "missed"
+
+    def growth(m):
+        a = above[m]
+        return f"{m} {a['smallest_ms']:.1f} -> {a['largest_ms']:.1f} ms"
+
+    floor = min(t["polygon_growth_floor_from_geometry"].values())
+    poly_met = any(t["polygon_growth_met"].values())
+    poly_verdict = "met" if poly_met else ("missed: out of reach on this rasterizer" if floor > t["polygon_growth_goal_max"]
+                                           else "missed")
+    return ["### Where the time goes", "",
+            f"* **dynamic / lerp** ({verdict(t['fastest_dynamic_vs_lerp']['met'])}, "
+            f"{t['fastest_dynamic_vs_lerp']['ratio']:.2f}): frame times come from frames timed whole; the per-pass "
+            f"numbers from the other half of the frames, which drain the pipeline around each pass. `cpu-idct` rebuilds "
+            f"a band of the next keyframe with one single-threaded BLAS product, rounds it to RGBA8 and uploads it "
+            f"({cpu_upload:.1f} ms on the frames that do it), then draws the scene from two RGBA8 keyframes with the "
+            f"sigmoid per fragment ({cpu_scene:.1f} ms against lerp's {lerp_scene:.1f} ms from two RGB8 samples). "
+            f"`gpu-idct/fast` expands the band on the GPU instead ({fast_expand:.1f} ms: K fetches per lightmap texel, "
+            f"run by llvmpipe on the CPU; numpy's product is cheaper here) and draws the same way ({fast_scene:.1f} ms). "
+            f"At {fps:.0f} frames per second a keyframe ({s['keyframes_per_sample']} per sample interval) must be "
+            f"ready within {frames_per_keyframe:.1f} frames, so each frame rebuilds about "
+            f"{min(1.0, 1.1 / frames_per_keyframe):.0%} of the lightmap. On a GPU the expansion of 1M texels x 32 "
+            "fetches takes a fraction of a millisecond.",
+            f"* **thesis / fast** ({verdict(t['thesis_vs_fast_gpu_idct']['met'])}, "
+            f"{t['thesis_vs_fast_gpu_idct']['ratio']:.0f}x): the thesis's shader does K cosines and K x 25 fetches per "
+            f"fragment ({modes['gpu-idct/thesis']['wall_ms_median']:.0f} ms a frame); the fast path does K fetches per "
+            "lightmap texel once per keyframe and two per fragment.",
+            f"* **polygon scaling** ({poly_verdict}): the geometry reference (the mesh with "
+            f"its albedo alone, no light) takes {geo[0]['wall_ms_median']:.1f} ms at {geo[0]['triangles']:,} and "
+            f"{geo[-1]['wall_ms_median']:.1f} ms at {geo[-1]['triangles']:,} triangles: llvmpipe transforms, sets up "
+            "and bins every triangle on the CPU and shades tiny triangles in mostly empty 2x2 quads. So even a light "
+            f"that cost nothing would make the fastest dynamic mode's frame grow {floor:.2f}x. The light's own cost "
+            "(frame minus the geometry reference, smallest -> largest mesh): "
+            + "; ".join(growth(m) for m in BENCH_MODES if m != "gpu-idct/thesis")
+            + ". The lightmap modes' passes over lightmap texels (expand, upload) do not depend on the polygon "
+            "count; their scene pass does, through the quads. shadowmap draws the mesh twice, in the depth pass and "
+            "in the scene.",
+            "* **how the fast paths got here** (each measured side by side on this machine): frame times without "
+            "per-pass `ctx.finish()` drains, which cost llvmpipe about 5 ms a pass at 1920x1080 (it writes the "
+            "cleared target to memory and reads it back), in every mode; keyframes as RGBA8 lightmaps, which llvmpipe "
+            "filters in fixed point, about 3 ms a fetch cheaper than RGB10_A2 or half floats (its float path), at a "
+            "cost of 0.2-0.35 codes of mean error and at most 4 codes near noon against an exact rebuild "
+            "(tests/test_keyframes.py bounds it by the codec's own error); the sigmoid compiled in, not behind a "
+            "uniform branch (0.7 ms); BLAS limited to one thread during rebuilds (idle OpenBLAS threads spun and "
+            "stole the rasterizer's cores: 14 ms a frame); one keyframe per sample interval instead of two; "
+            "an indexed mesh.",
+            "* **tried and dropped**: the sigmoid per texel before the bilinear filter (then 8-bit keyframes could "
+            "hold the final light, but the picture differs from the per-fragment IDCT by up to 64 codes at shadow "
+            "edges near noon); a pass mixing the two keyframes into one texture per frame (5-7 ms for 1M texels, "
+            "what it saves in the scene pass); four coefficients per fetch in the expand pass (no gain); "
+            "3-channel keyframes (slower to filter than 4-channel ones).", ""]
 
 
 def format_markdown(report: dict, command: str, plots: list[Path], md_path: Path) -> str:
@@ -525,6 +581,9 @@ def format_markdown(report: dict, command: str, plots: list[Path], md_path: Path
         g = t["polygon_growth"][m]
         lines.append(f"| {m} frame time, largest / smallest polygon count | {g:.2f} | <= 1.10 | "
                      f"{'met' if t['polygon_growth_met'][m] else '**missed**'} |")
+    for m, f in t["polygon_growth_floor_from_geometry"].items():
+        lines.append(f"| {m}: the least growth any light could show here (its smallest frame + what the geometry "
+                     f"reference adds) | {f:.2f} | | |")
     cross = t["shadowmap_slower_than_dynamic_from_triangles"]
     lines += ["", f"shadowmap frame time grows {t['polygon_growth']['shadowmap']:.2f}x over the same range; "
               + (f"it is slower than the fastest dynamic-lightmap mode from {cross:,} triangles on." if cross

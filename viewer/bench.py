@@ -552,14 +552,18 @@ def format_markdown(report: dict, command: str, plots: list[Path], md_path: Path
     s = report["settings"]
     lines += [f"Settings: {report['size'][0]}x{report['size'][1]}, K = {s['K']} of N = {s['N']} ({s['quantizer']}), "
               f"lightmap {s['lightmap'][0]}x{s['lightmap'][1]}, blur and sigmoid on, sun moving at the default speed "
-              f"({s['sun_speed']}); amortized rebuilds with {s['keyframes_per_sample']} keyframes per sample. "
+              f"({s['sun_speed']}); amortized rebuilds with {s['keyframes_per_sample']} keyframe(s) per sample interval. "
               f"The full-screen view covers {report['fullscreen_coverage']:.0%} of the pixels.", "",
               "## Full screen, sun moving", "",
-              "| mode | wall median | wall p95 | GPU median | GPU p95 | frames |", "|---|---:|---:|---:|---:|---:|"]
+              "Wall clock over the frames timed whole (no drains between passes), GPU queries over all frames; ms.", "",
+              "| mode | wall median | wall p95 | GPU median | GPU p95 | frames (timed whole) |",
+              "|---|---:|---:|---:|---:|---:|"]
     for mode, m in report["modes"].items():
         lines.append(f"| {mode} | {m['wall_ms_median']:.1f} | {m['wall_ms_p95']:.1f} | {m['gpu_ms_median']:.1f} | "
-                     f"{m['gpu_ms_p95']:.1f} | {m['frames']} |")
-    lines += ["", "Per pass (wall clock, ms; median over the frames that ran the pass / p95):", "",
+                     f"{m['gpu_ms_p95']:.1f} | {m['frames']} ({m.get('frames_timed_whole', m['frames'])}) |")
+    lines += ["", "Per pass (wall clock around `ctx.finish()` before and after each pass, on the other frames; the "
+              "drains cost time of their own, so passes add up to more than a whole frame; ms, median over the "
+              "frames that ran the pass / p95):", "",
               "| mode | " + " | ".join(PASS_NAMES) + " |", "|---|" + "---:|" * len(PASS_NAMES)]
     for mode, m in report["modes"].items():
         cells = []

@@ -117,3 +117,35 @@ def test_split_and_difference_views(renderer, ctx):
     assert same.max() == 0
     diff, _ = shot(renderer, "difference", ctx, phase=0.3, compare=("lerp", "shadowmap"))
     assert diff.max() > 20
+
+
+@pytest.fixture(scope="module")
+def renderer_128(gl_context, tmp_path_factory):
+    """The viewer's defaults in time (N = 128, K = 32) on a small atlas."""
+    from tests.conftest import run_cli
+    from viewer.assets import read_bake
+    from viewer.render.renderer import Renderer
+
+    out = tmp_path_factory.mktemp("n128") / "b.npz"
+    assert run_cli("bake", "--resolution", "64", "--samples", "128", "--sky-rays", "8", "--quiet",
+                   "--out", out).returncode == 0
+    meta, arrays = read_bake(out)
+    r = Renderer(gl_context, make_view_data(meta, arrays, keep=32))
+    yield r
+    r.release()
+
+
+@pytest.mark.parametrize("phase_in_interval", [0.25, 0.5])
+@pytest.mark.parametrize("keyframe", [45, 64])  # 64 is noon, where the sigmoid is steepest
+def test_amortized_modes_between_keyframes_match_an_exact_rebuild(renderer_128, ctx, keyframe, phase_in_interval):
+    # between keyframes cpu-idct and gpu-idct/fast mix two RGBA8 keyframes; the thesis path rebuilds
+    # per fragment at the exact phase: they differ by the mix's interpolation error and 8-bit rounding
+    r = renderer_128
+    phase = (keyframe + phase_in_interval) / (r.data.samples * KEYFRAMES_PER_SAMPLE)
+    exact, _ = shot(r, "gpu-idct/thesis", ctx, phase=phase, blur=False)
+    for mode in ("cpu-idct", "gpu-idct/fast"):
+        image, _ = shot(r, mode, ctx, phase=phase, blur=False)
+        diff = np.abs(image - exact).max(axis=2)
+        # measured: max 2-4, p99 1-2, mean 0.07-0.13 (a sigmoid applied per texel, before the filter,
+        # would be off by tens of codes at shadow edges near noon)
+        assert diff.max() <= 5 and np.percentile(diff, 99) <= 2 and diff.mean() <= 0.3, mode

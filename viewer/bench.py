@@ -428,7 +428,8 @@ def write_plots(report: dict, folder: Path) -> list[Path]:
 
     fig, ax = plt.subplots(figsize=(8, 5), dpi=100)
     for mode, points in report["polygons"].items():
-        ax.plot([p["triangles"] for p in points], [p["wall_ms_median"] for p in points], "o-", label=mode)
+        ax.plot([p["triangles"] for p in points], [p["wall_ms_median"] for p in points],
+                "o--" if mode == GEOMETRY else "o-", label="geometry (the mesh, albedo only)" if mode == GEOMETRY else mode)
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("triangles (every face subdivided; same surfaces, same bake)")

@@ -4,12 +4,14 @@ The sun moves slowly (one sample interval per 500 ms by default), so a rebuilt l
 serve many frames. The light is rebuilt exactly at keyframe phases j * spacing
 (``spacing = 1 / (N * KEYFRAMES_PER_SAMPLE)``); every frame shows the linear mix of the two
 keyframes around its phase, and spends a row budget on the next keyframes, so that each is
-complete before the sun reaches it. The budget follows the sun's measured speed. A keyframe
+complete before the sun reaches it. The budget follows the sun's measured speed, and rises when
+the next keyframe would otherwise miss its deadline (after a start or a speed-up). A keyframe
 that is needed but not ready (first frame, a jump, a scrub backwards, a toggle) is rebuilt at
 once, in full.
 
 The mix differs from an exact rebuild at the frame's phase by the interpolation error of the
-band-limited DCT signal over one spacing; tests check it stays far inside the codec's own error.
+band-limited DCT signal over one spacing, plus the keyframes' 8-bit rounding; tests check it
+stays inside the codec's own error (tests/test_keyframes.py, and on screen tests/test_modes.py).
 
 Keyframe indices run 0 .. M with M = 1 / spacing: index M is phase 1.0, evaluated at sample
 index N (the DCT's mirrored continuation past the last sample), so frames in the last interval
@@ -21,9 +23,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-KEYFRAMES_PER_SAMPLE = 1  # keyframes per sample interval (every 500 ms at the default speed): the mix is
-#                          then within 2.5 codes of an exact rebuild (mean 0.05), the codec itself errs
-#                          by 0.95 codes on average (p99 9.8); 2 per sample cut that by 4 and double the work
+KEYFRAMES_PER_SAMPLE = 1  # keyframes per sample interval (every 500 ms at the default speed): the mix
+#                          alone is then within 2.5 codes of an exact rebuild (mean 0.05), the codec itself
+#                          errs by 0.95 codes on average (p99 9.8); 2 per sample cut that by 4 and double the work
 SLOTS = 4  # keyframe textures: the two on screen and two being prepared
 MIN_ROWS_PER_FRAME = 8  # rows rebuilt per frame even when the sun is paused
 SAFETY = 1.1  # rebuild this much faster than the sun strictly needs (two keyframes ahead give slack)
@@ -31,7 +33,7 @@ SAFETY = 1.1  # rebuild this much faster than the sun strictly needs (two keyfra
 # lightmap would (light value / 255); the sigmoid runs per fragment after the bilinear filter and
 # the mix, in the order of the per-fragment IDCT. 8 bits per texel add 0.2-0.35 codes of mean error
 # (max 4, near noon, where the curve's slope 2.2 amplifies a code step) against an exact rebuild,
-# a third of the codec's own mean error; llvmpipe filters RGBA8 in fixed point, 4-5 ms a fetch
+# a third of the codec's own mean error; llvmpipe filters RGBA8 in fixed point, about 3 ms a fetch
 # cheaper at 1920x1080 than RGB10_A2 or half floats (bench notes in docs/benchmarks.md).
 KEYFRAME_FORMAT = "RGBA8"
 KEYFRAME_LEVELS = 255  # stored texel = round(clip(value / 255, 0, 1) * 255)

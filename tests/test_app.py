@@ -126,5 +126,6 @@ def test_frame_log_has_a_row_per_frame(app, tmp_path):
     assert rows[0]["gpu_shadow_ms"] == ""  # lerp has no shadow pass
     # the per-pass wall clock is sampled (it drains the pipeline): frame 0 has it, frame 1 not
     assert float(rows[0]["wall_scene_ms"]) > 0 and rows[1]["wall_scene_ms"] == ""
+    assert [r["pass_wall"] for r in rows] == ["1", "0", "0", "0", "0"]
     assert all(float(r["gpu_scene_ms"]) >= 0 for r in rows)
     assert float(rows[1]["phase"]) > float(rows[0]["phase"])

@@ -3,6 +3,8 @@
 import csv
 import json
 
+import numpy as np
+
 from tests.conftest import run_cli
 
 
@@ -45,6 +47,11 @@ def test_bench_quick_writes_every_output(tmp_path):
     assert whole and all(r["wall_scene_ms"] == "" for r in whole)
     assert all(float(r["wall_scene_ms"]) > 0 for r in full if r["instrumented"] == "True")
     assert report["modes"]["lerp"]["frames_timed_whole"] == len(whole)
+    walls = sorted(float(r["wall_ms"]) for r in whole)  # the frame statistics come from those frames alone
+    assert abs(report["modes"]["lerp"]["wall_ms_median"] - float(np.median(walls))) < 1e-3
+    for mode, m in report["modes"].items():
+        assert m["frames_timed_whole"] + m["frames_instrumented"] == m["frames"], mode
+        assert m["passes"]["scene"]["frames_with_pass"] == m["frames_instrumented"], mode
     assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == ["bench-dolly.png", "bench-passes.png",
                                                                    "bench-polygons.png"]
     assert "## Targets" in out["md"].read_text()

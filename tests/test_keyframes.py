@@ -109,3 +109,48 @@ def test_keyframe_texels_are_clipped_and_rounded():
     assert texels.dtype == np.uint8 and texels.shape == (3, 4)
     assert texels[:, :3].reshape(-1).tolist() == [0, 0, 0, 1, 128, 254, 255, 255, 7]
     assert (texels[:, 3] == 255).all()
+
+
+def _run_schedule(schedule, phase, steps):
+    """Plans for phases advancing by ``steps``; returns (synchronous rows, rows) per frame."""
+    sync, rows = [], []
+    for step in steps:
+        plan = schedule.plan(phase)
+        sync.append(plan.synchronous_rows)
+        rows.append(sum(r1 - r0 for _, _, r0, r1 in plan.work))
+        phase = (phase + step) % 1.0
+    return sync, rows
+
+
+@pytest.mark.parametrize("fps", [20, 37, 60, 144])
+@pytest.mark.parametrize("speed", [1, 4, 16])
+def test_the_budget_never_stalls_across_the_wrap(fps, speed):
+    # the viewer's size (128 samples, 1024 rows); from just before the wrap, for a while after it
+    step = speed / fps / 64.0
+    if step > 0.9 / 128:
+        pytest.skip("the sun passes a keyframe about every frame: each frame rebuilds in full anyway")
+    frames = int(0.05 / step) + 30
+    for start in (0.97, 1 - 1 / 128 - step / 2, 0.5):
+        sync, rows = _run_schedule(KeyframeSchedule(128, 1024), start, [step] * frames)
+        # frame 0 rebuilds the two on screen; it cannot know the speed yet, so a start just before
+        # a keyframe may rebuild once more in frame 1; after that, never
+        assert sum(sync[2:]) == 0, (start, [i for i, s in enumerate(sync) if s][:3])
+        steady = 1024 * speed / fps / 0.5  # rows per frame that keep exactly one keyframe per 500 ms / speed
+        assert np.mean(rows[10:]) < 1.5 * steady + 8, (np.mean(rows[10:]), steady)
+
+
+def test_the_budget_keeps_up_with_a_speed_up_and_ignores_jumps():
+    s = KeyframeSchedule(128, 1024)
+    slow, fast = 1 / 60 / 64, 16 / 60 / 64
+    sync, _ = _run_schedule(s, 0.3, [slow] * 120 + [fast] * 240)  # the + key pressed at 16x at once
+    assert sum(sync[1:]) == 0, [i for i, x in enumerate(sync) if x][:3]
+    # a jump forward (another mode ran meanwhile) is not motion: the speed estimate stays put
+    s = KeyframeSchedule(128, 1024)
+    _run_schedule(s, 0.3, [slow] * 60)
+    before = s.speed
+    s.plan(s.last_phase + 0.1)  # 12.8 keyframes on: a jump
+    assert s.speed == before and s.last_step < 2 * slow
+    # nor is the first frame's long step after a start (compiles, full rebuilds) for long
+    s = KeyframeSchedule(128, 1024)
+    _, rows = _run_schedule(s, 0.3, [0.3 / 64] + [slow] * 30)
+    assert max(rows[4:]) <= 1024 * 1.1 * slow * 128 + 9

@@ -149,3 +149,21 @@ def test_amortized_modes_between_keyframes_match_an_exact_rebuild(renderer_128, 
         # measured: max 2-4, p99 1-2, mean 0.07-0.13 (a sigmoid applied per texel, before the filter,
         # would be off by tens of codes at shadow edges near noon)
         assert diff.max() <= 5 and np.percentile(diff, 99) <= 2 and diff.mean() <= 0.3, mode
+
+
+def test_a_mode_drawn_again_after_others_sees_a_jump_not_motion(renderer, ctx):
+    from viewer.render.camera import OrbitCamera
+
+    target = Offscreen(ctx, SIZE)
+    view_proj = OrbitCamera().view_proj(SIZE[0] / SIZE[1])
+    state = FrameState(phase=0.30)
+    for _ in range(3):
+        state.phase += 1e-4
+        renderer.frame("cpu-idct", state, view_proj, target.fbo)
+    schedule = renderer.mode("cpu-idct").schedule
+    assert abs(schedule.last_step - 1e-4) < 1e-9
+    renderer.frame("lerp", state, view_proj, target.fbo)
+    state.phase += 0.03  # a few seconds in another mode
+    renderer.frame("cpu-idct", state, view_proj, target.fbo)
+    assert abs(schedule.last_step - 1e-4) < 1e-9  # not counted as one frame's motion
+    target.release()

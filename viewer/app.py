@@ -64,7 +64,7 @@ class FrameLog:
     """CSV, one row per frame; written to a temporary file and renamed into place at close."""
 
     COLUMNS = (["frame", "mode", "phase"] + [f"gpu_{p}_ms" for p in PASS_NAMES]
-               + [f"wall_{p}_ms" for p in PASS_NAMES] + ["gpu_ms", "wall_ms"])
+               + [f"wall_{p}_ms" for p in PASS_NAMES] + ["gpu_ms", "wall_ms", "pass_wall"])
 
     def __init__(self, path: Path):
         self.path = Path(path)
@@ -73,12 +73,12 @@ class FrameLog:
         self.writer = csv.writer(self.fh)
         self.writer.writerow(self.COLUMNS)
 
-    def row(self, frame, mode, phase, times, wall_ms):
+    def row(self, frame, mode, phase, times, wall_ms, pass_wall: bool):
         gpu = [times.gpu_ms.get(p, "") for p in PASS_NAMES]
         wall = [times.wall_ms.get(p, "") for p in PASS_NAMES]
         fmt = lambda v: f"{v:.3f}" if isinstance(v, float) else v  # noqa: E731
         self.writer.writerow([frame, mode, f"{phase:.6f}", *map(fmt, gpu), *map(fmt, wall),
-                              f"{sum(times.gpu_ms.values()):.3f}", f"{wall_ms:.3f}"])
+                              f"{sum(times.gpu_ms.values()):.3f}", f"{wall_ms:.3f}", int(pass_wall)])
 
     def close(self):
         """Commit the log (fsync, usual permissions, rename into place)."""
@@ -163,7 +163,8 @@ class DynlightApp(mglw.WindowConfig):
         aspect = fbo.size[0] / max(fbo.size[1], 1)
         # the per-pass wall clock drains the pipeline around each pass, which costs time of its
         # own (PassTimer): sampled every PASS_WALL_EVERY frames; timer queries on every frame
-        self.renderer.timer.wall_passes = self.frame % PASS_WALL_EVERY == 0
+        sampled = self.frame % PASS_WALL_EVERY == 0
+        self.renderer.timer.wall_passes = sampled
         times = self.renderer.frame(self.mode_name, self.state, self.camera.view_proj(aspect), fbo)
         if self.hud is not None:
             with self.renderer.timer.measure("hud"):
@@ -175,16 +176,18 @@ class DynlightApp(mglw.WindowConfig):
         if self.want_screenshot:
             self.want_screenshot = False
             self.log(f"screenshot: {self.screenshot()}")
-        self.last_wall_ms = wall_ms
-        if self.hud is not None:
-            self.hud.history.append(wall_ms)
+        if not sampled or self.frame == 0:  # the drains of sampled frames would spike the graph
+            self.last_wall_ms = wall_ms
+            if self.hud is not None:
+                self.hud.history.append(wall_ms)
         if self.frame_log is not None:
-            self.frame_log.row(self.frame, self.label(), self.state.phase, times, wall_ms)
+            self.frame_log.row(self.frame, self.label(), self.state.phase, times, wall_ms, sampled)
         now = time.monotonic()
         if now - self._title_at > 0.5:
             self._title_at = now
             try:
-                self.wnd.title = f"dynlight - {self.label()} - phase {self.state.phase:.3f} - {wall_ms:.1f} ms"
+                self.wnd.title = (f"dynlight - {self.label()} - phase {self.state.phase:.3f} - "
+                                  f"{self.last_wall_ms:.1f} ms")
             except Exception:  # noqa: BLE001 - headless windows have no title
                 pass
         self.frame += 1

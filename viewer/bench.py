@@ -32,7 +32,7 @@ from viewer import __version__, constants
 from viewer.assets import atomic_path, atomic_write_bytes
 from viewer.render.camera import OrbitCamera, top_down_camera
 from viewer.render.gl import PASS_NAMES, is_software_renderer, load_program
-from viewer.render.keyframes import KEYFRAME_FORMAT, KEYFRAMES_PER_SAMPLE, SLOTS
+from viewer.render.keyframes import KEYFRAME_FORMAT, KEYFRAMES_PER_SAMPLE, SAFETY, SLOTS
 from viewer.render.modes import FrameState
 
 BENCH_MODES = ("nearest", "lerp", "cpu-idct", "gpu-idct/fast", "gpu-idct/thesis", "shadowmap")
@@ -54,7 +54,7 @@ class BenchConfig:
     cycle_s: float = constants.CYCLE_S
 
 
-QUICK = BenchConfig(size=(320, 180), seconds=0.3, warmup_frames=1, slow_frames=1,
+QUICK = BenchConfig(size=(320, 180), seconds=0.3, warmup_frames=1, slow_frames=2,
                     dolly_distances=(40.0, 10.0), dolly_frames=1, subdivision_levels=(1, 3), polygon_seconds=0.2)
 
 FULL_SCREEN_CAMERA = dict(centre=(0.5, -0.5, 0.0), height=5.5, fov_deg=50.0)  # the floor and the cube fill 16:9
@@ -97,9 +97,8 @@ class Runner:
                 state.phase = (state.phase + (now - last) / self.cycle_s) % 1.0
                 last = now
                 # odd frames drain the pipeline around each pass for the per-pass wall clock;
-                # even frames are timed whole, as they run in the viewer (see PassTimer); a
-                # one-frame run is instrumented
-                timer.wall_passes = len(recorded) % 2 == 1 or frames == 1
+                # even frames are timed whole, as they run in the viewer (see PassTimer)
+                timer.wall_passes = len(recorded) % 2 == 1
                 times = self._frame(base, state, view_proj, fbo)
                 self.renderer.ctx.finish()
                 wall = (time.perf_counter() - now) * 1e3
@@ -151,12 +150,13 @@ class Runner:
 def summarize(rows) -> dict:
     """Frame statistics from the frames timed whole (all frames if there are none), GPU query and
     per-pass statistics from the frames that have them."""
-    whole = [r["wall_ms"] for r in rows if not r.get("instrumented")] or [r["wall_ms"] for r in rows]
-    frame = _stats(whole)
+    whole = [r["wall_ms"] for r in rows if not r.get("instrumented")]
+    frame = _stats(whole or [r["wall_ms"] for r in rows])
     gpu = _stats([r["gpu_ms"] for r in rows])
     out = {"wall_ms_median": frame["median"], "wall_ms_p95": frame["p95"], "wall_ms_mean": frame["mean"],
            "gpu_ms_median": gpu["median"], "gpu_ms_p95": gpu["p95"],
-           "frames": len(rows), "frames_timed_whole": len(whole), "passes": {}}
+           "frames": len(rows), "frames_timed_whole": len(whole),
+           "frames_instrumented": sum(1 for r in rows if r.get("instrumented")), "passes": {}}
     for p in PASS_NAMES:
         walls = [r[f"wall_{p}_ms"] for r in rows if r.get(f"wall_{p}_ms") is not None]
         if walls:
@@ -229,7 +229,8 @@ def run_bench(data, config: BenchConfig, ctx, bake_path=None, progress=True, log
     info = {k: ctx.info.get(k) for k in ("GL_RENDERER", "GL_VENDOR", "GL_VERSION")}
     software = is_software_renderer(ctx)
     rows: list = []
-    total_steps = len(BENCH_MODES) * (2 + len(config.dolly_distances) + len(config.subdivision_levels))
+    total_steps = (len(BENCH_MODES) * (2 + len(config.dolly_distances) + len(config.subdivision_levels))
+                   + len(config.subdivision_levels))  # + the geometry reference at each size
     bar = progress_bar(total_steps, "bench", progress)
 
     # --- full screen, sun moving ---------------------------------------------------------
@@ -446,7 +447,7 @@ def write_plots(report: dict, folder: Path) -> list[Path]:
         values = np.array([report["modes"][m]["passes"].get(p, {}).get("wall_ms", {}).get("mean") or 0.0
                            for m in names])
         fractions = np.array([report["modes"][m]["passes"].get(p, {}).get("frames_with_pass", 0)
-                              / max(report["modes"][m]["frames"], 1) for m in names])
+                              / max(report["modes"][m].get("frames_instrumented", 0), 1) for m in names])
         values = values * fractions  # per frame, averaged over frames without the pass too
         if values.any():
             ax.bar(names, values, bottom=bottom, label=p)
@@ -489,7 +490,7 @@ def bounds_section(report: dict) -> list[str]:
         a = above[m]
         return f"{m} {a['smallest_ms']:.1f} -> {a['largest_ms']:.1f} ms"
 
-    floor = min(t["polygon_growth_floor_from_geometry"].values())
+    floor = t["polygon_growth_floor_from_geometry"][fastest]
     poly_met = any(t["polygon_growth_met"].values())
     poly_verdict = "met" if poly_met else ("missed: out of reach on this rasterizer" if floor > t["polygon_growth_goal_max"]
                                            else "missed")
@@ -501,10 +502,11 @@ def bounds_section(report: dict) -> list[str]:
             f"({cpu_upload:.1f} ms on the frames that do it), then draws the scene from two RGBA8 keyframes with the "
             f"sigmoid per fragment ({cpu_scene:.1f} ms against lerp's {lerp_scene:.1f} ms from two RGB8 samples). "
             f"`gpu-idct/fast` expands the band on the GPU instead ({fast_expand:.1f} ms: K fetches per lightmap texel, "
-            f"run by llvmpipe on the CPU; numpy's product is cheaper here) and draws the same way ({fast_scene:.1f} ms). "
+            f"run by llvmpipe on the CPU{'; numpy' + chr(39) + 's product is cheaper here' if cpu_upload < fast_expand else ''}) "
+            f"and draws the same way ({fast_scene:.1f} ms). "
             f"At {fps:.0f} frames per second a keyframe ({s['keyframes_per_sample']} per sample interval) must be "
             f"ready within {frames_per_keyframe:.1f} frames, so each frame rebuilds about "
-            f"{min(1.0, 1.1 / frames_per_keyframe):.0%} of the lightmap. On a GPU the expansion of 1M texels x 32 "
+            f"{min(1.0, SAFETY / frames_per_keyframe):.0%} of the lightmap. On a GPU the expansion of 1M texels x 32 "
             "fetches takes a fraction of a millisecond.",
             f"* **thesis / fast** ({verdict(t['thesis_vs_fast_gpu_idct']['met'])}, "
             f"{t['thesis_vs_fast_gpu_idct']['ratio']:.0f}x): the thesis's shader does K cosines and K x 25 fetches per "
@@ -514,7 +516,7 @@ def bounds_section(report: dict) -> list[str]:
             f"its albedo alone, no light) takes {geo[0]['wall_ms_median']:.1f} ms at {geo[0]['triangles']:,} and "
             f"{geo[-1]['wall_ms_median']:.1f} ms at {geo[-1]['triangles']:,} triangles: llvmpipe transforms, sets up "
             "and bins every triangle on the CPU and shades tiny triangles in mostly empty 2x2 quads. So even a light "
-            f"that cost nothing would make the fastest dynamic mode's frame grow {floor:.2f}x. The light's own cost "
+            f"that cost nothing would make the fastest dynamic mode's ({fastest}) frame grow {floor:.2f}x. The light's own cost "
             "(frame minus the geometry reference, smallest -> largest mesh): "
             + "; ".join(growth(m) for m in BENCH_MODES if m != "gpu-idct/thesis")
             + ". The lightmap modes' passes over lightmap texels (expand, upload) do not depend on the polygon "
@@ -571,7 +573,7 @@ def format_markdown(report: dict, command: str, plots: list[Path], md_path: Path
         for p in PASS_NAMES:
             st = m["passes"].get(p)
             cells.append(f"{st['wall_ms']['median']:.1f} / {st['wall_ms']['p95']:.1f} "
-                         f"({st['frames_with_pass']}/{m['frames']})" if st else "")
+                         f"({st['frames_with_pass']}/{m.get('frames_instrumented', m['frames'])})" if st else "")
         lines.append(f"| {mode} | " + " | ".join(cells) + " |")
     lines += ["", "## Targets (ratios measured side by side in this run)", "",
               "| target | measured | goal | |", "|---|---:|---:|---|",

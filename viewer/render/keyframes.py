@@ -21,6 +21,8 @@ match an exact rebuild there too; after the wrap the cycle needs keyframes 0 and
 from __future__ import annotations
 
 import math
+import statistics
+from collections import deque
 from dataclasses import dataclass, field
 
 KEYFRAMES_PER_SAMPLE = 1  # keyframes per sample interval (every 500 ms at the default speed): the mix
@@ -29,6 +31,8 @@ KEYFRAMES_PER_SAMPLE = 1  # keyframes per sample interval (every 500 ms at the d
 SLOTS = 4  # keyframe textures: the two on screen and two being prepared
 MIN_ROWS_PER_FRAME = 8  # rows rebuilt per frame even when the sun is paused
 SAFETY = 1.1  # rebuild this much faster than the sun strictly needs (two keyframes ahead give slack)
+STEP_HISTORY = 9  # frames whose phase steps estimate the sun's speed (their median)
+MAX_STEP_KEYFRAMES = 8  # a step longer than this many keyframe spacings is a jump, not motion
 # Keyframes are RGBA8 textures holding the rebuilt light clipped to the samples' range, as a baked
 # lightmap would (light value / 255); the sigmoid runs per fragment after the bilinear filter and
 # the mix, in the order of the per-fragment IDCT. 8 bits per texel add 0.2-0.35 codes of mean error
@@ -65,12 +69,31 @@ class KeyframeSchedule:
         self.rows = rows
         self.slots = [Slot() for _ in range(slots)]
         self.last_phase = None
-        self.speed = 0.0  # phase per frame, smoothed
+        self.steps: deque = deque(maxlen=STEP_HISTORY)  # recent forward steps, phase per frame
+        self.last_step = 0.0
 
     def invalidate(self) -> None:
         """Forget every keyframe (the coefficients or the blur changed)."""
         for s in self.slots:
             s.index, s.rows_done = -1, 0
+
+    @property
+    def speed(self) -> float:
+        """Phase per frame: the median of the recent steps (one slow frame, say the first one
+        with its compiles and full rebuilds, does not inflate it)."""
+        return statistics.median(self.steps) if self.steps else 0.0
+
+    def forget_motion(self) -> None:
+        """The next phase is not one frame after the last (the mode was not drawn meanwhile)."""
+        self.last_phase = None
+
+    def _due_in(self, index: int, phase: float) -> float:
+        """Phase until keyframe ``index`` (ahead of ``phase``) is one of the two on screen.
+
+        Keyframe x >= 1 joins at phase (x - 1) * spacing; keyframe 0 joins with keyframe 1, at the
+        wrap (phase 1.0 = 0.0)."""
+        joins = (max(index, 1) - 1) * self.spacing
+        return (joins - phase) % 1.0
 
     def phase_of(self, index: int) -> float:
         return index * self.spacing
@@ -94,8 +117,10 @@ class KeyframeSchedule:
         phase %= 1.0
         if self.last_phase is not None:
             step = (phase - self.last_phase) % 1.0
-            if step < 0.25:  # forward motion (a wrap counts too); scrubs back or big jumps do not
-                self.speed = step if self.speed == 0 else 0.8 * self.speed + 0.2 * step
+            # forward motion (a wrap counts too); scrubs back, jumps and pauses do not
+            if 0.0 < step <= MAX_STEP_KEYFRAMES * self.spacing:
+                self.steps.append(step)
+                self.last_step = step
         self.last_phase = phase
         j0 = min(int(math.floor(phase / self.spacing)), self.count - 1)
         j1 = j0 + 1
@@ -110,14 +135,18 @@ class KeyframeSchedule:
                 out.work.append((i, self.phase_of(j), s.rows_done, self.rows))
                 out.synchronous_rows += self.rows - s.rows_done
                 s.rows_done = self.rows
-        frames_per_keyframe = self.spacing / self.speed if self.speed > 0 else float("inf")
+        speed = self.speed
+        frames_per_keyframe = self.spacing / speed if speed > 0 else float("inf")
         budget = max(MIN_ROWS_PER_FRAME, math.ceil(self.rows * SAFETY / max(frames_per_keyframe, 1.0)))
-        # and enough to finish the next keyframe before the sun reaches it (after a start, a
-        # jump or a speed-up the steady rate alone would fall behind and stall a frame later)
-        nxt = self.slots[self._slot_for(ahead[0], keep)] if ahead else None
-        if nxt is not None and self.speed > 0 and nxt.rows_done < self.rows:
-            frames_left = max((self.phase_of(j1) - phase) / self.speed, 1.0)
-            budget = max(budget, math.ceil((self.rows - nxt.rows_done) * SAFETY / frames_left))
+        # and enough to finish every keyframe ahead before the sun reaches it, earliest first
+        # (after a start, a jump or a speed-up the steady rate alone would fall behind and stall)
+        rate = max(speed, self.last_step)
+        if rate > 0:
+            needed = 0
+            for j in ahead:
+                needed += self.rows - self.slots[self._slot_for(j, keep)].rows_done
+                frames_left = max(self._due_in(j, phase) / rate, 1.0)
+                budget = max(budget, math.ceil(needed * SAFETY / frames_left))
         for j in ahead:
             if budget <= 0:
                 break

@@ -47,6 +47,7 @@ class Renderer:
         self._modes: dict[str, object] = {}
         self._samples = None
         self._coeffs: dict[str, tuple] = {}
+        self.frame_index = -1  # frames rendered so far - 1 (modes tell whether they drew the last one)
 
     # shared resources ------------------------------------------------------------------
     def samples_texture(self):
@@ -91,6 +92,7 @@ class Renderer:
     def frame(self, mode_name: str, state: FrameState, view_proj: np.ndarray, fbo):
         """Render one frame of ``mode_name`` into ``fbo``; returns the frame's PassTimes."""
         mode = self.mode(mode_name)
+        self.frame_index += 1
         self.timer.begin_frame()
         fbo.use()
         ctx = self.ctx

@@ -58,6 +58,7 @@ class KeyframedMode(RenderMode):
         self.scene_progs = {on: load_program(self.ctx, "lightmap", {"SIGMOID": int(on)}) for on in (False, True)}
         self._blur = None
         self.plan = None
+        self._drawn_at = None  # the renderer's frame index of this mode's last update
 
     def make_slot(self, w, h):
         # RGBA8 (KEYFRAME_FORMAT): 4 channels, as llvmpipe filters them faster than 3
@@ -73,6 +74,9 @@ class KeyframedMode(RenderMode):
         if state.blur != self._blur:
             self.schedule.invalidate()
             self._blur = state.blur
+        if self._drawn_at != self.r.frame_index - 1:  # other modes ran in between: a jump, not motion
+            self.schedule.forget_motion()
+        self._drawn_at = self.r.frame_index
         self.plan = self.schedule.plan(state.phase)
         if self.plan.work:
             with self.r.timer.measure(pass_name):

@@ -519,8 +519,9 @@ def bounds_section(report: dict) -> list[str]:
             f"that cost nothing would make the fastest dynamic mode's ({fastest}) frame grow {floor:.2f}x. The light's own cost "
             "(frame minus the geometry reference, smallest -> largest mesh): "
             + "; ".join(growth(m) for m in BENCH_MODES if m != "gpu-idct/thesis")
-            + ". The lightmap modes' passes over lightmap texels (expand, upload) do not depend on the polygon "
-            "count; their scene pass does, through the quads. shadowmap draws the mesh twice, in the depth pass and "
+            + ". The lightmap modes' work per keyframe (the expand and upload passes, over lightmap texels) does not "
+            "depend on the polygon count, but slower frames must each rebuild more rows to keep pace with the sun, "
+            "and their scene pass grows through the quads. shadowmap draws the mesh twice, in the depth pass and "
             "in the scene.",
             "* **how the fast paths got here** (each measured side by side on this machine): frame times without "
             "per-pass `ctx.finish()` drains, which cost llvmpipe about 5 ms a pass at 1920x1080 (it writes the "

@@ -122,13 +122,12 @@ def _run_schedule(schedule, phase, steps):
     return sync, rows
 
 
-@pytest.mark.parametrize("fps", [20, 37, 60, 144])
-@pytest.mark.parametrize("speed", [1, 4, 16])
+# (fps, speed): every one where the sun takes more than a frame to pass a keyframe (at 16x and 20 fps
+# it passes 1.6 a frame: every frame then rebuilds in full, with or without a budget)
+@pytest.mark.parametrize("fps,speed", [(f, v) for v in (1, 4, 16) for f in (20, 37, 60, 144) if v / f / 64 < 1 / 128])
 def test_the_budget_never_stalls_across_the_wrap(fps, speed):
     # the viewer's size (128 samples, 1024 rows); from just before the wrap, for a while after it
     step = speed / fps / 64.0
-    if step > 0.9 / 128:
-        pytest.skip("the sun passes a keyframe about every frame: each frame rebuilds in full anyway")
     frames = int(0.05 / step) + 30
     for start in (0.97, 1 - 1 / 128 - step / 2, 0.5):
         sync, rows = _run_schedule(KeyframeSchedule(128, 1024), start, [step] * frames)

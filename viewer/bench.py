@@ -33,7 +33,7 @@ from viewer.assets import atomic_path, atomic_write_bytes
 from viewer.render.camera import OrbitCamera, top_down_camera
 from viewer.render.gl import PASS_NAMES, is_software_renderer, load_program
 from viewer.render.keyframes import KEYFRAME_FORMAT, KEYFRAMES_PER_SAMPLE, SAFETY, SLOTS
-from viewer.render.modes import FrameState
+from viewer.render.modes import FrameState, RenderMode
 
 BENCH_MODES = ("nearest", "lerp", "cpu-idct", "gpu-idct/fast", "gpu-idct/thesis", "shadowmap")
 DYNAMIC_MODES = ("cpu-idct", "gpu-idct/fast")
@@ -69,6 +69,19 @@ def _stats(values):
             "min": float(v.min()), "max": float(v.max()), "n": int(v.size)}
 
 
+class GeometryReference(RenderMode):
+    """Polygon scaling's reference, run like a mode but not one of the viewer's: the same mesh,
+    depth test and target, drawn with its albedo alone (no light)."""
+
+    name = GEOMETRY
+
+    def prepare(self):
+        self.prog = load_program(self.ctx, "unlit")
+
+    def render(self, view_proj, state):
+        self.r.draw_scene(self.prog, view_proj, state)
+
+
 class Runner:
     """Renders frames of one renderer into one off-screen target and records them."""
 
@@ -82,16 +95,20 @@ class Runner:
         """Frames with the sun moving at the default speed; returns the recorded rows."""
         from viewer.headless import parse_mode
 
-        base, impl = (GEOMETRY, None) if mode == GEOMETRY else parse_mode(mode)
+        if mode == GEOMETRY:
+            base, impl = GeometryReference(self.renderer), None
+            base.prepare()
+        else:
+            base, impl = parse_mode(mode)
         state = FrameState(phase=phase, implementation=impl or "fast", blur=True, sigmoid=True)
         view_proj = camera.view_proj(self.size[0] / self.size[1])
         fbo = self.target.fbo
         for _ in range(warmup):
-            self._frame(base, state, view_proj, fbo)
+            self.renderer.frame(base, state, view_proj, fbo)
         recorded = []
         timer = self.renderer.timer
         start = last = time.perf_counter()
-        try:
+        with timer.pass_wall_clock(False):
             while True:
                 now = time.perf_counter()
                 state.phase = (state.phase + (now - last) / self.cycle_s) % 1.0
@@ -99,7 +116,7 @@ class Runner:
                 # odd frames drain the pipeline around each pass for the per-pass wall clock;
                 # even frames are timed whole, as they run in the viewer (see PassTimer)
                 timer.wall_passes = len(recorded) % 2 == 1
-                times = self._frame(base, state, view_proj, fbo)
+                times = self.renderer.frame(base, state, view_proj, fbo)
                 self.renderer.ctx.finish()
                 wall = (time.perf_counter() - now) * 1e3
                 recorded.append(self._row(mode, len(recorded), state.phase, wall, times, timer.wall_passes, extra))
@@ -107,23 +124,8 @@ class Runner:
                     break
                 if seconds is not None and time.perf_counter() - start >= seconds and len(recorded) >= 4:
                     break
-        finally:
-            timer.wall_passes = True
         self.rows.extend(recorded)
         return recorded
-
-    def _frame(self, base, state, view_proj, fbo):
-        if base != GEOMETRY:
-            return self.renderer.frame(base, state, view_proj, fbo)
-        # the geometry reference: the same mesh, depth test and target, the albedo alone
-        r, ctx = self.renderer, self.renderer.ctx
-        r.timer.begin_frame()
-        fbo.use()
-        ctx.enable(ctx.DEPTH_TEST | ctx.CULL_FACE)
-        fbo.clear(*constants.BACKGROUND_RGB, 1.0, depth=1.0)
-        with r.timer.measure("scene"):
-            r.draw_scene(load_program(ctx, "unlit"), view_proj, state)
-        return r.timer.times
 
     def _row(self, mode, frame, phase, wall, times, instrumented, extra):
         row = {"section": self.section, "mode": mode, "frame": frame, "phase": phase,

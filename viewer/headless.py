@@ -134,8 +134,7 @@ def frame_table(renderer, modes=CONTACT_MODES, size=(960, 540), frames=8, fps=60
         view_proj = OrbitCamera().view_proj(size[0] / size[1])
         renderer.frame(base, state, view_proj, target.fbo)  # warm-up: uploads, compiles
         walls, gpus = [], []
-        renderer.timer.wall_passes = False  # frames timed whole, no drains between passes (PassTimer)
-        try:
+        with renderer.timer.pass_wall_clock(False):  # frames timed whole, no drains between passes
             for _ in range(count):
                 state.phase = (state.phase + 1.0 / fps / cycle_s) % 1.0
                 start = time.perf_counter()
@@ -143,8 +142,6 @@ def frame_table(renderer, modes=CONTACT_MODES, size=(960, 540), frames=8, fps=60
                 renderer.ctx.finish()
                 walls.append((time.perf_counter() - start) * 1e3)
                 gpus.append(sum(times.gpu_ms.values()))
-        finally:
-            renderer.timer.wall_passes = True
         rows.append((mode, statistics.median(walls), statistics.median(gpus), count))
     target.release()
     return rows

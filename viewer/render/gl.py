@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import re
 import time
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -188,6 +189,15 @@ class PassTimer:
         self._queries: dict[str, list] = {}
         self._used: dict[str, int] = {}
         self.times = PassTimes()
+
+    @contextmanager
+    def pass_wall_clock(self, on: bool):
+        """``wall_passes`` set to ``on`` for a block, restored afterwards."""
+        before, self.wall_passes = self.wall_passes, on
+        try:
+            yield self
+        finally:
+            self.wall_passes = before
 
     def begin_frame(self) -> None:
         self.times.gpu_ms  # read the previous frame's queries before they are reused

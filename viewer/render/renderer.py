@@ -89,9 +89,11 @@ class Renderer:
         set_uniform(prog, "u_sigmoid_a", float(contrast_a(hour(state.phase % 1.0))))
 
     # one frame -------------------------------------------------------------------------
-    def frame(self, mode_name: str, state: FrameState, view_proj: np.ndarray, fbo):
-        """Render one frame of ``mode_name`` into ``fbo``; returns the frame's PassTimes."""
-        mode = self.mode(mode_name)
+    def frame(self, mode, state: FrameState, view_proj: np.ndarray, fbo):
+        """Render one frame of ``mode`` (a name in MODES, or a prepared RenderMode such as the
+        benchmark's geometry reference) into ``fbo``; returns the frame's PassTimes."""
+        if isinstance(mode, str):
+            mode = self.mode(mode)
         self.frame_index += 1
         self.timer.begin_frame()
         fbo.use()

@@ -35,6 +35,6 @@ void main() {
     }
     vec3 value = clamp((sum + u_center) / 255.0, 0.0, 1.0);
     if (u_sigmoid) value = contrast_curve(value, u_sigmoid_a);
-    f_colour = shade_encoded(v_albedo, value);
+    f_colour = shade_encoded(surface_albedo(), value);
 }
 #endif

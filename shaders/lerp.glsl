@@ -15,6 +15,6 @@ uniform float u_mix;   // 0 at u_layer0, 1 at u_layer1 (eq. 4.1's timeZone); 0 f
 void main() {
     vec3 a = texture(u_samples, vec3(v_uv, float(u_layer0))).rgb;
     vec3 b = texture(u_samples, vec3(v_uv, float(u_layer1))).rgb;
-    f_colour = shade_encoded(v_albedo, mix(a, b, u_mix));
+    f_colour = shade_encoded(surface_albedo(), mix(a, b, u_mix));
 }
 #endif

@@ -21,6 +21,6 @@ void main() {
 #if SIGMOID
     value = contrast_curve(value, u_sigmoid_a);
 #endif
-    f_colour = shade_encoded(v_albedo, value);
+    f_colour = shade_encoded(surface_albedo(), value);
 }
 #endif

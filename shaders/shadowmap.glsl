@@ -30,6 +30,6 @@ void main() {
         visible /= float((2 * PCF_RADIUS + 1) * (2 * PCF_RADIUS + 1));
     }
     vec3 light = u_sun_rgb * ndotl * visible + u_sky_rgb * texture(u_sky_visibility, v_uv).r;
-    f_colour = shade_linear(v_albedo, light);
+    f_colour = shade_linear(surface_albedo(), light);
 }
 #endif

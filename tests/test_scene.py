@@ -6,6 +6,13 @@ from viewer.resources import asset_dir
 from viewer.scene import BUILTIN_SCENES, builtin_scene, export_builtin_scenes, load_scene
 
 
+def object_albedo(scene, name):
+    """The base colour factor of the material of an object's faces (one material per object)."""
+    materials = np.unique(scene.face_material[scene.object_faces(name)])
+    assert len(materials) == 1
+    return np.asarray(scene.materials[materials[0]].base_color[:3])
+
+
 def object_bounds(scene, name):
     faces = scene.object_faces(name)
     p = scene.positions[scene.faces[faces]].reshape(-1, 3)
@@ -49,7 +56,8 @@ def test_builtin_scene_is_closed_outward_and_coloured(name):
         out = s.triangles[faces].mean(axis=1) - centre
         assert (np.einsum("ij,ij->i", out, s.face_normals[faces]) > 0).all(), obj
     assert np.allclose(np.linalg.norm(s.normals, axis=1), 1.0)
-    assert s.albedo.shape == (len(s.object_names), 3) and (s.albedo > 0).all() and (s.albedo <= 1).all()
+    albedo = np.array([object_albedo(s, name) for name in s.object_names])
+    assert (albedo > 0).all() and (albedo <= 1).all()
 
 
 @pytest.mark.parametrize("name", list(BUILTIN_SCENES))
@@ -63,9 +71,8 @@ def test_committed_gltf_matches_the_code(name, tmp_path):
     for path in (asset_dir() / "scenes" / f"{name}.glb", export_builtin_scenes(tmp_path)[list(BUILTIN_SCENES).index(name)]):
         loaded = load_scene(str(path))
         assert np.array_equal(canonical(loaded), canonical(code))
-        by_name = dict(zip(loaded.object_names, loaded.albedo))
-        for obj, albedo in zip(code.object_names, code.albedo):
-            assert np.allclose(by_name[obj], albedo, atol=1 / 255 + 1e-6)
+        for obj in code.object_names:
+            assert np.allclose(object_albedo(loaded, obj), object_albedo(code, obj), atol=1 / 255 + 1e-6)
 
 
 def test_dark_gltf_colours_stay_dark(tmp_path):
@@ -77,7 +84,7 @@ def test_dark_gltf_colours_stay_dark(tmp_path):
                            visual=TextureVisuals(material=PBRMaterial(baseColorFactor=[0.004, 0.004, 0.0, 1.0])))
     path = tmp_path / "dark.glb"
     path.write_bytes(trimesh.Scene(mesh).export(file_type="glb"))
-    assert load_scene(str(path)).albedo.max() < 0.01
+    assert load_scene(str(path)).vertex_albedo().max() < 0.01
 
 
 def test_obj_file_loads_with_its_material_colour(tmp_path):
@@ -86,7 +93,7 @@ def test_obj_file_loads_with_its_material_colour(tmp_path):
         "mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nusemtl red\nf 1 2 3\nf 1 3 4\n")
     s = load_scene(str(tmp_path / "tri.obj"))
     assert len(s.faces) == 2
-    assert np.allclose(s.albedo[0], (0.9, 0.1, 0.1), atol=0.01)
+    assert np.allclose(s.vertex_albedo(), (0.9, 0.1, 0.1), atol=0.01)
     assert s.source.startswith("file:")
 
 

@@ -137,6 +137,11 @@ BAKE_KEYS = {
     # extensions (SPEC.md allows them): sky visibility per texel, lightmap UVs per corner
     "sky_visibility": (np.float32, lambda n, h, w: (h, w)),
 }
+BAKE_OPTIONAL_KEYS = {
+    # written since dynlight 0.2; bakes made elsewhere may lack them
+    "albedo": (np.float32, lambda n, h, w: (h, w, 3)),  # linear albedo of each texel (dilated)
+    "chart": (np.int32, lambda n, h, w: (h, w)),  # atlas chart of each texel (dilated; -1: none)
+}
 
 
 def read_bake(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
@@ -150,8 +155,10 @@ def read_bake(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
     if "samples" not in arrays or arrays["samples"].ndim != 4:
         raise UserError(f"bake file {path} lacks a (N, H, W, 3) 'samples' array")
     n, h, w = arrays["samples"].shape[:3]
-    for key, (dtype, shape_of) in BAKE_KEYS.items():
+    for key, (dtype, shape_of) in {**BAKE_KEYS, **BAKE_OPTIONAL_KEYS}.items():
         if key not in arrays:
+            if key in BAKE_OPTIONAL_KEYS:
+                continue
             raise UserError(f"bake file {path} lacks the {key!r} array")
         arr = arrays[key]
         if arr.dtype != dtype or arr.shape != shape_of(n, h, w):

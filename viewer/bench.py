@@ -31,7 +31,7 @@ import numpy as np
 from viewer import __version__, constants
 from viewer.assets import atomic_path, atomic_write_bytes
 from viewer.render.camera import OrbitCamera, top_down_camera
-from viewer.render.gl import PASS_NAMES, is_software_renderer, load_program
+from viewer.render.gl import PASS_NAMES, is_software_renderer
 from viewer.render.keyframes import KEYFRAME_FORMAT, KEYFRAMES_PER_SAMPLE, SAFETY, SLOTS
 from viewer.render.modes import FrameState, RenderMode
 
@@ -76,7 +76,7 @@ class GeometryReference(RenderMode):
     name = GEOMETRY
 
     def prepare(self):
-        self.prog = load_program(self.ctx, "unlit")
+        self.prog = self.r.scene_program("unlit")
 
     def render(self, view_proj, state):
         self.r.draw_scene(self.prog, view_proj, state)

@@ -18,11 +18,12 @@ from pathlib import Path
 from viewer.assets import atomic_write_bytes
 
 
-def run_bake_benchmark(scene_spec: str, settings, json_path: Path | None, progress: bool = True) -> dict:
+def run_bake_benchmark(scene_spec: str, settings, json_path: Path | None, progress: bool = True,
+                       up: str = "auto") -> dict:
     from viewer.bake import bake, write_bake
     from viewer.scene import load_scene
 
-    scene = load_scene(scene_spec)
+    scene = load_scene(scene_spec, up=up)
     start = time.perf_counter()
     result = bake(scene, settings, progress=progress)
     bake_s = time.perf_counter() - start

@@ -2,7 +2,8 @@
 
 Files live in ``$DYNLIGHT_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/dynlight``, else
 ``~/.cache/dynlight``. A file's name carries a hash of everything that determines its
-contents (scene geometry, bake settings, file version, lighting constants), so changing any
+contents (the scene's identity: a hash of everything loaded from it, every buffer and image
+included; the bake settings, file version, lighting constants), so changing any
 of them bakes anew. A cached file is read and validated in full (zip CRCs, keys, shapes,
 meta) before it is used; a truncated or corrupt one is reported, removed and rebuilt.
 """
@@ -35,7 +36,7 @@ def bake_key(scene, settings) -> str:
         "format": constants.BAKE_FORMAT,
         "version": constants.BAKE_VERSION,
         "algorithm": constants.BAKE_ALGORITHM,
-        "scene": scene.source,
+        "scene": scene.identity,
         "settings": settings.as_meta(),
         "lighting": [constants.SUN_RGB, constants.SKY_RGB, constants.SKY_NIGHT_FRACTION,
                      constants.RAY_OFFSET_REL, constants.ATLAS_PADDING, constants.JITTER_SEED,
@@ -57,7 +58,7 @@ def load_or_bake(scene, settings, progress: bool = True, log=print):
     if path.exists():
         try:
             meta, arrays = read_bake(path)
-            if meta.get("scene_source") != scene.source or meta.get("N") != settings.samples \
+            if meta.get("scene_identity") != scene.identity or meta.get("N") != settings.samples \
                     or meta.get("resolution") != settings.resolution:
                 raise UserError(f"cached bake {path} does not match its key")
             log(f"bake: using cached {path}")

@@ -48,9 +48,16 @@ def _positive_int(text: str) -> int:
     return value
 
 
-def _add_bake_options(p: argparse.ArgumentParser) -> None:
+def _add_scene_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scene", default="thesis-room",
-                   help="built-in scene (thesis-room, five-cubes) or a glTF/OBJ file (default: thesis-room)")
+                   help="built-in scene (thesis-room, five-cubes) or a glTF 2.0 (.gltf, .glb), OBJ or PLY file "
+                        "(default: thesis-room)")
+    p.add_argument("--up", choices=("auto", "y", "z"), default="auto",
+                   help="the file's up axis: auto (glTF: y, as its spec says; OBJ/PLY: z), y or z (default: auto)")
+
+
+def _add_bake_options(p: argparse.ArgumentParser) -> None:
+    _add_scene_options(p)
     p.add_argument("--resolution", type=_positive_int, default=constants.RESOLUTION,
                    help=f"atlas size in texels per side (default: {constants.RESOLUTION})")
     p.add_argument("--samples", type=_positive_int, default=constants.SAMPLES,
@@ -61,6 +68,13 @@ def _add_bake_options(p: argparse.ArgumentParser) -> None:
                    help=f"sky-visibility rays per texel (default: {constants.SKY_RAYS})")
     p.add_argument("--yaw-deg", type=float, default=constants.SUN_YAW_DEG,
                    help=f"yaw of the sun's arc in degrees (default: {constants.SUN_YAW_DEG:g}; the thesis: 0)")
+    p.add_argument("--lightmap-uv", choices=("auto", "file", "generate"), default="auto",
+                   help="lightmap UVs: the file's TEXCOORD_1 where valid, else generated (auto); the file's "
+                        "(file, an error where missing or invalid); always generated with xatlas (generate) "
+                        "(default: auto)")
+    p.add_argument("--lightmap-scale", action="append", default=[], metavar="PATTERN=S",
+                   help="texel density multiplier S for objects whose node or mesh name matches the glob PATTERN "
+                        "(repeatable; later ones win; overrides a node's extras.lightmap_scale)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
@@ -87,14 +101,16 @@ def _view_data(args):
     if not (0.0 <= args.phase < 1.0):
         raise UserError(f"--phase must be in [0, 1), got {args.phase}")
     return load_view_data(args.scene, _settings(args), keep=args.coeffs, quantizer=args.quant,
-                          bake_file=args.bake_file, progress=not args.quiet)
+                          bake_file=args.bake_file, progress=not args.quiet, up=args.up)
 
 
 def _settings(args):
     from viewer.bake import BakeSettings
+    from viewer.bake.atlas import parse_lightmap_scale
 
     s = BakeSettings(resolution=args.resolution, samples=args.samples, shadow_rays=args.shadow_rays,
-                     sky_rays=args.sky_rays, yaw_deg=args.yaw_deg)
+                     sky_rays=args.sky_rays, yaw_deg=args.yaw_deg, lightmap_uv=args.lightmap_uv,
+                     lightmap_scale=tuple(parse_lightmap_scale(t) for t in args.lightmap_scale))
     s.validate()
     return s
 
@@ -151,7 +167,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", type=Path, help="write the report as JSON (SPEC.md)")
     p.add_argument("--report", type=Path, help="write a markdown table")
     p.add_argument("--plot", type=Path, help="write a rate-distortion PNG (PSNR against bytes)")
-    p.add_argument("--scene", default="thesis-room", help="scene (default: thesis-room)")
+    _add_scene_options(p)
     p.add_argument("--resolution", type=_positive_int, default=256, help="texels per side (default: 256)")
     p.add_argument("--samples", type=_positive_int, default=constants.SAMPLES,
                    help=f"baked samples the methods use (default: {constants.SAMPLES})")
@@ -190,7 +206,7 @@ def _cmd_bake(args) -> int:
         raise UserError(f"--out must name a .npz file, got {args.out}")
     _check_out(args.stats, "--stats")
     settings = _settings(args)
-    scene = load_scene(args.scene)
+    scene = load_scene(args.scene, up=args.up)
     start = time.perf_counter()
     result = bake(scene, settings, progress=not args.quiet)
     write_start = time.perf_counter()
@@ -364,7 +380,7 @@ def _cmd_quality(args) -> int:
     for path, what in ((args.json, "--json"), (args.report, "--report"), (args.plot, "--plot")):
         _check_out(path, what)
     run_quality(args.scene, args.resolution, args.samples, args.factor, args.json, args.report, args.plot,
-                progress=not args.quiet)
+                progress=not args.quiet, up=args.up)
     return 0
 
 
@@ -382,7 +398,8 @@ def _cmd_bench(args) -> int:
     if not (0 < config.seconds <= 600):
         raise UserError(f"--seconds must be in (0, 600], got {config.seconds}")
     settings = _settings(args)
-    data = load_view_data(args.scene, settings, keep=args.coeffs, quantizer=args.quant, progress=not args.quiet)
+    data = load_view_data(args.scene, settings, keep=args.coeffs, quantizer=args.quant, progress=not args.quiet,
+                          up=args.up)
     ctx = create_context()
     report, rows = run_bench(data, config, ctx, bake_path=cached_bake_path(data.scene, settings),
                              progress=not args.quiet)
@@ -408,7 +425,7 @@ def _cmd_bench_bake(args) -> int:
 
     settings = _settings(args)
     _check_out(args.json, "--json")
-    run_bake_benchmark(args.scene, settings, args.json, progress=not args.quiet)
+    run_bake_benchmark(args.scene, settings, args.json, progress=not args.quiet, up=args.up)
     return 0
 
 

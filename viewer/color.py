@@ -46,6 +46,9 @@ def encode_index_u8(index: np.ndarray, out: np.ndarray | None = None) -> np.ndar
     return np.take(_ENCODE_LUT, index, out=out)
 
 
+_DECODE_LUT = srgb_eotf(np.arange(256) / 255.0).astype(np.float32)
+
+
 def decode_u8(codes: np.ndarray) -> np.ndarray:
-    """uint8 sRGB codes -> linear light float32."""
-    return srgb_eotf(np.asarray(codes, dtype=np.float64) / 255.0).astype(np.float32)
+    """uint8 sRGB codes -> linear light float32 (a 256-entry table)."""
+    return _DECODE_LUT[np.asarray(codes, dtype=np.uint8)]

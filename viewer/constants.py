@@ -10,8 +10,9 @@ CYCLE_S = 64.0  # seconds for one cycle in the viewer (500 ms per sample, as in 
 
 # --- Bake -------------------------------------------------------------------------------
 RESOLUTION = 1024  # texels; the atlas is RESOLUTION x RESOLUTION (the thesis: 1024)
-ATLAS_PADDING = 2  # texels of gap between charts; with bilinear=True xatlas adds one more,
-#                    so a bilinear fetch never mixes two charts (tests check no texel is shared)
+ATLAS_PADDING = 1  # texels xatlas keeps free around each chart's bilinear footprint (the texels a
+#                    bilinear fetch on the chart reads), so footprints are 2 texels apart and a fetch
+#                    never reads another chart after dilation; the blur runs within charts
 SHADOW_RAYS = 8  # jittered shadow rays per texel and sample; 4..16. Anti-aliases shadow edges:
 #                  8 gives 9 grey levels across an edge. Cost is linear in it.
 SKY_RAYS = 64  # cosine-weighted hemisphere rays per texel for the sky term, traced once per bake
@@ -31,7 +32,7 @@ SKY_NIGHT_FRACTION = 0.35  # sky_scale at the horizon (sunrise, sunset) relative
 SAMPLE_ENCODING = "srgb8"  # uint8 = round(255 * sRGB_OETF(clip(L, 0, 1))), IEC 61966-2-1 curve
 
 # --- Files ------------------------------------------------------------------------------
-BAKE_ALGORITHM = 3  # bump whenever the bake's output changes for the same inputs (cache key)
+BAKE_ALGORITHM = 4  # bump whenever the bake's output changes for the same inputs (cache key)
 BAKE_FORMAT = "dynlight-bake"
 BAKE_VERSION = 1
 CACHE_ENV = "DYNLIGHT_CACHE_DIR"  # overrides the cache directory

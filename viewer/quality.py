@@ -193,13 +193,14 @@ def evaluate(method: Method, truth: np.ndarray, geometry: dict, samples: int, fa
 
 
 def run_quality(scene_spec: str, resolution: int, samples: int, factor: int, json_path: Path | None,
-                report_path: Path | None, plot_path: Path | None, progress: bool = True, log=print) -> dict:
+                report_path: Path | None, plot_path: Path | None, progress: bool = True, log=print,
+                up: str = "auto") -> dict:
     from viewer.bake import BakeSettings
     from viewer.cache import load_or_bake
     from viewer.progress import progress_bar
     from viewer.scene import load_scene
 
-    scene = load_scene(scene_spec)
+    scene = load_scene(scene_spec, up=up)
     settings = BakeSettings(resolution=resolution, samples=samples * factor)
     settings.validate()
     _, truth_meta, truth_arrays = load_or_bake(scene, settings, progress=progress, log=log)

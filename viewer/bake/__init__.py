@@ -1,11 +1,12 @@
 """The bake: one lightmap per sample of the sun's cycle, ray-traced over a UV atlas.
 
-Lifecycle (as in ands/lightmapper): atlas -> texel G-buffer -> sky term (once) ->
-per sample: sun visibility, lighting, sRGB encoding, dilation -> file.
+Lifecycle (as in ands/lightmapper): atlas -> texel G-buffer (and the per-texel albedo) -> sky
+term (once) -> per sample: sun visibility, lighting, sRGB encoding, dilation -> file.
 """
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -14,7 +15,7 @@ import numpy as np
 
 from viewer import __version__, constants
 from viewer.assets import write_npz
-from viewer.bake.atlas import build_atlas
+from viewer.bake.atlas import LIGHTMAP_UV_MODES, build_atlas
 from viewer.bake.dilate import nearest_covered
 from viewer.bake.gbuffer import rasterize
 from viewer.bake.raytrace import OcclusionTracer, sky_visibility, sun_visibility
@@ -32,6 +33,8 @@ class BakeSettings:
     shadow_rays: int = constants.SHADOW_RAYS  # per texel and sample
     sky_rays: int = constants.SKY_RAYS  # per texel, once
     yaw_deg: float = constants.SUN_YAW_DEG
+    lightmap_uv: str = "auto"  # auto, file or generate (viewer/bake/atlas.py)
+    lightmap_scale: tuple = ()  # ((glob pattern, texel-density multiplier), ...), later ones win
 
     def validate(self) -> None:
         if not isinstance(self.resolution, int) or self.resolution < 8 or self.resolution > 8192:
@@ -44,10 +47,13 @@ class BakeSettings:
             raise UserError(f"--sky-rays must be in [1, 4096], got {self.sky_rays}")
         if not np.isfinite(self.yaw_deg):
             raise UserError("--yaw-deg must be a finite number")
+        if self.lightmap_uv not in LIGHTMAP_UV_MODES:
+            raise UserError(f"--lightmap-uv must be one of {', '.join(LIGHTMAP_UV_MODES)}, got {self.lightmap_uv!r}")
 
     def as_meta(self) -> dict:
         return {"resolution": self.resolution, "N": self.samples, "shadow_rays": self.shadow_rays,
-                "sky_rays": self.sky_rays, "yaw_deg": float(self.yaw_deg)}
+                "sky_rays": self.sky_rays, "yaw_deg": float(self.yaw_deg), "lightmap_uv": self.lightmap_uv,
+                "lightmap_scale": [[p, float(v)] for p, v in self.lightmap_scale]}
 
 
 @dataclass
@@ -64,6 +70,13 @@ class BakeStats:
     sky_embree_s: float = 0.0
     covered_texels: int = 0
     shared_texels: int = 0
+    albedo_s: float = 0.0  # per-texel albedo (base-colour textures sampled at the jittered points)
+    coverage: float = 0.0  # share of the atlas's texels on a surface
+    texels_per_metre: float = 0.0  # along each axis, at lightmap scale 1
+    charts: int = 0
+    dropped_degenerate: int = 0  # zero-area triangles the loader dropped
+    dropped_nonfinite: int = 0
+    skipped_primitives: int = 0  # primitives that are not triangles (points, lines)
 
     def as_dict(self) -> dict:
         d = dict(self.__dict__)
@@ -101,15 +114,36 @@ def _group_by_normal(normals: np.ndarray):
     return order, starts
 
 
+def texel_albedo(scene: Scene, g, lightmap_uv: np.ndarray, resolution: int) -> np.ndarray:
+    """(T,) texels -> (T, 3) float32 linear albedo: the mean over each texel's jittered points of
+    baseColorFactor x COLOR_0 x baseColorTexture, the texture read at the mip level of the
+    point's footprint (viewer/scene/texture.py)."""
+    from viewer.scene.texture import surface_albedo, texture_footprint
+
+    m = g.point_face.shape[0]
+    footprint = texture_footprint(scene, lightmap_uv, resolution, m) if scene.textured else None
+    chains: dict = {}
+    total = np.zeros((g.point_face.shape[1], 3), dtype=np.float64)
+    for j in range(m):
+        total += surface_albedo(scene, g.point_face[j], g.point_bary[j], footprint, chains)
+    return (total / m).astype(np.float32)
+
+
 def bake(scene: Scene, settings: BakeSettings, progress: bool = True) -> BakeResult:
     """Bake ``settings.samples`` lightmaps of ``scene``. Pure function of its inputs."""
     settings.validate()
     stats = BakeStats()
     res, n = settings.resolution, settings.samples
 
+    report = scene.report
+    stats.dropped_degenerate, stats.dropped_nonfinite = report.dropped_degenerate, report.dropped_nonfinite
+    stats.skipped_primitives = int(sum(report.skipped_primitives.values()))
     t0 = time.perf_counter()
-    atlas = build_atlas(scene, res)
+    atlas = build_atlas(scene, res, lightmap_uv=settings.lightmap_uv, scale_patterns=settings.lightmap_scale)
     stats.atlas_s = time.perf_counter() - t0
+    stats.texels_per_metre, stats.charts = atlas.texels_per_unit, atlas.chart_count
+    for note in atlas.notes:
+        print(f"dynlight: warning: {note}", file=sys.stderr)
 
     t0 = time.perf_counter()
     triangles = scene.triangles
@@ -121,8 +155,13 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True) -> BakeRes
     stats.gbuffer_s = time.perf_counter() - t0
     stats.covered_texels = int(len(g.texels))
     stats.shared_texels = g.shared_texels
+    stats.coverage = len(g.texels) / float(res * res)
     if len(g.texels) == 0:
         raise UserError(f"scene {scene.name!r} covers no texel of a {res}x{res} atlas")
+
+    t0 = time.perf_counter()
+    albedo = texel_albedo(scene, g, atlas.uv, res)
+    stats.albedo_s = time.perf_counter() - t0
 
     centre_normal = g.normal.reshape(-1, 3)[g.texels]
     # Texels sorted by the direction of their normal, so that the texels that face the sun
@@ -144,7 +183,8 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True) -> BakeRes
     # Every atlas texel -> its nearest covered texel (dilation), as an index in group order.
     rank = np.empty(len(order), dtype=np.int64)
     rank[order] = np.arange(len(order))
-    source = rank[np.searchsorted(g.texels, nearest_covered(g.mask))]
+    nearest = nearest_covered(g.mask)  # (H*W,) flat index of each texel's nearest covered texel
+    source = rank[np.searchsorted(g.texels, nearest)]
 
     phases = sample_phases(n)
     suns = toward_sun(phases, settings.yaw_deg)
@@ -181,6 +221,8 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True) -> BakeRes
         "encoding": constants.SAMPLE_ENCODING,
         "scene": scene.name,
         "scene_source": scene.source,
+        "scene_identity": scene.identity,
+        "scene_summary": scene.summary(),
         "faces": int(len(scene.faces)),
         **settings.as_meta(),
         "H": res,
@@ -193,12 +235,16 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True) -> BakeRes
             "ray_offset_m": float(offset),
         },
         "uv_convention": "texel (y, x) centre at ((x+0.5)/W, (y+0.5)/H); row 0 is v = 0",
-        "atlas": {"texels_per_unit": atlas.texels_per_unit, "charts": atlas.chart_count,
-                  "padding": constants.ATLAS_PADDING},
+        "atlas": {**atlas.meta(), "coverage": stats.coverage, "notes": atlas.notes},
         "dynlight": __version__,
     }
     sky_image = np.zeros(res * res, dtype=np.float32)
     sky_image[g.texels] = sky
+    # per-texel albedo and chart, dilated like the samples (from the nearest covered texel)
+    full = np.zeros((res * res, 3), dtype=np.float32)
+    full[g.texels] = albedo
+    texel_chart = np.full(res * res, -1, dtype=np.int32)
+    texel_chart[g.texels] = atlas.chart[g.face.reshape(-1)[g.texels]]
     arrays = {
         "samples": samples.reshape(n, res, res, 3),
         "phase": phases.astype(np.float32),
@@ -207,6 +253,8 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True) -> BakeRes
         "normal": g.normal,
         "mask": g.mask,
         "sky_visibility": sky_image.reshape(res, res),
+        "albedo": full[nearest].reshape(res, res, 3),
+        "chart": texel_chart[nearest].reshape(res, res),
         "uv": atlas.uv,
     }
     return BakeResult(meta=meta, arrays=arrays, stats=stats)

@@ -1,9 +1,23 @@
-"""One lightmap atlas for the whole scene, from xatlas.
+"""One lightmap atlas for the whole scene: the file's own lightmap UVs where they are usable,
+xatlas charts elsewhere, and a texel density (texels per metre) searched to fill the atlas.
 
-The atlas is ``resolution x resolution`` texels. xatlas is asked for charts with
-``ATLAS_PADDING`` texels between them and its ``bilinear`` option (one more texel of room
-around each chart), and the texel density (texels per metre) is searched so that the packed
-charts fill the requested resolution as far as they can without exceeding it.
+* **Lightmap UV source** (``lightmap_uv``): ``file`` uses every object's TEXCOORD_1 as given,
+  ``generate`` charts every object with xatlas, ``auto`` (the default, as Unity, Unreal and Godot
+  do) uses an object's TEXCOORD_1 where it is present and valid (finite, inside [0, 1], no two
+  triangles overlapping) and xatlas elsewhere. An object's file UVs keep their layout: the
+  object gets a rectangular block of the atlas, sized to the scene's texel density.
+* **Texel density per object**: ``scales`` multiplies an object's texels per metre (a node's
+  ``extras.lightmap_scale``, or ``--lightmap-scale PATTERN=S``), so a huge ground plane can
+  give its texels to the buildings on it. xatlas sees an object's positions scaled by S.
+* **Charts**: xatlas gets each object with its vertices welded by position (a file's split
+  vertices would otherwise cut charts at every UV or normal seam).
+* **Padding**: what bilinear filtering needs and no more. xatlas keeps ``padding`` texels
+  around each chart's bilinear footprint (the texels a bilinear fetch anywhere on the chart
+  reads), so the footprints of two charts are 2 x padding texels apart and, after dilation from
+  the nearest covered texel, a fetch never reads another chart (tests/test_atlas_gbuffer.py).
+  The 5x5 blur is applied within each chart (viewer/codec/prefilter.py) and needs no padding.
+* **Bounded search**: at most ``MAX_PACKS`` packs; where even the smallest density cannot fit
+  the charts, a one-line error names the smallest resolution that would.
 
 UV convention: ``uv`` in [0, 1]; texel (row y, column x) of an (H, W) lightmap covers
 u in [x/W, (x+1)/W], v in [y/H, (y+1)/H], its centre at ((x + 0.5)/W, (y + 0.5)/H). Row 0 is
@@ -12,15 +26,18 @@ v = 0, which is also the first row OpenGL uploads, so the viewer samples with th
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import fnmatch
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from viewer import constants
 from viewer.errors import UserError
-from viewer.scene import Scene
 
-_DENSITY_SEARCH_STEPS = 6  # xatlas packs; each refines texels-per-metre toward a snug fit
+MAX_PACKS = 10  # xatlas packs per atlas (each recomputes the charts: ~1 s for 58k triangles)
+MIN_DENSITY_FACTOR = 1e-3  # the fallback density, relative to the first guess: every chart ~1 texel
+LIGHTMAP_UV_MODES = ("auto", "file", "generate")
+UV_OVERLAP_RESOLUTION = 1024  # texels per side of the grid TEXCOORD_1 overlaps are tested on
 
 
 @dataclass
@@ -28,65 +45,262 @@ class Atlas:
     resolution: int  # texels along each side
     uv: np.ndarray  # (F, 3, 2) float32 in [0, 1], lightmap UV of each triangle corner
     chart: np.ndarray  # (F,) int32 chart index of each triangle
-    texels_per_unit: float  # texels per metre
+    texels_per_unit: float  # texels per metre at lightmap scale 1
     chart_count: int
+    object_scale: np.ndarray = None  # (O,) float64 texel-density multiplier of each object
+    uv_source: list = field(default_factory=list)  # per object: "file" or "generate"
+    notes: list = field(default_factory=list)  # why an object's TEXCOORD_1 was not used, etc.
+
+    def meta(self) -> dict:
+        return {"texels_per_unit": self.texels_per_unit, "charts": self.chart_count,
+                "padding": constants.ATLAS_PADDING,
+                "objects_file_uv": self.uv_source.count("file"), "objects_generated": self.uv_source.count("generate"),
+                "lightmap_scale_min": float(self.object_scale.min()), "lightmap_scale_max": float(self.object_scale.max())}
 
 
-def _pack(scene: Scene, texels_per_unit: float, padding: int):
-    import xatlas
+def parse_lightmap_scale(text: str) -> tuple[str, float]:
+    """'PATTERN=S' -> (pattern, S) with S in LIGHTMAP_SCALE_RANGE (UserError otherwise)."""
+    from viewer.scene import LIGHTMAP_SCALE_RANGE
 
-    atlas = xatlas.Atlas()
-    atlas.add_mesh(scene.positions.astype(np.float32), scene.faces.astype(np.uint32),
-                   scene.normals.astype(np.float32))
-    pack = xatlas.PackOptions()
-    pack.padding = padding
-    pack.bilinear = True
-    pack.resolution = 0  # never split into several atlases; the density controls the size
-    pack.texels_per_unit = float(texels_per_unit)
-    atlas.generate(xatlas.ChartOptions(), pack)
-    return atlas
+    pattern, sep, value = text.rpartition("=")
+    lo, hi = LIGHTMAP_SCALE_RANGE
+    try:
+        scale = float(value)
+    except ValueError:
+        scale = float("nan")
+    if not sep or not pattern or not np.isfinite(scale) or not (lo <= scale <= hi):
+        raise UserError(f"--lightmap-scale must be PATTERN=S with S in [{lo:g}, {hi:g}], got {text!r}")
+    return pattern, scale
 
 
-def build_atlas(scene: Scene, resolution: int, padding: int = constants.ATLAS_PADDING) -> Atlas:
-    if resolution < 8:
-        raise UserError(f"resolution must be at least 8 texels, got {resolution}")
-    # First guess: the density at which the scene's area would fill the atlas half full.
-    tri = scene.triangles
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()
-    if area <= 0:
-        raise UserError(f"scene {scene.name!r} has no surface area")
-    density = resolution * np.sqrt(0.5 / area)
-    best = None
-    lo, hi = 0.0, None  # densities known to fit / not to fit
-    for _ in range(_DENSITY_SEARCH_STEPS):
-        atlas = _pack(scene, density, padding)
-        side = max(atlas.width, atlas.height)
+def object_scales(scene, patterns=()) -> tuple[np.ndarray, list[str]]:
+    """Each object's texel-density multiplier: 1, or the file's extras.lightmap_scale, or the last
+    ``(pattern, S)`` whose glob matches the object's node or mesh name. Returns (scales (O,),
+    notes about patterns that matched nothing)."""
+    scales = np.array([o.lightmap_scale if o.lightmap_scale is not None else 1.0 for o in scene.objects])
+    notes = []
+    for pattern, value in patterns:
+        hit = np.array([fnmatch.fnmatchcase(o.name, pattern) or fnmatch.fnmatchcase(o.mesh, pattern)
+                        for o in scene.objects], dtype=bool)
+        if not hit.any():
+            notes.append(f"--lightmap-scale {pattern}={value:g} matches no node or mesh name")
+        scales[hit] = value
+    return scales, notes
+
+
+def _area2(t: np.ndarray) -> np.ndarray:
+    """(F, 3, 2) -> (F,) twice the signed area."""
+    return (t[:, 1, 0] - t[:, 0, 0]) * (t[:, 2, 1] - t[:, 0, 1]) - (t[:, 1, 1] - t[:, 0, 1]) * (t[:, 2, 0] - t[:, 0, 0])
+
+
+def check_file_uv(uv: np.ndarray, resolution: int = UV_OVERLAP_RESOLUTION) -> str | None:
+    """Why a set of lightmap UVs (F, 3, 2) cannot be used as given, or None if it can."""
+    from viewer.bake.gbuffer import _candidates
+
+    if not np.isfinite(uv).all():
+        return "TEXCOORD_1 has non-finite values"
+    eps = 1e-6
+    if uv.min() < -eps or uv.max() > 1 + eps:
+        return f"TEXCOORD_1 leaves [0, 1] (range {uv.min():.3g} .. {uv.max():.3g})"
+    area = np.abs(_area2(uv.astype(np.float64)))
+    flat = int((area <= 1e-12).sum())
+    if flat > max(0, len(uv) // 100):
+        return f"{flat:,} triangles have no area in TEXCOORD_1"
+    texels, _, score = _candidates(uv.astype(np.float64) * resolution, resolution, resolution)
+    inside = texels[score > 1e-3]  # texel centres strictly inside a triangle
+    overlapping = len(inside) - len(np.unique(inside))
+    if overlapping:
+        return f"TEXCOORD_1 has overlapping triangles ({overlapping:,} texel centres of a {resolution}^2 grid " \
+               "are inside two)"
+    return None
+
+
+def _weld(positions: np.ndarray, faces: np.ndarray):
+    """Vertices merged where their positions are bit-identical. -> (positions, faces)."""
+    unique, inverse = np.unique(positions, axis=0, return_inverse=True)
+    return unique, inverse.reshape(-1)[faces]
+
+
+def _uv_charts(uv: np.ndarray) -> tuple[np.ndarray, int]:
+    """Charts of file UVs: triangles connected through corners with the same UV. (F, 3, 2) -> ((F,), count)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    corners = uv.reshape(-1, 2)
+    _, ids = np.unique(corners, axis=0, return_inverse=True)
+    ids = ids.reshape(-1)
+    f = len(uv)
+    graph = coo_matrix((np.ones(3 * f), (np.repeat(np.arange(f), 3), ids)), shape=(f, ids.max() + 1))
+    count, labels = connected_components((graph @ graph.T).tocsr(), directed=False)
+    return labels.astype(np.int32), int(count)
+
+
+class _Layout:
+    """Everything that does not change with the density: objects, their faces, welded meshes."""
+
+    def __init__(self, scene, scales, file_objects):
+        self.scene = scene
+        self.faces_of = [np.flatnonzero(scene.face_object == o) for o in range(len(scene.objects))]
+        self.meshes = []  # xatlas inputs: (object, faces, welded positions * scale, welded faces)
+        self.blocks = []  # file-UV objects: (object, faces, uv (Fo, 3, 2), bbox, texels per uv unit at density 1)
+        areas = scene.face_areas
+        for o, faces in enumerate(self.faces_of):
+            if not len(faces):
+                continue
+            if o in file_objects:
+                uv = scene.uv1[scene.faces[faces]].astype(np.float64)
+                lo, hi = uv.reshape(-1, 2).min(axis=0), uv.reshape(-1, 2).max(axis=0)
+                uv_area = np.abs(_area2(uv)).sum() / 2
+                per_unit = scales[o] * np.sqrt(areas[faces].sum() / max(uv_area, 1e-30))
+                self.blocks.append((o, faces, uv, (lo, hi), per_unit))
+            else:
+                p, f = _weld(scene.positions[scene.faces[faces]].reshape(-1, 3).astype(np.float32),
+                             np.arange(3 * len(faces)).reshape(-1, 3))
+                self.meshes.append((o, faces, (p * np.float32(scales[o])).astype(np.float32), f.astype(np.uint32)))
+
+    def pack(self, density: float, resolution: int, padding: int):
+        """Lay the atlas out at ``density`` texels per metre. Returns (side, uv_texels (F, 3, 2), chart, count)
+        where side is the packed extent (fits if <= resolution)."""
+        import xatlas
+
+        f_total = len(self.scene.faces)
+        uv = np.zeros((f_total, 3, 2))
+        chart = np.full(f_total, -1, dtype=np.int32)
+        rects = []  # (w, h, faces, uv_local, chart_local, chart count)
+        if self.meshes:
+            atlas = xatlas.Atlas()
+            for _, _, p, f in self.meshes:
+                atlas.add_mesh(p, f)
+            pack = xatlas.PackOptions()
+            pack.padding = padding
+            pack.bilinear = True
+            pack.resolution = 0  # never split into several atlases; the density controls the size
+            pack.texels_per_unit = float(density)
+            atlas.generate(xatlas.ChartOptions(), pack)
+            w, h = atlas.width, atlas.height
+            faces_all, uv_all, chart_all = [], [], []
+            offset = 0
+            for i, (_, faces, _, _) in enumerate(self.meshes):
+                _, indices, uvs = atlas[i]
+                if len(indices) != len(faces):
+                    raise RuntimeError("xatlas changed the number of triangles")
+                faces_all.append(faces)
+                uv_all.append((uvs * (w, h))[indices])
+                c = np.full(len(faces), -1, dtype=np.int32)
+                n_charts = atlas.get_mesh_chart_count(i)
+                for k in range(n_charts):
+                    c[np.asarray(atlas.get_mesh_chart(i, k).faces, dtype=np.int64)] = offset + k
+                chart_all.append(c)
+                offset += n_charts
+            rects.append((w, h, np.concatenate(faces_all), np.concatenate(uv_all), np.concatenate(chart_all), offset))
+        margin = padding + 1  # as xatlas: the bilinear footprint plus the padding
+        for _, faces, fuv, (lo, hi), per_unit in self.blocks:
+            s = density * per_unit  # texels per UV unit
+            size = np.ceil((hi - lo) * s).astype(int) + 2 * margin
+            local = (fuv - lo) * s + margin
+            charts, count = _uv_charts(fuv)
+            rects.append((int(size[0]), int(size[1]), faces, local, charts, count))
+        if len(rects) == 1:
+            w, h, faces, local, charts, count = rects[0]
+            uv[faces], chart[faces] = local, charts
+            return max(w, h), uv, chart, count
+        # shelf packing, tallest first, into a square of the requested side
+        order = sorted(range(len(rects)), key=lambda i: (-rects[i][1], -rects[i][0]))
+        x = y = shelf = 0
+        side = 0
+        charts_so_far = 0
+        for i in order:
+            w, h, faces, local, charts, count = rects[i]
+            if x + w > resolution and x > 0:
+                x, y, shelf = 0, y + shelf, 0
+            uv[faces] = local + (x, y)
+            chart[faces] = charts + charts_so_far
+            charts_so_far += count
+            side = max(side, x + w, y + h)
+            x += w
+            shelf = max(shelf, h)
+        return side, uv, chart, charts_so_far
+
+
+def _search_density(pack, resolution: int, first: float):
+    """The largest density (texels per metre) whose layout fits ``resolution``, within MAX_PACKS packs.
+
+    ``pack(density)`` -> (side, ...). The packed side grows about linearly with the density (plus
+    the padding around every chart), so a secant step between a fitting and a failing density
+    converges in a few packs. Returns (density, *pack(density)[1:]) or None if nothing fits.
+    """
+    snug = resolution - max(2, resolution // 100)
+    fit = fail = None  # (density, side[, result]) known to fit / not to fit
+    density = first
+    for tries in range(MAX_PACKS):
+        result = pack(density)
+        side = result[0]
         if side <= resolution:
-            lo = density
-            best = (density, atlas)
-            if side >= resolution - max(2, resolution // 100):
+            fit = (density, side, result)
+            if side >= snug:
                 break
         else:
-            hi = density
-        # the packed side grows about linearly with the density
-        if hi is None:
+            fail = (density, side)
+        if fit is None:
+            if tries == 1:  # shrinking did not help: is there any density that fits?
+                density = first * MIN_DENSITY_FACTOR
+            elif tries == 2:
+                return None  # even the smallest density does not fit
+            else:
+                density = density * min(resolution / side * 0.97, 0.9)
+        elif fail is None:
             density = density * resolution / side * 0.995
+        else:  # secant between the two, kept inside the bracket
+            (d0, s0, _), (d1, s1) = fit, fail
+            t = (resolution - 0.5 - s0) / max(s1 - s0, 1e-9)
+            density = d0 + (d1 - d0) * float(np.clip(t, 0.1, 0.9))
+    if fit is None:
+        return None
+    return (fit[0], *fit[2][1:])
+
+
+def build_atlas(scene, resolution: int, padding: int = constants.ATLAS_PADDING, lightmap_uv: str = "auto",
+                scale_patterns=()) -> Atlas:
+    if resolution < 8:
+        raise UserError(f"resolution must be at least 8 texels, got {resolution}")
+    if lightmap_uv not in LIGHTMAP_UV_MODES:
+        raise UserError(f"--lightmap-uv must be one of {', '.join(LIGHTMAP_UV_MODES)}, got {lightmap_uv!r}")
+    scales, notes = object_scales(scene, scale_patterns)
+    file_objects, uv_source = set(), []
+    for o, info in enumerate(scene.objects):
+        faces = np.flatnonzero(scene.face_object == o)
+        if lightmap_uv == "generate" or not len(faces):
+            uv_source.append("generate")
+            continue
+        if not scene.face_has_uv1[faces].all():
+            reason = "has no TEXCOORD_1"
         else:
-            density = 0.5 * (lo + hi) if lo > 0 else density * resolution / side * 0.97
-    while best is None:  # small atlases: shrink until it fits
-        density *= 0.9
-        atlas = _pack(scene, density, padding)
-        if max(atlas.width, atlas.height) <= resolution:
-            best = (density, atlas)
-    density, atlas = best
-    vmapping, indices, uvs = atlas[0]
-    if len(indices) != len(scene.faces):
-        raise RuntimeError("xatlas changed the number of triangles")
-    # xatlas keeps the face order; its UVs are normalised by its own width and height.
-    uv_texels = uvs * np.array([atlas.width, atlas.height], dtype=np.float64)
-    uv = (uv_texels[indices] / resolution).astype(np.float32)
-    chart = np.full(len(scene.faces), -1, dtype=np.int32)
-    for c in range(atlas.get_mesh_chart_count(0)):
-        chart[np.asarray(atlas.get_mesh_chart(0, c).faces, dtype=np.int64)] = c
-    return Atlas(resolution=resolution, uv=uv, chart=chart, texels_per_unit=float(density),
-                 chart_count=int(atlas.chart_count))
+            reason = check_file_uv(scene.uv1[scene.faces[faces]].astype(np.float64))
+        if reason is None:
+            file_objects.add(o)
+            uv_source.append("file")
+        else:
+            if lightmap_uv == "file":
+                raise UserError(f"--lightmap-uv file: object {info.name!r} {reason}")
+            if scene.face_has_uv1[faces].any():
+                notes.append(f"object {info.name!r}: {reason}; generating lightmap UVs instead")
+            uv_source.append("generate")
+    layout = _Layout(scene, scales, file_objects)
+
+    area = float((scene.face_areas * scales[scene.face_object] ** 2).sum())
+    if area <= 0:
+        raise UserError(f"scene {scene.name!r} has no surface area")
+    # First guess: the density at which the scene's (scaled) area fills half the atlas.
+    first = resolution * np.sqrt(0.5 / area)
+    best = _search_density(lambda d: layout.pack(d, resolution, padding), resolution, first)
+    if best is None:
+        smallest = layout.pack(first * MIN_DENSITY_FACTOR, resolution, padding)
+        raise UserError(f"the {smallest[3]:,} lightmap charts of scene {scene.name!r} do not fit a "
+                        f"{resolution} x {resolution} atlas with {padding} texel{'s' if padding != 1 else ''} of "
+                        f"padding even at the lowest texel density; use --resolution {smallest[0]} or more")
+    density, uv_texels, chart, count = best
+    if (chart < 0).any():
+        raise RuntimeError("a triangle got no chart")
+    return Atlas(resolution=resolution, uv=(uv_texels / resolution).astype(np.float32), chart=chart,
+                 texels_per_unit=float(density), chart_count=int(count), object_scale=scales, uv_source=uv_source,
+                 notes=notes)

@@ -42,6 +42,8 @@ class TexelGBuffer:
     texels: np.ndarray
     points: np.ndarray
     point_normals: np.ndarray
+    point_face: np.ndarray
+    point_bary: np.ndarray
     shared_texels: int
 
 
@@ -204,6 +206,8 @@ def rasterize(uv: np.ndarray, triangles: np.ndarray, corner_normals: np.ndarray,
     row_texel = np.repeat(np.arange(len(texels)), per_texel)[multi_rows]  # index into texels
     points = np.empty((jitter, len(texels), 3), dtype=np.float32)
     point_normals = np.empty((jitter, len(texels), 3), dtype=np.float32)
+    point_face = np.empty((jitter, len(texels)), dtype=np.int32)
+    point_bary = np.empty((jitter, len(texels), 3), dtype=np.float32)
     for j in range(jitter):
         p = centres + offsets[j]
         tri = best_tri.copy()
@@ -223,6 +227,8 @@ def rasterize(uv: np.ndarray, triangles: np.ndarray, corner_normals: np.ndarray,
             pj += to_centroid * (np.minimum(inset, 0.5 * length) / np.maximum(length, 1e-30))
         points[j] = pj
         point_normals[j] = face_normals[tri]
+        point_face[j] = tri
+        point_bary[j] = bj
 
     def image(values, fill, dtype):
         out = np.full((height * width,) + values.shape[1:], fill, dtype=dtype)
@@ -237,5 +243,7 @@ def rasterize(uv: np.ndarray, triangles: np.ndarray, corner_normals: np.ndarray,
         texels=texels.astype(np.int64),
         points=points,
         point_normals=point_normals,
+        point_face=point_face,
+        point_bary=point_bary,
         shared_texels=int(shared),
     )

@@ -73,9 +73,21 @@ def _cached_encoding(bake_path: Path, bake_meta, bake_arrays, keep, quantizer, p
     return meta, arrays
 
 
+def check_bake_matches(bake_meta: dict, scene, bake_file) -> None:
+    """A one-line error unless ``bake_meta`` was baked from exactly this scene (its identity)."""
+    identity = bake_meta.get("scene_identity")
+    if identity is None:
+        raise UserError(f"bake file {bake_file} records no scene identity (made by an older dynlight): bake it again")
+    if identity != scene.identity:
+        raise UserError(f"bake file {bake_file} was baked from {bake_meta.get('scene')!r} with other geometry, UVs, "
+                        f"materials or loader options than --scene {scene.name!r} gives (scene identity "
+                        f"{identity[:12]} vs {scene.identity[:12]}): pass the --scene (and --up) it was baked from, "
+                        "or bake it again")
+
+
 def load_view_data(scene_spec: str = "thesis-room", settings=None, keep: int | None = None,
                    quantizer: str = constants.QUANTIZER, bake_file: Path | None = None,
-                   progress: bool = True, log=print) -> ViewData:
+                   progress: bool = True, log=print, up: str = "auto") -> ViewData:
     """Scene + bake (cached, or ``bake_file``) + plain and blur5-prefiltered encodings (cached).
 
     ``keep`` (K) defaults to min(COEFFS, N).
@@ -86,11 +98,10 @@ def load_view_data(scene_spec: str = "thesis-room", settings=None, keep: int | N
     from viewer.codec.codecfile import check_encode_options
     from viewer.scene import load_scene
 
-    scene = load_scene(scene_spec)
+    scene = load_scene(scene_spec, up=up)
     if bake_file is not None:
         bake_meta, bake = read_bake(bake_file)
-        if bake_meta.get("scene_source") != scene.source:
-            raise UserError(f"bake file {bake_file} was baked from {bake_meta.get('scene')!r}, not {scene.name!r}")
+        check_bake_matches(bake_meta, scene, bake_file)
         path = Path(bake_file)
     else:
         path, bake_meta, bake = load_or_bake(scene, settings or BakeSettings(), progress=progress, log=log)

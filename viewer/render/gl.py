@@ -73,25 +73,122 @@ def set_uniform(prog, name: str, value) -> None:
             member.value = value
 
 
+class _Uniforms:
+    """One uniform of several programs (the variants of a SceneProgram), set on all at once."""
+
+    def __init__(self, members):
+        self._members = members
+
+    def write(self, data) -> None:
+        for m in self._members:
+            m.write(data)
+
+    @property
+    def value(self):
+        return self._members[0].value
+
+    @value.setter
+    def value(self, v) -> None:
+        for m in self._members:
+            m.value = v
+
+
+class SceneProgram:
+    """A scene program in the variants the mesh's draws need: plain (albedo per vertex) and, where
+    the scene has base-colour textures, textured (``#define ALBEDO_TEXTURE``). Uniforms set on it
+    reach every variant (``set_uniform`` and ``prog[name].write`` work as on a Program)."""
+
+    def __init__(self, ctx, name: str, defines: dict | None = None, textured: bool = False):
+        defines = dict(defines or {})
+        self.variants = {False: load_program(ctx, name, defines)}
+        if textured:
+            self.variants[True] = load_program(ctx, name, {**defines, "ALBEDO_TEXTURE": 1})
+
+    def variant(self, textured: bool):
+        return self.variants[textured]
+
+    def __contains__(self, name: str) -> bool:
+        return any(name in p for p in self.variants.values())
+
+    def __getitem__(self, name: str) -> _Uniforms:
+        members = [p[name] for p in self.variants.values() if name in p]
+        if not members:
+            raise KeyError(name)
+        return _Uniforms(members)
+
+
+GL_SRGB8_ALPHA8 = 0x8C43
+ALBEDO_UNIT = 7  # texture unit of the albedo maps (modes use 0..2)
+
+
+def albedo_texture(ctx, pixels: np.ndarray, wrap: tuple, nearest: bool):
+    """An sRGB, mipmapped texture of an (H, W, 4) uint8 image with glTF wrap modes.
+
+    moderngl offers repeat and clamp-to-edge; a mirrored axis is uploaded mirrored once (twice the
+    size along it) and repeated, with the UVs halved along it (SceneMesh), which is the same.
+    """
+    from PIL import Image
+
+    img = pixels
+    if wrap[0] == "mirror":
+        img = np.concatenate([img, img[:, ::-1]], axis=1)
+    if wrap[1] == "mirror":
+        img = np.concatenate([img, img[::-1]], axis=0)
+    limit = int(ctx.info.get("GL_MAX_TEXTURE_SIZE", 4096))
+    h, w = img.shape[:2]
+    if max(h, w) > limit:  # a texture larger than this GL allows: downscale, keeping the aspect
+        scale = limit / max(h, w)
+        img = np.asarray(Image.fromarray(img).resize((max(1, int(w * scale)), max(1, int(h * scale))),
+                                                     Image.Resampling.BOX))
+        h, w = img.shape[:2]
+    tex = ctx.texture((w, h), 4, np.ascontiguousarray(img, dtype=np.uint8).tobytes(), internal_format=GL_SRGB8_ALPHA8)
+    tex.build_mipmaps()
+    tex.filter = (ctx.LINEAR_MIPMAP_LINEAR, ctx.NEAREST if nearest else ctx.LINEAR)
+    tex.repeat_x = wrap[0] != "clamp"
+    tex.repeat_y = wrap[1] != "clamp"
+    return tex
+
+
 class SceneMesh:
-    """The scene as one indexed, interleaved vertex buffer: position, normal, lightmap UV, albedo.
+    """The scene as one indexed, interleaved vertex buffer: position, normal, lightmap UV, albedo,
+    base-colour UV; faces sorted by albedo texture, one draw per texture.
 
     Corners with the same attributes are merged, so a vertex shared by several triangles runs
     the vertex shader once (it matters on software rasterizers, where vertex work is CPU work);
     corners that differ in any attribute (a cube's edges) stay apart, so per-face data is exact.
+    Untextured faces are drawn in one call with the plain program variant; each base-colour
+    texture (image, wrap modes, filter) gets its own call with the textured one (SceneProgram).
     """
 
-    FORMAT = "3f 3f 2f 3f"
-    ATTRIBUTES = ("in_position", "in_normal", "in_lightmap_uv", "in_albedo")
+    FORMAT = "3f 3f 2f 3f 2f"
+    ATTRIBUTES = ("in_position", "in_normal", "in_lightmap_uv", "in_albedo", "in_base_uv")
 
     def __init__(self, ctx, scene, uv: np.ndarray):
         if uv.shape != (len(scene.faces), 3, 2):
             raise UserError(f"the bake's UVs are for {uv.shape[0]} triangles but scene {scene.name!r} has "
                             f"{len(scene.faces)}: bake it again")
-        positions = scene.positions[scene.faces].reshape(-1, 3)
-        normals = scene.normals[scene.faces].reshape(-1, 3)
-        albedo = np.repeat(scene.albedo[scene.face_object], 3, axis=0)
-        corners = np.ascontiguousarray(np.hstack([positions, normals, uv.reshape(-1, 2), albedo]).astype("f4"))
+        # one texture per (image, wrap, filter); -1 for untextured materials
+        keys, material_group = [], []
+        for m in scene.materials:
+            ref = m.base_color_texture
+            key = None if ref is None else (ref.image, ref.wrap, ref.nearest)
+            if key is not None and key not in keys:
+                keys.append(key)
+            material_group.append(-1 if key is None else keys.index(key))
+        face_group = np.asarray(material_group, dtype=np.int64)[scene.face_material]
+        order = np.argsort(face_group, kind="stable")
+        faces = scene.faces[order]
+        base_uv = scene.base_color_uv().astype(np.float64)
+        for g, (_, wrap, _) in enumerate(keys):  # mirrored axes: the texture is twice as long (albedo_texture)
+            halve = np.array([0.5 if w == "mirror" else 1.0 for w in wrap])
+            if (halve != 1.0).any():
+                vertices = np.unique(scene.faces[face_group == g])
+                base_uv[vertices] *= halve
+        positions = scene.positions[faces].reshape(-1, 3)
+        normals = scene.normals[faces].reshape(-1, 3)
+        albedo = scene.vertex_albedo()[faces].reshape(-1, 3)
+        corners = np.ascontiguousarray(np.hstack([positions, normals, uv[order].reshape(-1, 2), albedo,
+                                                  base_uv[faces].reshape(-1, 2)]).astype("f4"))
         records = corners.view(np.dtype((np.void, corners.dtype.itemsize * corners.shape[1]))).ravel()
         _, first, inverse = np.unique(records, return_index=True, return_inverse=True)
         self.vertex_count = len(first)
@@ -100,6 +197,13 @@ class SceneMesh:
         self.index_buffer = ctx.buffer(inverse.astype("u4").ravel().tobytes())
         self.ctx = ctx
         self._vaos: dict[int, object] = {}
+        self.textures = [albedo_texture(ctx, scene.images[image].pixels, wrap, nearest) for image, wrap, nearest in keys]
+        sorted_groups = face_group[order]
+        self.draws = []  # (texture or None, first index, index count)
+        for g in np.unique(sorted_groups):
+            rows = np.flatnonzero(sorted_groups == g)
+            self.draws.append((None if g < 0 else self.textures[g], int(rows[0]) * 3, len(rows) * 3))
+        self.textured = bool(self.textures)
 
     def vao(self, prog):
         """A vertex array for ``prog`` (attributes it does not use are skipped)."""
@@ -112,12 +216,24 @@ class SceneMesh:
         return self._vaos[prog.glo]
 
     def render(self, prog):
-        self.vao(prog).render()
+        """Draw the scene with ``prog``: a SceneProgram (one draw per albedo texture) or a plain
+        Program (one draw of every triangle, as the shadow map's depth pass)."""
+        if not isinstance(prog, SceneProgram):
+            self.vao(prog).render()
+            return
+        for texture, first, count in self.draws:
+            p = prog.variant(texture is not None)
+            if texture is not None:
+                texture.use(ALBEDO_UNIT)
+                p["u_albedo_map"].value = ALBEDO_UNIT
+            self.vao(p).render(vertices=count, first=first)
 
     def release(self):
         for vao in self._vaos.values():
             vao.release()
         self._vaos.clear()
+        for tex in self.textures:
+            tex.release()
         self.buffer.release()
         self.index_buffer.release()
 

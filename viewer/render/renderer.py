@@ -12,7 +12,7 @@ import numpy as np
 from viewer import constants
 from viewer.codec.sigmoid import contrast_a
 from viewer.render.camera import gl_bytes
-from viewer.render.gl import PassTimer, SceneMesh, check_context, set_uniform, texture_array_rgb
+from viewer.render.gl import PassTimer, SceneMesh, SceneProgram, check_context, set_uniform, texture_array_rgb
 from viewer.render.modes import MODES, FrameState
 from viewer.sun import hour
 
@@ -70,6 +70,10 @@ class Renderer:
             mode.prepare()
             self._modes[name] = mode
         return self._modes[name]
+
+    def scene_program(self, name: str, defines: dict | None = None) -> SceneProgram:
+        """A scene program (shaders/<name>.glsl) in the variants this scene's draws need."""
+        return SceneProgram(self.ctx, name, defines, textured=self.mesh.textured)
 
     # shared uniforms ---------------------------------------------------------------------
     def set_shading(self, prog, state: FrameState) -> None:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from viewer.codec.dct import weights
-from viewer.render.gl import load_program, set_uniform
+from viewer.render.gl import set_uniform
 from viewer.render.keyframes import KEYFRAME_LEVELS, SLOTS, KeyframeSchedule
 from viewer.render.modes.base import RenderMode, register
 
@@ -55,7 +55,7 @@ class KeyframedMode(RenderMode):
         self.size = (w, h)
         self.slots = [self.make_slot(w, h) for _ in range(SLOTS)]
         self.schedule = KeyframeSchedule(data.samples, h, slots=len(self.slots))
-        self.scene_progs = {on: load_program(self.ctx, "lightmap", {"SIGMOID": int(on)}) for on in (False, True)}
+        self.scene_progs = {on: self.r.scene_program("lightmap", {"SIGMOID": int(on)}) for on in (False, True)}
         self._blur = None
         self.plan = None
         self._drawn_at = None  # the renderer's frame index of this mode's last update

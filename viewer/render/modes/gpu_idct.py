@@ -37,7 +37,7 @@ class GpuIdctMode(KeyframedMode):
         k, n = data.keep, data.samples
         self.fbos = [self.ctx.framebuffer(color_attachments=[tex]) for tex in self.slots]
         self.expand_prog = load_program(self.ctx, "idct_expand", {"NUM_COEFFS": k})
-        self.thesis_progs = {blur: load_program(self.ctx, "idct_thesis", {
+        self.thesis_progs = {blur: self.r.scene_program("idct_thesis", {
             "NUM_COEFFS": k, "NUM_SAMPLES": n, "BLUR5": int(blur), "BLUR_RADIUS": constants.BLUR_RADIUS})
             for blur in (False, True)}
         self.empty_vao = self.ctx.vertex_array(self.expand_prog, [])

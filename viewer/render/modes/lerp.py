@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from viewer.render.gl import load_program, set_uniform
+from viewer.render.gl import set_uniform
 from viewer.render.modes.base import RenderMode, register
 
 
@@ -22,7 +22,7 @@ class LerpMode(RenderMode):
 
     def prepare(self):
         self.samples = self.r.samples_texture()
-        self.prog = load_program(self.ctx, "lerp")
+        self.prog = self.r.scene_program("lerp")
 
     def render(self, view_proj, state):
         n = self.r.data.samples

@@ -33,7 +33,7 @@ class ShadowMapMode(RenderMode):
         self.depth.repeat_x = self.depth.repeat_y = False
         self.depth_fbo = self.ctx.framebuffer(depth_attachment=self.depth)
         self.depth_prog = load_program(self.ctx, "shadow_depth")
-        self.prog = load_program(self.ctx, "shadowmap", {"PCF_RADIUS": constants.PCF_RADIUS})
+        self.prog = self.r.scene_program("shadowmap", {"PCF_RADIUS": constants.PCF_RADIUS})
         self.sky = texture_2d(self.ctx, self.r.data.bake["sky_visibility"], dtype="f4")
         self.light_view_proj = np.eye(4)
 

@@ -1,0 +1,131 @@
+"""Texture sampling on the CPU, as a GPU samples: sRGB decoded before filtering, glTF wrap modes
+applied to texel indices, bilinear filtering from a box-filtered mip chain.
+
+Used by the bake for the per-texel albedo of the lightmap atlas (each lightmap texel averages
+the base colour over its jittered surface points), so the bake sees the same albedo as the
+viewer's fragments.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from viewer.color import decode_u8
+
+
+def wrap_index(i: np.ndarray, size: int, mode: str) -> np.ndarray:
+    """Integer texel indices -> indices inside [0, size) for a glTF wrap mode."""
+    if mode == "repeat":
+        return np.mod(i, size)
+    if mode == "mirror":  # period 2 * size: 0 .. size-1, then size-1 .. 0
+        j = np.mod(i, 2 * size)
+        return np.where(j >= size, 2 * size - 1 - j, j)
+    return np.clip(i, 0, size - 1)
+
+
+class MipChain:
+    """Linear-light mip levels of one image: level 0 is the image, each next one a 2x2 box average."""
+
+    def __init__(self, pixels: np.ndarray):
+        rgb = decode_u8(pixels[..., :3])
+        alpha = pixels[..., 3:4].astype(np.float32) / np.float32(255.0)
+        level = np.concatenate([rgb, alpha], axis=2).astype(np.float32)
+        self.levels = [level]
+        while max(level.shape[:2]) > 1:
+            h, w = level.shape[:2]
+            if h % 2 or w % 2:  # replicate the last row / column so odd sizes halve evenly
+                level = np.pad(level, ((0, h % 2), (0, w % 2), (0, 0)), mode="edge")
+            level = 0.25 * (level[0::2, 0::2] + level[1::2, 0::2] + level[0::2, 1::2] + level[1::2, 1::2])
+            self.levels.append(level.astype(np.float32))
+
+    def sample(self, uv: np.ndarray, wrap: tuple, lod: np.ndarray | None = None, nearest: bool = False) -> np.ndarray:
+        """Bilinear (or nearest) samples at ``uv`` (n, 2) in glTF convention -> (n, 4) linear RGBA.
+
+        ``lod`` (n,) float: the mip level of each sample (rounded to the nearest level).
+        """
+        uv = np.asarray(uv, dtype=np.float64)
+        out = np.empty((len(uv), 4), dtype=np.float32)
+        levels = np.zeros(len(uv), dtype=np.int64) if lod is None else \
+            np.clip(np.rint(lod), 0, len(self.levels) - 1).astype(np.int64)
+        for level in np.unique(levels):
+            sel = np.flatnonzero(levels == level)
+            img = self.levels[level]
+            h, w = img.shape[:2]
+            x = uv[sel, 0] * w - 0.5
+            y = uv[sel, 1] * h - 0.5
+            if nearest:
+                xi = wrap_index(np.floor(x + 0.5).astype(np.int64), w, wrap[0])
+                yi = wrap_index(np.floor(y + 0.5).astype(np.int64), h, wrap[1])
+                out[sel] = img[yi, xi]
+                continue
+            x0, y0 = np.floor(x), np.floor(y)
+            fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+            x0, y0 = x0.astype(np.int64), y0.astype(np.int64)
+            xa, xb = wrap_index(x0, w, wrap[0]), wrap_index(x0 + 1, w, wrap[0])
+            ya, yb = wrap_index(y0, h, wrap[1]), wrap_index(y0 + 1, h, wrap[1])
+            top = img[ya, xa] * (1 - fx) + img[ya, xb] * fx
+            bottom = img[yb, xa] * (1 - fx) + img[yb, xb] * fx
+            out[sel] = top * (1 - fy) + bottom * fy
+        return out
+
+
+def surface_albedo(scene, faces: np.ndarray, bary: np.ndarray, footprint_texels: np.ndarray | None = None,
+                   chains: dict | None = None) -> np.ndarray:
+    """Linear albedo at surface points: baseColorFactor x COLOR_0 x baseColorTexture (RGB).
+
+    faces (n,) int face indices; bary (n, 3) barycentric coordinates. ``footprint_texels`` (F,)
+    optional: per face, how many texels of its base-colour image one sample stands for along
+    each axis (the mip level is its log2). ``chains``: a cache of MipChain per image index.
+    Returns (n, 3) float32.
+    """
+    faces = np.asarray(faces, dtype=np.int64)
+    bary = np.asarray(bary, dtype=np.float64)
+    corners = scene.faces[faces]  # (n, 3)
+    colour = np.einsum("nc,ncd->nd", bary, scene.colour[corners][..., :3].astype(np.float64))
+    factor = np.asarray([m.base_color[:3] for m in scene.materials], dtype=np.float64)
+    material = scene.face_material[faces]
+    albedo = factor[material] * colour
+    chains = {} if chains is None else chains
+    for index, m in enumerate(scene.materials):
+        ref = m.base_color_texture
+        if ref is None:
+            continue
+        sel = np.flatnonzero(material == index)
+        if not len(sel):
+            continue
+        if ref.image not in chains:
+            chains[ref.image] = MipChain(scene.images[ref.image].pixels)
+        uv_set = scene.uv1 if ref.texcoord == 1 else scene.uv0
+        uv = ref.apply(np.einsum("nc,ncd->nd", bary[sel], uv_set[corners[sel]].astype(np.float64)))
+        lod = None
+        if footprint_texels is not None:
+            lod = np.log2(np.maximum(footprint_texels[faces[sel]], 1.0))
+        albedo[sel] *= chains[ref.image].sample(uv, ref.wrap, lod, nearest=ref.nearest)[:, :3]
+    return np.clip(albedo, 0.0, 1.0).astype(np.float32)
+
+
+def texture_footprint(scene, lightmap_uv: np.ndarray, resolution: int, samples_per_texel: int) -> np.ndarray:
+    """Per face: base-colour image texels per bake sample along each axis, (F,) float64.
+
+    A lightmap texel of a face covers area(texture UVs) / area(lightmap UVs) of its image's texels;
+    ``samples_per_texel`` points share it, so each stands for that divided by the sample count.
+    Untextured faces get 1.
+    """
+    out = np.ones(len(scene.faces))
+
+    def area2(t):  # (F, 3, 2) -> (F,) |twice the signed area|
+        return np.abs((t[:, 1, 0] - t[:, 0, 0]) * (t[:, 2, 1] - t[:, 0, 1])
+                      - (t[:, 1, 1] - t[:, 0, 1]) * (t[:, 2, 0] - t[:, 0, 0]))
+
+    lm = area2(lightmap_uv.astype(np.float64) * resolution)
+    for index, m in enumerate(scene.materials):
+        ref = m.base_color_texture
+        if ref is None:
+            continue
+        sel = np.flatnonzero(scene.face_material == index)
+        h, w = scene.images[ref.image].pixels.shape[:2]
+        uv_set = scene.uv1 if ref.texcoord == 1 else scene.uv0
+        uv = ref.apply(uv_set[scene.faces[sel]].reshape(-1, 2)).reshape(-1, 3, 2) * (w, h)
+        ratio = area2(uv) / np.maximum(lm[sel], 1e-12) / max(samples_per_texel, 1)
+        out[sel] = np.sqrt(np.maximum(ratio, 1.0))
+    return out

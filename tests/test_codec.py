@@ -10,7 +10,7 @@ from tests.conftest import run_cli
 from viewer.assets import read_bake, write_npz
 from viewer.codec import QUANTIZERS, THESIS_Q, forward, reconstruct, sigmoid, weights
 from viewer.codec.codecfile import decoded_coeffs, encode_bake, expand, read_coeffs
-from viewer.codec.prefilter import apply_prefilter, box_blur
+from viewer.codec.prefilter import apply_prefilter, box_blur, chart_box_blur
 from viewer.codec.sigmoid import contrast_a
 from viewer.sun import hour
 
@@ -136,13 +136,33 @@ def test_blur_prefilter_commutes_with_the_idct(small_bake):
     c, cb = decoded_coeffs(exact_meta, exact), decoded_coeffs(blur_meta, blurred)
     mask = arrays["mask"]
     for phase in (0.2, 0.37):
-        runtime = box_blur(expand(exact_meta, c, phase)[None] - 128.0)[0] + 128.0
+        runtime = chart_box_blur(expand(exact_meta, c, phase)[None] - 128.0, arrays["chart"])[0] + 128.0
         pre = expand(blur_meta, cb, phase)
         # equal on covered texels (up to float16 and clipping at 0/255)
         assert np.abs(runtime[mask] - pre[mask]).max() < 0.6
     # and the prefilter really blurs
     assert np.abs(cb - c).max() > 1.0
     assert apply_prefilter("none", c, mask) is c
+
+
+def test_chart_blur_never_mixes_charts_and_is_the_box_inside_them():
+    rng = np.random.default_rng(5)
+    chart = np.zeros((20, 24), np.int32)
+    chart[:, 12:] = 1  # two charts side by side, no gap
+    chart[3:6, 3:6] = 2
+    layers = rng.normal(size=(2, 20, 24, 3)).astype(np.float32)
+    layers[:, :, 12:] += 100.0  # chart 1 is far brighter
+    out = chart_box_blur(layers, chart)
+    assert out[:, :, :12].max() < 50 and out[:, :, 12:].min() > 50  # nothing crosses the seam
+    # deep inside chart 0 (5x5 window all chart 0): the plain 5x5 box
+    assert np.allclose(out[:, 10, 8], layers[:, 8:13, 6:11].mean(axis=(1, 2)), atol=1e-5)
+    # at an image corner of chart 0: the mean of the 3x3 of the window that lies in the image
+    assert np.allclose(out[:, 0, 0], layers[:, 0:3, 0:3].mean(axis=(1, 2)), atol=1e-5)
+    # a texel of chart 2 averages chart 2 only (the 3x3 block)
+    assert np.allclose(out[:, 4, 4], layers[:, 3:6, 3:6].mean(axis=(1, 2)), atol=1e-5)
+    # a constant stays constant within each chart
+    flat = np.where(chart[None, :, :, None] == 1, 7.0, -3.0).astype(np.float32).repeat(3, axis=3)
+    assert np.allclose(chart_box_blur(flat, chart), flat)
 
 
 def test_encode_and_expand_cli(small_bake_path, tmp_path):

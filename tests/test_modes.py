@@ -51,9 +51,10 @@ def test_cpu_and_both_gpu_idct_agree(renderer, ctx, keyframe, blur, sigmoid):
     for a, b in (("cpu-idct", "gpu-idct/fast"), ("cpu-idct", "gpu-idct/thesis"), ("gpu-idct/fast", "gpu-idct/thesis")):
         diff = np.abs(images[a] - images[b]).max(axis=2)
         if blur and "thesis" in a + b:
-            # the thesis blurs at run time, fast/cpu use layers blurred before quantization:
-            # equal up to quantization and chart-border handling
-            assert np.percentile(diff, 99) <= 2 and diff.max() <= 10, (a, b)
+            # the thesis blurs at run time over the whole atlas, fast/cpu use layers blurred within
+            # each chart before quantization: equal up to quantization, except along chart borders,
+            # where the thesis's 25 taps read the neighbouring chart (about 1% of the pixels here)
+            assert np.median(diff) == 0 and (diff > 2).mean() < 0.02, (a, b)
         elif sigmoid and "thesis" in a + b:
             # near noon the curve's slope (up to 2.2) amplifies the thesis path's filtering of the
             # coefficients with 8-bit bilinear weights (llvmpipe): a handful of pixels reach 3/255

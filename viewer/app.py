@@ -33,14 +33,13 @@ import moderngl_window as mglw
 from viewer import constants
 from viewer.assets import commit_temp, temp_beside
 from viewer.codec.sigmoid import contrast_a
-from viewer.render.camera import OrbitCamera
+from viewer.render.camera import camera_for_scene
 from viewer.render.gl import PASS_NAMES, is_software_renderer
 from viewer.render.modes import MODE_ORDER, FrameState
 from viewer.sun import hour
 
 PASS_WALL_EVERY = 8  # frames between frames whose passes are timed with the wall clock
 HELP_LINES = [line.strip() for line in __doc__.split("Hotkeys")[1].splitlines()[2:] if line.strip()]
-MOVE_STEP_M = 0.5  # W/A/S/D step, metres
 
 
 @dataclass
@@ -113,7 +112,7 @@ class DynlightApp(mglw.WindowConfig):
 
         o = self.options
         self.renderer = Renderer(self.ctx, o.data)
-        self.camera = OrbitCamera()
+        self.camera = camera_for_scene(o.data.scene)
         self.state = FrameState(phase=o.phase % 1.0, blur=o.blur, sigmoid=o.sigmoid, implementation=o.implementation)
         self.mode_name = o.mode
         self.paused = o.paused
@@ -253,9 +252,9 @@ class DynlightApp(mglw.WindowConfig):
             self.log("quit")
             self.wnd.close()
         elif key in (glfw.KEY_W, glfw.KEY_S):
-            self.camera.move(MOVE_STEP_M if key == glfw.KEY_W else -MOVE_STEP_M, 0.0)
+            self.camera.move(self.camera.move_step if key == glfw.KEY_W else -self.camera.move_step, 0.0)
         elif key in (glfw.KEY_A, glfw.KEY_D):
-            self.camera.move(0.0, MOVE_STEP_M if key == glfw.KEY_D else -MOVE_STEP_M)
+            self.camera.move(0.0, self.camera.move_step if key == glfw.KEY_D else -self.camera.move_step)
 
     def on_mouse_drag_event(self, x, y, dx, dy):
         self.camera.rotate(dx, dy)

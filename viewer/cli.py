@@ -141,7 +141,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_view_options(p)
     p.add_argument("--size", default="1280x720", help="WxH pixels (default: 1280x720)")
     p.add_argument("--out", type=Path, required=True, help="PNG to write")
-    p.add_argument("--camera", default=None, help="orbit camera yaw,pitch,distance (degrees, degrees, metres)")
+    p.add_argument("--camera", default=None,
+                   help="orbit camera yaw,pitch,distance[,x,y,z] (degrees, degrees, metres; the orbit's centre in "
+                        "metres; default: the scene's own view, or one framed from its bounds)")
 
     p = sub.add_parser("bake", help="ray-trace one lightmap per sun sample into a bake file")
     _add_bake_options(p)
@@ -287,7 +289,7 @@ def _cmd_shot(args) -> int:
     import numpy as np
 
     from viewer.headless import create_context, parse_mode, parse_size, render_image, save_image
-    from viewer.render.camera import OrbitCamera
+    from viewer.render.camera import camera_for_scene
     from viewer.render.modes import FrameState
     from viewer.render.renderer import Renderer
 
@@ -297,16 +299,25 @@ def _cmd_shot(args) -> int:
     if args.out.suffix.lower() != ".png":
         raise UserError(f"--out must name a .png file, got {args.out}")
     _check_out(args.out)
-    camera = OrbitCamera()
+    view = None
     if args.camera:
         try:
-            yaw, pitch, distance = (float(v) for v in args.camera.split(","))
+            values = [float(v) for v in args.camera.split(",")]
+            if len(values) not in (3, 6):
+                raise ValueError
         except ValueError:
-            raise UserError(f"--camera must be yaw,pitch,distance, got {args.camera!r}") from None
-        if not (np.isfinite([yaw, pitch, distance]).all() and distance > 0 and -90 <= pitch <= 90):
+            raise UserError(f"--camera must be yaw,pitch,distance or yaw,pitch,distance,x,y,z, got {args.camera!r}") \
+                from None
+        yaw, pitch, distance = values[:3]
+        if not (np.isfinite(values).all() and distance > 0 and -90 <= pitch <= 90):
             raise UserError(f"--camera needs finite values, a pitch in [-90, 90] and a distance > 0, got {args.camera}")
-        camera.yaw_deg, camera.pitch_deg, camera.distance = yaw, pitch, distance
+        view = values
     data = _view_data(args)
+    camera = camera_for_scene(data.scene)
+    if view is not None:
+        camera.yaw_deg, camera.pitch_deg, camera.distance = view[:3]
+        if len(view) == 6:
+            camera.target = tuple(view[3:])
     ctx = create_context()
     renderer = Renderer(ctx, data)
     state = FrameState(phase=args.phase, blur=not args.no_blur, sigmoid=not args.no_sigmoid,

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from viewer.errors import UserError
-from viewer.render.camera import OrbitCamera
+from viewer.render.camera import OrbitCamera, camera_for_scene
 from viewer.render.gl import release_framebuffer
 from viewer.render.modes import MODES, FrameState
 
@@ -78,7 +78,7 @@ def render_image(renderer, mode: str, state: FrameState, size, camera: OrbitCame
         state.implementation = impl
     own = target is None
     target = target or Offscreen(renderer.ctx, size)
-    camera = camera or OrbitCamera()
+    camera = camera or camera_for_scene(renderer.data.scene)
     times = renderer.frame(base, state, camera.view_proj(size[0] / size[1]), target.fbo)
     image = target.image()
     if own:
@@ -131,7 +131,7 @@ def frame_table(renderer, modes=CONTACT_MODES, size=(960, 540), frames=8, fps=60
         count = 2 if mode.endswith("thesis") else frames  # the thesis's shader is slow by design
         base, impl = parse_mode(mode)
         state = FrameState(phase=0.3, implementation=impl or "fast")
-        view_proj = OrbitCamera().view_proj(size[0] / size[1])
+        view_proj = camera_for_scene(renderer.data.scene).view_proj(size[0] / size[1])
         renderer.frame(base, state, view_proj, target.fbo)  # warm-up: uploads, compiles
         walls, gpus = [], []
         with renderer.timer.pass_wall_clock(False):  # frames timed whole, no drains between passes

@@ -44,7 +44,7 @@ def encode_bake(bake_meta: dict, bake_arrays: dict, keep: int, quantizer: str = 
     n, h, w = samples.shape[:3]
     check_encode_options(n, keep, quantizer, prefilter)
     coeffs = encode_samples(samples, keep, CENTER, progress=progress)
-    coeffs = apply_prefilter(prefilter, coeffs, bake_arrays["mask"])
+    coeffs = apply_prefilter(prefilter, coeffs, bake_arrays["mask"], bake_arrays.get("chart"))
     stored = QUANTIZERS[quantizer].encode(coeffs)
     meta = {
         "format": COEFFS_FORMAT,

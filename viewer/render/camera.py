@@ -12,6 +12,8 @@ import numpy as np
 
 from viewer import constants
 
+MOVE_STEP_M = 0.5  # W/A/S/D step of the built-in scenes' view, metres
+
 
 def gl_bytes(matrix: np.ndarray) -> bytes:
     return np.ascontiguousarray(matrix.T, dtype="f4").tobytes()
@@ -70,13 +72,33 @@ def sun_view_proj(toward_sun: np.ndarray, bounds: np.ndarray, margin: float = 0.
 
 @dataclass
 class OrbitCamera:
-    """Orbits ``target`` at ``distance``; yaw about +z, pitch above the horizon (degrees)."""
+    """Orbits ``target`` at ``distance``; yaw about +z, pitch above the horizon (degrees).
+
+    ``radius`` (metres) is the scene's bounding radius when the camera was framed from a scene's
+    bounds (camera_for_scene): the clip planes, the zoom range and the W/A/S/D step then follow
+    the scene's size and the distance. Without it (the built-in scenes' view) they are the fixed
+    NEAR_M / FAR_M, 0.5 .. 150 m and MOVE_STEP_M of a 10 m room.
+    """
 
     target: tuple = (0.0, 0.0, 0.8)
     distance: float = 16.0  # metres
     yaw_deg: float = -110.0  # from the south-south-west: both walls, the cube and its shadow in view
     pitch_deg: float = 38.0
     fov_deg: float = constants.FOV_DEG
+    radius: float | None = None  # metres; see the class docstring
+
+    def clip_planes(self) -> tuple[float, float]:
+        """(near, far) in metres."""
+        if self.radius is None:
+            return constants.NEAR_M, constants.FAR_M
+        far = self.distance + 2.0 * self.radius
+        near = max(0.01 * self.distance, 1e-4 * self.radius)  # far / near stays below ~4e3 at every zoom
+        return near, far
+
+    @property
+    def move_step(self) -> float:
+        """Metres a W/A/S/D press moves the orbit's centre."""
+        return MOVE_STEP_M if self.radius is None else self.radius / 15.0
 
     def eye(self) -> np.ndarray:
         yaw, pitch = np.deg2rad(self.yaw_deg), np.deg2rad(self.pitch_deg)
@@ -85,7 +107,8 @@ class OrbitCamera:
 
     def view_proj(self, aspect: float) -> np.ndarray:
         up = (0.0, 0.0, 1.0) if abs(self.pitch_deg) < 89.9 else (0.0, 1.0, 0.0)
-        return perspective(self.fov_deg, aspect, constants.NEAR_M, constants.FAR_M) @ look_at(self.eye(), self.target, up)
+        near, far = self.clip_planes()
+        return perspective(self.fov_deg, aspect, near, far) @ look_at(self.eye(), self.target, up)
 
     # interaction -------------------------------------------------------------------
     def rotate(self, dx_px: float, dy_px: float, deg_per_px: float = 0.3) -> None:
@@ -94,7 +117,8 @@ class OrbitCamera:
         self.pitch_deg = float(np.clip(self.pitch_deg + dy_px * deg_per_px, -5.0, 89.0))
 
     def zoom(self, steps: float) -> None:
-        self.distance = float(np.clip(self.distance * 0.9 ** steps, 0.5, 150.0))
+        lo, hi = (0.5, 150.0) if self.radius is None else (0.01 * self.radius, 10.0 * self.radius)
+        self.distance = float(np.clip(self.distance * 0.9 ** steps, lo, hi))
 
     def move(self, forward: float, right: float) -> None:
         """Move the target in the ground plane, relative to the view (metres)."""
@@ -103,6 +127,22 @@ class OrbitCamera:
         side = np.array([-fwd[1], fwd[0], 0.0]) * -1.0
         t = np.asarray(self.target, dtype=np.float64) + fwd * forward + side * right
         self.target = tuple(t)
+
+
+def camera_for_scene(scene, fov_deg: float = constants.FOV_DEG) -> OrbitCamera:
+    """The opening view of a scene: its own (the built-in scenes), or framed from its bounds: the
+    orbit's centre at the middle of the bounding box, far enough that the bounding sphere fits the
+    vertical field of view, looking from the same south-south-west direction and height angle as
+    the built-in view."""
+    view = getattr(scene, "view", None)
+    if view is not None:
+        return OrbitCamera(target=tuple(view.target), distance=view.distance, yaw_deg=view.yaw_deg,
+                           pitch_deg=view.pitch_deg, fov_deg=fov_deg)
+    b = scene.bounds
+    radius = max(float(np.linalg.norm(b[1] - b[0])) / 2.0, 1e-3)
+    distance = radius / np.sin(np.deg2rad(fov_deg) / 2.0)
+    return OrbitCamera(target=tuple(float(v) for v in b.mean(axis=0)), distance=float(distance), fov_deg=fov_deg,
+                       radius=radius)
 
 
 def top_down_camera(centre=(0.0, 0.0, 0.0), height: float = 14.0, fov_deg: float = 50.0) -> OrbitCamera:

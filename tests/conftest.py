@@ -77,8 +77,9 @@ def decode_green(samples: np.ndarray) -> np.ndarray:
     return decode_u8(samples[..., 1])
 
 
-def make_view_data(bake_meta, bake_arrays, keep, quantizer="affine8"):
-    """ViewData built in memory (no cache): the bake plus its plain and blur5 encodings."""
+def make_view_data(bake_meta, bake_arrays, keep, quantizer="affine8", scene=None):
+    """ViewData built in memory (no cache): the bake plus its plain and blur5 encodings.
+    ``scene``: the scene it was baked from (default: the built-in scene the meta names)."""
     from viewer.codec.codecfile import encode_bake
     from viewer.render.data import ViewData
     from viewer.scene import builtin_scene
@@ -88,7 +89,7 @@ def make_view_data(bake_meta, bake_arrays, keep, quantizer="affine8"):
         m, arrays = encode_bake(bake_meta, bake_arrays, keep, quantizer, prefilter)
         coeffs[prefilter] = arrays
         meta = meta or m
-    return ViewData(scene=builtin_scene(bake_meta["scene"]), bake_meta=bake_meta, bake=bake_arrays,
+    return ViewData(scene=scene or builtin_scene(bake_meta["scene"]), bake_meta=bake_meta, bake=bake_arrays,
                     coeff_meta=meta, coeffs=coeffs)
 
 

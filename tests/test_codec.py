@@ -10,7 +10,7 @@ from tests.conftest import run_cli
 from viewer.assets import read_bake, write_npz
 from viewer.codec import QUANTIZERS, THESIS_Q, forward, reconstruct, sigmoid, weights
 from viewer.codec.codecfile import decoded_coeffs, encode_bake, expand, read_coeffs
-from viewer.codec.prefilter import apply_prefilter, box_blur, chart_box_blur
+from viewer.codec.prefilter import apply_prefilter, chart_box_blur
 from viewer.codec.sigmoid import contrast_a
 from viewer.sun import hour
 

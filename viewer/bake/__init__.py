@@ -18,7 +18,8 @@ from viewer.assets import write_npz
 from viewer.bake.atlas import LIGHTMAP_UV_MODES, build_atlas
 from viewer.bake.dilate import nearest_covered
 from viewer.bake.gbuffer import rasterize
-from viewer.bake.raytrace import OcclusionTracer, sky_visibility, sun_visibility
+from viewer.bake.parallel import POOL_MIN_RAYS, TracePool, cores
+from viewer.bake.raytrace import sky_frames, sky_visibility
 from viewer.color import ENCODE_LUT_SIZE, encode_index_u8
 from viewer.errors import UserError
 from viewer.progress import progress_bar
@@ -129,6 +130,53 @@ def texel_albedo(scene: Scene, g, lightmap_uv: np.ndarray, resolution: int) -> n
     return (total / m).astype(np.float32)
 
 
+def _trace(tracer, settings: BakeSettings, normal_sorted, group_starts, order, g, nearest, phases, suns,
+           stats: BakeStats, progress):
+    """The sky term (once) and every sample's sun light, encoded and dilated. ``order``: texels
+    (g.texels order) in the tracer's (normal group) order; ``nearest`` (H*W,) each atlas texel's
+    nearest covered texel. Returns (samples (N, H*W, 3) uint8, sky (T,) in g.texels order,
+    sky seconds, sun seconds)."""
+    res, n = settings.resolution, settings.samples
+    origins = tracer.origins
+    t0 = time.perf_counter()
+    with progress_bar(settings.sky_rays, "sky", progress, unit="ray") as bar:
+        sky = sky_visibility(tracer, origins, normal_sorted, settings.sky_rays, progress=bar.update)
+    sky_s = time.perf_counter() - t0
+    stats.sky_rays, stats.sky_embree_s = tracer.rays, tracer.embree_s
+    tracer.rays, tracer.embree_s = 0, 0.0
+
+    # Every atlas texel -> its nearest covered texel (dilation), as an index in group order.
+    rank = np.empty(len(order), dtype=np.int64)
+    rank[order] = np.arange(len(order))
+    source = rank[np.searchsorted(g.texels, nearest)]
+
+    lut_size = np.float32(ENCODE_LUT_SIZE * (1.0 - 1e-6))
+    sun_index = np.asarray(constants.SUN_RGB, dtype=np.float32) * lut_size
+    sky_index = sky[source][:, None] * (np.asarray(constants.SKY_RGB, dtype=np.float32) * lut_size)
+    samples = np.empty((n, res * res, 3), dtype=np.uint8)
+    index = np.empty((res * res, 3), dtype=np.float32)
+    ends = np.append(group_starts[1:], len(order))
+
+    t0 = time.perf_counter()
+    with progress_bar(n, "bake", progress, unit="sample") as bar:
+        for i in range(n):
+            sun = suns[i].astype(np.float32)
+            ndotl = normal_sorted @ sun
+            facing = np.maximum.reduceat(ndotl, group_starts) > 0.0
+            direct = tracer.sun_visibility(zip(group_starts[facing], ends[facing]), sun)
+            np.maximum(ndotl, 0.0, out=ndotl)
+            direct *= ndotl
+            # linear light, pre-scaled to the sRGB table's index
+            np.multiply(direct[source][:, None], sun_index, out=index)
+            index += sky_index * np.float32(sky_scale(phases[i]))
+            encode_index_u8(index.astype(np.int32), out=samples[i])
+            bar.update(1)
+    sun_s = time.perf_counter() - t0
+    stats.sun_rays, stats.sun_embree_s = tracer.rays, tracer.embree_s
+    sky = sky[rank]  # back to g.texels order
+    return samples, sky, sky_s, sun_s
+
+
 def bake(scene: Scene, settings: BakeSettings, progress: bool = True) -> BakeResult:
     """Bake ``settings.samples`` lightmaps of ``scene``. Pure function of its inputs."""
     settings.validate()
@@ -171,49 +219,15 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True) -> BakeRes
     # (T, M, 3): a texel's jittered points side by side, in group order
     origins = (g.points[:, order] + g.point_normals[:, order] * np.float32(offset)).transpose(1, 0, 2)
     origins = np.ascontiguousarray(origins, dtype=np.float32)
-    tracer = OcclusionTracer(triangles)
-
-    t0 = time.perf_counter()
-    with progress_bar(settings.sky_rays, "sky", progress, unit="ray set") as bar:
-        sky = sky_visibility(tracer, origins, normal_sorted, settings.sky_rays, progress=bar.update)
-    stats.sky_s = time.perf_counter() - t0
-    stats.sky_rays, stats.sky_embree_s = tracer.rays, tracer.embree_s
-    tracer.rays, tracer.embree_s = 0, 0.0
-
-    # Every atlas texel -> its nearest covered texel (dilation), as an index in group order.
-    rank = np.empty(len(order), dtype=np.int64)
-    rank[order] = np.arange(len(order))
+    # helper processes trace on the other cores where the bake is big enough to pay their start
+    expected_rays = len(order) * (settings.shadow_rays * n / 2 + settings.sky_rays)
+    workers = cores() - 1 if expected_rays >= POOL_MIN_RAYS else 0
     nearest = nearest_covered(g.mask)  # (H*W,) flat index of each texel's nearest covered texel
-    source = rank[np.searchsorted(g.texels, nearest)]
-
     phases = sample_phases(n)
     suns = toward_sun(phases, settings.yaw_deg)
-    lut_size = np.float32(ENCODE_LUT_SIZE * (1.0 - 1e-6))
-    sun_index = np.asarray(constants.SUN_RGB, dtype=np.float32) * lut_size
-    sky_index = sky[source][:, None] * (np.asarray(constants.SKY_RGB, dtype=np.float32) * lut_size)
-    samples = np.empty((n, res * res, 3), dtype=np.uint8)
-    index = np.empty((res * res, 3), dtype=np.float32)
-    ends = np.append(group_starts[1:], len(order))
-
-    t0 = time.perf_counter()
-    with progress_bar(n, "bake", progress, unit="sample") as bar:
-        for i in range(n):
-            sun = suns[i].astype(np.float32)
-            ndotl = normal_sorted @ sun
-            direct = np.zeros(len(order), dtype=np.float32)
-            facing = np.maximum.reduceat(ndotl, group_starts) > 0.0
-            for a, b in zip(group_starts[facing], ends[facing]):
-                direct[a:b] = sun_visibility(tracer, origins[a:b], sun)
-            np.maximum(ndotl, 0.0, out=ndotl)
-            direct *= ndotl
-            # linear light, pre-scaled to the sRGB table's index
-            np.multiply(direct[source][:, None], sun_index, out=index)
-            index += sky_index * np.float32(sky_scale(phases[i]))
-            encode_index_u8(index.astype(np.int32), out=samples[i])
-            bar.update(1)
-    stats.sun_s = time.perf_counter() - t0
-    stats.sun_rays, stats.sun_embree_s = tracer.rays, tracer.embree_s
-    sky = sky[rank]  # back to g.texels order
+    with TracePool(triangles, origins, sky_frames(normal_sorted), workers=workers) as tracer:
+        samples, sky, stats.sky_s, stats.sun_s = _trace(tracer, settings, normal_sorted, group_starts, order, g,
+                                                      nearest, phases, suns, stats, progress)
 
     meta = {
         "format": constants.BAKE_FORMAT,

@@ -25,7 +25,11 @@ from viewer.bake.gbuffer import halton
 
 
 class OcclusionTracer:
-    """An Embree scene of the triangles; counts rays and the seconds spent inside Embree."""
+    """An Embree scene of the triangles; counts rays and the seconds spent inside Embree.
+
+    embreex traces one ray at a time holding the GIL: viewer/bake/parallel.py runs several
+    of these in processes to use every core.
+    """
 
     def __init__(self, triangles: np.ndarray):
         from embreex.mesh_construction import TriangleMesh
@@ -70,35 +74,63 @@ def _count_per_row(flags: np.ndarray) -> np.ndarray:
     return flags.sum(axis=1, dtype=np.uint16)
 
 
-def sky_visibility(tracer: OcclusionTracer, origins: np.ndarray, normals: np.ndarray, rays: int,
-                   progress=None) -> np.ndarray:
-    """Cosine-weighted fraction of the hemisphere above each texel that sees the sky.
+def sky_frames(normals: np.ndarray) -> np.ndarray:
+    """Per texel, the tangent frame its sky rays are turned into: (3T, 3) float32 with
+    frame[3t + axis] = (tx, ty, n)[axis], so that frame[3t:3t+3] @ local -> world.
 
-    origins (T, M, 3) float32 offset jittered points; normals (T, 3) unit shading normals
-    -> (T,) float32. Directions: ``rays`` stratified Halton directions mapped to a cosine-
-    weighted hemisphere (Malley's method), rotated about the normal by a per-texel angle
-    (fixed seed), so neighbouring texels sample different directions without noise in
-    the set itself. Ray k leaves from jittered point k mod M.
+    tx, ty are rotated about the normal by a per-texel angle (fixed seed), so neighbouring texels
+    sample different directions without noise in the set itself.
     """
-    t, m = origins.shape[:2]
-    h = halton(rays)  # one stratified set, (rays, 2); per texel it is rotated about the normal
     n = normals.astype(np.float64)
+    t = len(n)
     tx, ty = _orthonormal_basis(n)
     angle = np.random.default_rng(constants.JITTER_SEED + 1).random(t) * 2.0 * np.pi
     c, s = np.cos(angle)[:, None], np.sin(angle)[:, None]
     tx, ty = c * tx + s * ty, c * ty - s * tx
-    # frame[t*3 + axis, :] = (tx, ty, n)[:, axis] so that frame @ local -> world, C-contiguous
-    frame = np.stack([tx, ty, n], axis=2).reshape(t * 3, 3).astype(np.float32)
+    return np.stack([tx, ty, n], axis=2).reshape(t * 3, 3).astype(np.float32)
+
+
+def sky_directions(rays: int) -> np.ndarray:
+    """(rays, 3) float32: a stratified Halton set mapped to the cosine-weighted hemisphere
+    (Malley's method), in the tangent frame (z along the normal)."""
+    h = halton(rays)
+    r = np.sqrt(h[:, 0])
+    phi = 2.0 * np.pi * h[:, 1]
+    return np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(np.maximum(0.0, 1.0 - h[:, 0]))], axis=1).astype(np.float32)
+
+
+def sky_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.ndarray, first: int = 0) -> np.ndarray:
+    """(T,) float32: how many of the rays ``local`` see the sky from each texel. Ray k of the set
+    leaves from jittered point (first + k) mod M. origins (T, M, 3); frame (3T, 3) (sky_frames)."""
+    t, m = origins.shape[:2]
     free = np.zeros(t, dtype=np.int32)
-    for k in range(rays):
-        r = np.sqrt(h[k, 0])
-        phi = 2.0 * np.pi * h[k, 1]
-        local = np.array([r * np.cos(phi), r * np.sin(phi), np.sqrt(max(0.0, 1.0 - h[k, 0]))], np.float32)
-        d = (frame @ local).reshape(t, 3)
-        o = np.ascontiguousarray(origins[:, k % m])
+    for k in range(len(local)):
+        d = (frame @ local[k]).reshape(t, 3)
+        o = np.ascontiguousarray(origins[:, (first + k) % m])
         free += ~tracer.occluded(o, d)
+    return free.astype(np.float32)
+
+
+def sky_visibility(tracer, origins: np.ndarray, normals: np.ndarray, rays: int, progress=None,
+                   chunk: int = 8) -> np.ndarray:
+    """Cosine-weighted fraction of the hemisphere above each texel that sees the sky.
+
+    origins (T, M, 3) float32 offset jittered points; normals (T, 3) unit shading normals
+    -> (T,) float32. Directions: sky_directions(rays) in each texel's sky_frames frame; ray k
+    leaves from jittered point k mod M. ``tracer``: an OcclusionTracer, or a TracePool (whose
+    processes share the rows of each chunk of ``chunk`` ray directions).
+    """
+    frame = sky_frames(normals)
+    local = sky_directions(rays)
+    free = np.zeros(len(origins), dtype=np.float64)
+    for first in range(0, rays, chunk):
+        part = local[first:first + chunk]
+        if hasattr(tracer, "sky_free_count"):
+            free += tracer.sky_free_count(frame, part, first)
+        else:
+            free += sky_free_count(tracer, origins, frame, part, first)
         if progress is not None:
-            progress(1)
+            progress(len(part))
     return (free / rays).astype(np.float32)
 
 

@@ -87,7 +87,7 @@ class GltfDocument:
             except (UnicodeDecodeError, json.JSONDecodeError) as exc:
                 raise GltfError(f"it is neither a GLB nor glTF JSON ({type(exc).__name__}: {exc})") from None
         if not isinstance(self.json, dict):
-            raise GltfError(f"the glTF JSON is not an object")
+            raise GltfError("the glTF JSON is not an object")
         version = str(self.json.get("asset", {}).get("version", ""))
         if not version.startswith("2."):
             raise GltfError(f"it is glTF {version or '(no asset.version)'}; dynlight reads glTF 2.0")
@@ -112,7 +112,7 @@ class GltfDocument:
             chunk_length, chunk_type = struct.unpack_from("<II", blob, offset)
             data = blob[offset + 8:offset + 8 + chunk_length]
             if len(data) != chunk_length:
-                raise GltfError(f"a GLB chunk runs past the end of the file")
+                raise GltfError("a GLB chunk runs past the end of the file")
             if chunk_type == CHUNK_JSON and doc is None:
                 try:
                     doc = json.loads(data.decode("utf-8"))
@@ -122,7 +122,7 @@ class GltfDocument:
                 self.bin_chunk = data
             offset += 8 + chunk_length + (-chunk_length % 4)
         if doc is None:
-            raise GltfError(f"the GLB has no JSON chunk")
+            raise GltfError("the GLB has no JSON chunk")
         return doc
 
     # --- binary data --------------------------------------------------------------------------

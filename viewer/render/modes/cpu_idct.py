@@ -17,6 +17,7 @@ from viewer.codec.dct import weights
 from viewer.render.gl import set_uniform
 from viewer.render.keyframes import KEYFRAME_LEVELS, SLOTS, KeyframeSchedule
 from viewer.render.modes.base import RenderMode, register
+from viewer.threads import single_threaded_blas
 
 
 def rebuild_codes(coeffs_flat: np.ndarray, phase: float, n: int, center: float) -> np.ndarray:
@@ -95,21 +96,6 @@ class KeyframedMode(RenderMode):
     def release(self):
         for tex in self.slots:
             tex.release()
-
-
-_BLAS = None
-
-
-def single_threaded_blas():
-    """A context limiting BLAS to one thread: OpenBLAS's idle threads spin for a while after a
-    call and steal the cores a software rasterizer is about to draw with (measured: the next
-    scene pass of cpu-idct took 49 instead of 35 ms at 1920x1080 on llvmpipe, 2 cores)."""
-    global _BLAS
-    from threadpoolctl import ThreadpoolController
-
-    if _BLAS is None:
-        _BLAS = ThreadpoolController()
-    return _BLAS.limit(limits=1, user_api="blas")
 
 
 @register

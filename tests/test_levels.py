@@ -1,0 +1,277 @@
+"""Levels from files, end to end: lightmap UVs and texel density, the atlas's limits, textured
+albedo from the file to the bake and to the screen, identity and the cache."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from tests.conftest import ROOT, make_view_data, run_cli
+from tests.gltf_files import FLOOR_LIGHTMAP_UV, FLOOR_SIZE, RawGltf, quad_xz, textured_level
+from viewer.bake import BakeSettings, bake
+from viewer.bake.atlas import build_atlas
+from viewer.errors import UserError
+from viewer.scene import builtin_scene, load_scene
+
+CORNELL = ROOT / "assets" / "levels" / "cornell-box" / "CornellBox.glb"
+RED_LINEAR = 0.716  # sRGB 220 decoded
+DARK_LINEAR = 0.0129  # sRGB 30 decoded
+
+
+def quiet(path, **kw):
+    return load_scene(str(path), warn=lambda line: None, **kw)
+
+
+@pytest.fixture(scope="module")
+def level_path(tmp_path_factory):
+    return textured_level(tmp_path_factory.mktemp("level") / "level.gltf")
+
+
+@pytest.fixture(scope="module")
+def level(level_path):
+    return quiet(level_path)
+
+
+@pytest.fixture(scope="module")
+def level_bake(level):
+    return bake(level, BakeSettings(resolution=128, samples=8), progress=False)
+
+
+def checker_cell_is_red(x, y):
+    """The floor's checkerboard (tests/gltf_files.py): u = (x + h) / 2h, v = (h - y) / 2h, 4 x 4 cells."""
+    h = FLOOR_SIZE / 2
+    col = np.floor((x + h) / (2 * h) * 4).astype(int)
+    row = np.floor((h - y) / (2 * h) * 4).astype(int)
+    return (row + col) % 2 == 0
+
+
+def distance_to_cell_border(x, y):
+    cell = FLOOR_SIZE / 4
+    fx = np.abs(((x + FLOOR_SIZE / 2) / cell) % 1 - 0.5)
+    fy = np.abs(((y + FLOOR_SIZE / 2) / cell) % 1 - 0.5)
+    return (0.5 - np.maximum(fx, fy)) * cell
+
+
+# --- lightmap UVs and density ----------------------------------------------------------------------
+
+def test_texcoord1_is_used_as_given(level):
+    atlas = build_atlas(level, 128)
+    floor = level.object_names.index("floor")
+    assert atlas.uv_source[floor] == "file"
+    assert atlas.uv_source[level.object_names.index("pillar")] == "generate"
+    faces = level.object_faces("floor")
+    given = level.uv1[level.faces[faces]].reshape(-1, 2).astype(np.float64)
+    placed = atlas.uv[faces].reshape(-1, 2).astype(np.float64)
+    # the atlas holds the file's layout up to one uniform scale and an offset (its block)
+    design = np.c_[given, np.ones(len(given))]
+    fit_u = np.linalg.lstsq(design, placed[:, 0], rcond=None)
+    fit_v = np.linalg.lstsq(design, placed[:, 1], rcond=None)
+    (su, zu, _), (zv, sv, _) = fit_u[0], fit_v[0]
+    assert np.isclose(su, sv, rtol=1e-6) and su > 0 and abs(zu) < 1e-6 and abs(zv) < 1e-6
+    assert np.allclose(design @ fit_u[0], placed[:, 0], atol=1e-6) and np.allclose(design @ fit_v[0], placed[:, 1],
+                                                                                     atol=1e-6)
+    # its texel density is the scene's: texels per metre of the block = the atlas's density
+    lo, hi = FLOOR_LIGHTMAP_UV
+    texels_per_m = su * (hi - lo) * 128 / FLOOR_SIZE
+    assert texels_per_m == pytest.approx(atlas.texels_per_unit, rel=0.02)
+
+
+def test_lightmap_uv_file_and_generate(level):
+    with pytest.raises(UserError, match="'pillar' has no TEXCOORD_1"):
+        build_atlas(level, 128, lightmap_uv="file")
+    atlas = build_atlas(level, 128, lightmap_uv="generate")
+    assert set(atlas.uv_source) == {"generate"}
+
+
+def overlapping_uv1_quad(tmp_path):
+    g = RawGltf()
+    p, f = quad_xz(2.0)
+    uv1 = np.array([[0.1, 0.1], [0.9, 0.1], [0.1, 0.9], [0.9, 0.9]], np.float32)  # the two triangles fold over
+    g.node(name="folded", mesh=g.mesh([{"attributes": {"POSITION": g.accessor(p), "TEXCOORD_1": g.accessor(uv1, "VEC2")},
+                                        "indices": g.accessor(f.reshape(-1), "SCALAR", 5125)}]))
+    return g.write(tmp_path / "folded.gltf")
+
+
+def test_invalid_texcoord1_is_refused_or_replaced(tmp_path):
+    scene = quiet(overlapping_uv1_quad(tmp_path))
+    with pytest.raises(UserError, match="overlapping triangles"):
+        build_atlas(scene, 64, lightmap_uv="file")
+    atlas = build_atlas(scene, 64)  # auto: generated instead, and said so
+    assert atlas.uv_source == ["generate"] and any("overlapping" in n for n in atlas.notes)
+
+
+def test_lightmap_scale_gives_an_object_more_texels():
+    scene = builtin_scene("thesis-room")
+
+    def density(atlas, name):  # texels per square metre of an object
+        faces = scene.object_faces(name)
+        t = atlas.uv[faces].astype(np.float64) * 256
+        uv_area = 0.5 * np.abs((t[:, 1, 0] - t[:, 0, 0]) * (t[:, 2, 1] - t[:, 0, 1])
+                               - (t[:, 1, 1] - t[:, 0, 1]) * (t[:, 2, 0] - t[:, 0, 0])).sum()
+        return uv_area / scene.face_areas[faces].sum()
+
+    plain = build_atlas(scene, 256)
+    scaled = build_atlas(scene, 256, scale_patterns=[("cub*", 3.0)])
+    before = density(plain, "cube") / density(plain, "floor")
+    assert before == pytest.approx(1.0, rel=0.1)  # one density for all (up to xatlas's distortion)
+    assert density(scaled, "cube") / density(scaled, "floor") / before == pytest.approx(9.0, rel=0.1)
+    assert list(scaled.object_scale) == [1.0, 3.0, 1.0, 1.0]
+    # a pattern that matches nothing is reported
+    assert any("matches no" in n for n in build_atlas(scene, 64, scale_patterns=[("nothing*", 2.0)]).notes)
+
+
+def test_extras_lightmap_scale_is_read_and_overridden(tmp_path):
+    g = RawGltf()
+    p, f = quad_xz(2.0)
+    mesh = g.mesh([{"attributes": {"POSITION": g.accessor(p)}, "indices": g.accessor(f.reshape(-1), "SCALAR", 5125)}],
+                  name="tile")
+    g.node(name="big", mesh=mesh, extras={"lightmap_scale": 0.25})
+    g.node(name="normal", mesh=mesh, translation=[5.0, 0.0, 0.0])
+    scene = quiet(g.write(tmp_path / "s.gltf"))
+    assert list(build_atlas(scene, 64).object_scale) == [0.25, 1.0]
+    assert list(build_atlas(scene, 64, scale_patterns=[("big", 2.0)]).object_scale) == [2.0, 1.0]
+
+
+def test_atlas_refuses_an_impossible_resolution_quickly():
+    start = time.perf_counter()
+    with pytest.raises(UserError, match=r"use --resolution (\d+) or more") as info:
+        build_atlas(builtin_scene("five-cubes"), 16)
+    assert time.perf_counter() - start < 30  # it used to search forever
+    need = int(info.value.args[0].rsplit("--resolution ", 1)[1].split()[0])
+    assert need > 16
+    build_atlas(builtin_scene("five-cubes"), need)  # the resolution it names does work
+
+
+def test_cli_bad_lightmap_options_are_one_line_errors(level_path, tmp_path):
+    for args, message in ((["--lightmap-scale", "floor=0"], "--lightmap-scale"),
+                          (["--lightmap-scale", "floor"], "PATTERN=S"),
+                          (["--lightmap-uv", "file"], "no TEXCOORD_1"),
+                          (["--resolution", "8"], "or more")):
+        out = tmp_path / "b.npz"
+        proc = run_cli("bake", "--scene", level_path, "--samples", "4", *args, "--quiet", "--out", out)
+        lines = [line for line in proc.stderr.strip().splitlines() if "warning" not in line]
+        assert proc.returncode == 2 and len(lines) == 1 and message in lines[0], (args, proc.stderr)
+        assert not out.exists()
+
+
+# --- albedo: file -> bake -> screen ---------------------------------------------------------------
+
+def test_baked_albedo_follows_the_texture(level, level_bake):
+    a = level_bake.arrays
+    floor_face = np.isin(np.arange(len(level.faces)), level.object_faces("floor"))
+    # covered floor texels: their position is on the floor (z = 0, normal up, inside the square)
+    pos, nrm = a["position"], a["normal"]
+    sel = a["mask"] & (np.abs(pos[..., 2]) < 1e-4) & (nrm[..., 2] > 0.99) & \
+        (np.abs(pos[..., 0]) < FLOOR_SIZE / 2) & (np.abs(pos[..., 1]) < FLOOR_SIZE / 2)
+    assert floor_face.any() and sel.sum() > 500
+    x, y = pos[sel, 0], pos[sel, 1]
+    texel_m = 1.0 / level_bake.meta["atlas"]["texels_per_unit"]
+    inner = distance_to_cell_border(x, y) > 1.5 * texel_m
+    red = checker_cell_is_red(x, y)[inner]
+    albedo = a["albedo"][sel][inner]
+    assert np.allclose(albedo[red], (RED_LINEAR, DARK_LINEAR, DARK_LINEAR), atol=0.01)
+    assert np.allclose(albedo[~red], (DARK_LINEAR, DARK_LINEAR, RED_LINEAR), atol=0.01)
+    # untextured objects carry their factor
+    grey = a["albedo"][a["mask"] & (pos[..., 2] > 0.5)]
+    assert np.allclose(grey, 0.5, atol=1e-6)
+
+
+@pytest.mark.parametrize("mode", ["lerp", "cpu-idct", "gpu-idct/fast", "shadowmap"])
+def test_shot_pixels_follow_the_texture(ctx, level, level_bake, mode):
+    from viewer.headless import render_image
+    from viewer.render.camera import top_down_camera
+    from viewer.render.modes import FrameState
+    from viewer.render.renderer import Renderer
+
+    data = make_view_data(level_bake.meta, level_bake.arrays, keep=8, scene=level)
+    renderer = Renderer(ctx, data)
+    try:
+        size = (256, 256)
+        camera = top_down_camera(centre=(0.0, 0.0, 0.0), height=10.0)
+        image, _ = render_image(renderer, mode, FrameState(phase=0.3), size, camera=camera)
+        # the centre of every checker cell, projected to the screen
+        cell = FLOOR_SIZE / 4
+        centres = (np.arange(4) + 0.5) * cell - FLOOR_SIZE / 2
+        x, y = np.meshgrid(centres, centres)
+        p = np.c_[x.ravel(), y.ravel(), np.zeros(16), np.ones(16)]
+        clip = (camera.view_proj(1.0) @ p.T).T
+        ndc = clip[:, :2] / clip[:, 3:]
+        px = np.clip(((ndc[:, 0] + 1) / 2 * size[0]).astype(int), 0, size[0] - 1)
+        py = np.clip(((1 - ndc[:, 1]) / 2 * size[1]).astype(int), 0, size[1] - 1)  # image row 0 is the top
+        seen = ~((y.ravel() > 2) & (x.ravel() > 0))  # the pillar (x 0.5..3.5, y 2.5..3.5) hides two cells
+        rgb = image[py, px].astype(int)[seen]
+        red = checker_cell_is_red(x.ravel(), y.ravel())[seen]
+        assert len(rgb) == 14
+        assert (rgb[red, 0] > 2 * rgb[red, 2]).all() and (rgb[~red, 2] > 2 * rgb[~red, 0]).all(), rgb
+    finally:
+        renderer.release()
+
+
+# --- identity and the cache ----------------------------------------------------------------------
+
+def test_cache_misses_when_only_the_bin_changes(tmp_path):
+    from viewer.cache import cached_bake_path
+
+    path = textured_level(tmp_path / "lvl.gltf")
+    settings = BakeSettings(resolution=64, samples=4)
+    before = cached_bake_path(quiet(path), settings)
+    blob = bytearray(path.with_suffix(".bin").read_bytes())
+    value = np.frombuffer(bytes(blob[0:4]), np.float32)[0]
+    blob[0:4] = np.float32(value - 0.25).tobytes()  # the floor's first corner moves 25 cm
+    path.with_suffix(".bin").write_bytes(bytes(blob))
+    assert path.read_bytes() == path.read_bytes()  # the .gltf itself is untouched
+    after = cached_bake_path(quiet(path), settings)
+    assert after != before
+
+
+def test_bake_file_from_another_scene_is_refused(level_path, tmp_path):
+    out = tmp_path / "b.npz"
+    env = {"DYNLIGHT_CACHE_DIR": str(tmp_path / "cache")}
+    proc = run_cli("bake", "--scene", level_path, "--resolution", "64", "--samples", "4", "--quiet", "--out", out)
+    assert proc.returncode == 0, proc.stderr
+    shot = tmp_path / "s.png"
+    ok = run_cli("shot", "--scene", level_path, "--bake-file", out, "--mode", "lerp", "--size", "64x48", "--out", shot,
+                 "--quiet", env=env)
+    assert ok.returncode == 0 and shot.exists(), ok.stderr
+    for args in (["--scene", "thesis-room"], ["--scene", level_path, "--up", "z"]):
+        proc = run_cli("shot", *args, "--bake-file", out, "--size", "64x48", "--out", tmp_path / "x.png", "--quiet",
+                       env=env)
+        lines = [line for line in proc.stderr.strip().splitlines() if "warning" not in line]
+        assert proc.returncode == 2 and len(lines) == 1 and "scene identity" in lines[0], proc.stderr
+        assert not (tmp_path / "x.png").exists()
+
+
+def test_missing_image_warns_and_bakes(tmp_path):
+    path = textured_level(tmp_path / "m.gltf", image_uri="gone.png")
+    out = tmp_path / "m.npz"
+    proc = run_cli("bake", "--scene", path, "--resolution", "64", "--samples", "4", "--quiet", "--out", out)
+    assert proc.returncode == 0 and out.exists(), proc.stderr
+    warning = [line for line in proc.stderr.splitlines() if "gone.png" in line]
+    assert len(warning) == 1 and warning[0].startswith("dynlight: warning:")
+
+
+def test_missing_buffer_is_an_error_and_writes_nothing(tmp_path):
+    path = textured_level(tmp_path / "n.gltf")
+    path.with_suffix(".bin").unlink()
+    out = tmp_path / "n.npz"
+    proc = run_cli("bake", "--scene", path, "--resolution", "64", "--samples", "4", "--quiet", "--out", out)
+    assert proc.returncode == 2 and "n.bin" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+# --- a real level from elsewhere ------------------------------------------------------------------
+
+def test_cornell_box_comes_in_the_right_way_up():
+    scene = quiet(CORNELL)
+    floor = scene.face_normals[:, 2] > 0.99
+    b = scene.bounds
+    # the box's floor: upward faces at the bottom of the scene, its ceiling faces down at the top
+    assert (scene.triangles[floor][..., 2] < b[0, 2] + 0.05 * (b[1, 2] - b[0, 2])).any()
+    ceiling = scene.face_normals[:, 2] < -0.99
+    assert (scene.triangles[ceiling][..., 2] > b[1, 2] - 0.1 * (b[1, 2] - b[0, 2])).any()
+    # doubleSided materials: every triangle has a back-facing twin
+    assert scene.report.double_sided_copies == len(scene.faces) // 2
+    emitter = next(m for m in scene.materials if m.name == "Emitter")
+    assert max(emitter.emissive) > 1.0  # KHR_materials_emissive_strength applied

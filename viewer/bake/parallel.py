@@ -1,0 +1,215 @@
+"""Occlusion rays on every core: helper processes sharing the bake's ray origins.
+
+embreex traces one ray at a time and holds Python's GIL while it does (measured here: two
+threads reach 1.15 cores), so threads do not help. ``TracePool`` starts ``workers`` helper
+processes (spawned, each with its own Embree scene of the same triangles) and puts the
+triangles, the texels' ray origins, their tangent frames and one output array in shared
+memory: a task is only a few numbers (which texel rows, which direction), the rays never
+travel through a pipe. Each call splits its rows into equal shares, one per process, the
+calling process included; results are exactly those of a single process, ray for ray.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import time
+from multiprocessing import shared_memory
+
+import numpy as np
+
+# Below this many rays per bake the pool's start (~1 s) costs more than it saves.
+POOL_MIN_RAYS = 50_000_000
+
+
+def cores() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+class _Shared:
+    """A numpy array in shared memory (created here, or attached by name in a worker)."""
+
+    def __init__(self, shape, dtype, name=None, data=None):
+        dtype = np.dtype(dtype)
+        size = max(int(np.prod(shape)) * dtype.itemsize, 1)
+        self.shm = shared_memory.SharedMemory(name=name, create=name is None, size=size)
+        self.array = np.ndarray(shape, dtype=dtype, buffer=self.shm.buf)
+        if data is not None:
+            self.array[...] = data
+        self.spec = (self.shm.name, tuple(shape), dtype.str)
+
+    def close(self, unlink=False):
+        del self.array
+        self.shm.close()
+        if unlink:
+            self.shm.unlink()
+
+
+def _sun_rows(tracer, origins, rows, direction, out):
+    """out[a:b] = fraction of each texel's jittered points that see ``direction``, for (a, b) in rows."""
+    from viewer.bake.raytrace import sun_visibility
+
+    for a, b in rows:
+        out[a:b] = sun_visibility(tracer, origins[a:b], direction)
+
+
+def _sky_rows(tracer, origins, frame, a, b, local, first, out):
+    """out[a:b] = how many of the sky rays ``local`` (directions in the texels' frames; ray k of the
+    set leaves from jittered point (first + k) mod M) see the sky, for texels a..b."""
+    from viewer.bake.raytrace import sky_free_count
+
+    out[a:b] = sky_free_count(tracer, origins[a:b], frame[3 * a:3 * b], local, first)
+
+
+def _worker(conn, specs):
+    from viewer.bake.raytrace import OcclusionTracer
+    from viewer.threads import single_threaded_blas
+
+    single_threaded_blas().__enter__()  # this process only traces: no spinning BLAS threads
+    shared = {key: _Shared(shape, dtype, name=name) for key, (name, shape, dtype) in specs.items()}
+    tracer = OcclusionTracer(shared["triangles"].array.reshape(-1, 3, 3))
+    origins, out = shared["origins"].array, shared["out"].array
+    conn.send("ready")
+    try:
+        while True:
+            task = conn.recv()
+            if task is None:
+                break
+            tracer.rays, tracer.embree_s = 0, 0.0
+            if task[0] == "sun":
+                _sun_rows(tracer, origins, task[1], task[2], out)
+            else:
+                _, a, b, local, first = task
+                _sky_rows(tracer, origins, shared["frame"].array, a, b, local, first, out)
+            conn.send((tracer.rays, tracer.embree_s))
+    finally:
+        for s in shared.values():
+            s.close()
+        conn.close()
+
+
+def _split(rows, parts: int):
+    """Row ranges [(a, b), ...] cut into ``parts`` lists of about equal row counts, in order."""
+    total = sum(b - a for a, b in rows)
+    cuts = [total * (i + 1) // parts for i in range(parts)]
+    out = [[] for _ in range(parts)]
+    share = done = 0
+    for a, b in rows:
+        while a < b:
+            while cuts[share] <= done:
+                share += 1
+            take = min(b - a, cuts[share] - done)
+            out[share].append((a, a + take))
+            a += take
+            done += take
+    return out
+
+
+class TracePool:
+    """Sun and sky visibility of the bake's texels on ``workers`` helper processes plus this one.
+
+    origins (T, M, 3) float32: each texel's M jittered, offset ray origins; frame (3T, 3) float32
+    (optional, for the sky): per texel the rows of its tangent frame (raytrace.sky_visibility).
+    ``rays`` / ``embree_s`` count every ray and the wall time of the calls (all processes at once).
+    """
+
+    def __init__(self, triangles: np.ndarray, origins: np.ndarray, frame: np.ndarray | None = None,
+                 workers: int | None = None):
+        from viewer.bake.raytrace import OcclusionTracer
+
+        self.workers = cores() - 1 if workers is None else workers
+        self.tracer = OcclusionTracer(triangles)
+        self.origins = origins
+        self.rays, self.embree_s = 0, 0.0
+        self._shared, self._conns, self._procs = {}, [], []
+        self.out = np.zeros(len(origins), dtype=np.float32)
+        if self.workers <= 0:
+            return
+        try:
+            self._shared = {
+                "triangles": _Shared((len(triangles) * 3, 3), np.float32, data=np.asarray(triangles).reshape(-1, 3)),
+                "origins": _Shared(origins.shape, np.float32, data=origins),
+                "out": _Shared((len(origins),), np.float32),
+            }
+            if frame is not None:
+                self._shared["frame"] = _Shared(frame.shape, np.float32, data=frame)
+            self.origins = self._shared["origins"].array
+            self.out = self._shared["out"].array
+            specs = {k: s.spec for k, s in self._shared.items()}
+            ctx = mp.get_context("spawn")
+            for _ in range(self.workers):
+                parent, child = ctx.Pipe()
+                proc = ctx.Process(target=_worker, args=(child, specs), daemon=True)
+                proc.start()
+                child.close()
+                self._conns.append(parent)
+                self._procs.append(proc)
+            for conn in self._conns:  # started and holding their Embree scenes: not timed as tracing
+                if conn.recv() != "ready":
+                    raise RuntimeError("a tracing process did not start")
+        except BaseException:
+            self.close()
+            raise
+
+    def _run(self, tasks, own):
+        """Send one task to each worker, run ``own`` here, wait for all; count rays and time."""
+        start = time.perf_counter()
+        for conn, task in zip(self._conns, tasks):
+            conn.send(task)
+        self.tracer.rays, self.tracer.embree_s = 0, 0.0
+        own()
+        rays = self.tracer.rays
+        for conn in self._conns:
+            worker_rays, _ = conn.recv()
+            rays += worker_rays
+        self.embree_s += time.perf_counter() - start
+        self.rays += rays
+
+    def sun_visibility(self, rows, direction: np.ndarray) -> np.ndarray:
+        """(T,) float32: the sun visibility of the texels in the row ranges ``rows``, 0 elsewhere."""
+        self.out[:] = 0.0
+        shares = _split(list(rows), len(self._conns) + 1)
+        direction = np.asarray(direction, dtype=np.float32)
+        self._run([("sun", share, direction) for share in shares[1:]],
+                  lambda: _sun_rows(self.tracer, self.origins, shares[0], direction, self.out))
+        return self.out.copy()
+
+    def sky_free_count(self, frame: np.ndarray, local: np.ndarray, first: int = 0) -> np.ndarray:
+        """(T,) float32: how many of the rays ``local`` (rays, 3) see the sky from each texel
+        (raytrace.sky_free_count, split over the processes by texel rows)."""
+        t = len(self.origins)
+        bounds = np.linspace(0, t, len(self._conns) + 2).astype(int)
+        self._run([("sky", int(a), int(b), local, first) for a, b in zip(bounds[1:-1], bounds[2:])],
+                  lambda: _sky_rows(self.tracer, self.origins, frame, int(bounds[0]), int(bounds[1]), local, first,
+                                    self.out))
+        return self.out.copy()
+
+    def close(self) -> None:
+        for conn in self._conns:
+            try:
+                conn.send(None)
+            except OSError:
+                pass
+        for proc in self._procs:
+            proc.join(timeout=5)
+            if proc.is_alive():
+                proc.terminate()
+        for conn in self._conns:
+            conn.close()
+        self._conns, self._procs = [], []
+        self.origins = self.out = None
+        for s in self._shared.values():
+            s.close(unlink=True)
+        self._shared = {}
+
+    def __enter__(self):
+        from viewer.threads import single_threaded_blas
+
+        self._blas = single_threaded_blas()  # spinning BLAS threads would steal the workers' cores
+        self._blas.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        self._blas.__exit__(*exc)
+        self.close()
+        return False

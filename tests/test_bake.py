@@ -157,3 +157,42 @@ def test_meta_and_arrays_follow_the_spec(small_bake):
     assert np.allclose(np.linalg.norm(arrays["toward_sun"], axis=1), 1, atol=1e-6)
     assert np.allclose(np.linalg.norm(arrays["normal"][arrays["mask"]], axis=1), 1, atol=1e-5)
     assert (arrays["position"][~arrays["mask"]] == 0).all()
+
+
+def test_split_shares_cover_every_row_once():
+    from viewer.bake.parallel import _split
+
+    rows = [(0, 5), (9, 10), (20, 37), (40, 41)]
+    for parts in (1, 2, 3, 7):
+        shares = _split(rows, parts)
+        assert len(shares) == parts
+        got = [r for share in shares for a, b in share for r in range(a, b)]
+        assert got == [r for a, b in rows for r in range(a, b)]
+        sizes = [sum(b - a for a, b in share) for share in shares]
+        assert max(sizes) - min(sizes) <= 1
+
+
+def test_trace_pool_gives_the_rays_of_one_process():
+    """Helper processes trace exactly what one process would, ray for ray (sun and sky)."""
+    from viewer.bake.parallel import TracePool
+    from viewer.bake.raytrace import sky_frames, sky_visibility
+    from viewer.scene import builtin_scene
+
+    scene = builtin_scene("thesis-room")
+    rng = np.random.default_rng(7)
+    t, m = 3000, 4
+    origins = np.ascontiguousarray(np.c_[rng.uniform(-5, 5, (t * m, 2)), np.full(t * m, 0.002)]
+                                   .reshape(t, m, 3), dtype=np.float32)
+    normals = np.tile(np.float32([0, 0, 1]), (t, 1))
+    sun = np.float32([0.5, -0.3, 0.4])
+    sun /= np.linalg.norm(sun)
+    rows = [(0, 700), (900, 2500), (2600, 3000)]
+    results = []
+    for workers in (0, 1):
+        with TracePool(scene.triangles, origins, sky_frames(normals), workers=workers) as pool:
+            results.append((pool.sun_visibility(rows, sun), sky_visibility(pool, origins, normals, 16), pool.rays))
+    (sun0, sky0, rays0), (sun1, sky1, rays1) = results
+    assert np.array_equal(sun0, sun1) and np.array_equal(sky0, sky1) and rays0 == rays1
+    assert rays0 == (700 + 1600 + 400) * m + t * 16
+    assert 0.05 < (sun0[:700] < 1).mean() < 0.95  # the cube's shadow falls on some of them
+    assert np.all(sun0[700:900] == 0)  # rows not asked for stay 0

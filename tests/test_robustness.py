@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -36,23 +37,38 @@ def leftovers(folder):
     return sorted(p.name for p in folder.iterdir())
 
 
-def test_interrupt_during_bake_leaves_no_file(tmp_path, monkeypatch, capsys):
+@pytest.mark.parametrize("pool", [False, True])
+def test_interrupt_during_bake_leaves_no_file(tmp_path, monkeypatch, capsys, pool):
+    """Interrupted in the middle of the samples: no output, and (with helper processes) no
+    process and no shared memory left behind."""
+    import multiprocessing
+
     import viewer.bake as bake_module
+    from viewer.bake.parallel import TracePool
 
     calls = {"n": 0}
-    real = bake_module.sun_visibility
+    real = TracePool.sun_visibility
 
-    def interrupted(*args, **kwargs):
+    def interrupted(self, *args, **kwargs):
         calls["n"] += 1
         if calls["n"] > 3:
             raise KeyboardInterrupt
-        return real(*args, **kwargs)
+        return real(self, *args, **kwargs)
 
-    monkeypatch.setattr(bake_module, "sun_visibility", interrupted)
+    monkeypatch.setattr(TracePool, "sun_visibility", interrupted)
+    if pool:
+        monkeypatch.setattr(bake_module, "POOL_MIN_RAYS", 0)
+        monkeypatch.setattr(bake_module, "cores", lambda: 2)
+    shm = Path("/dev/shm")
+    before = set(shm.iterdir()) if shm.is_dir() else set()
     out = tmp_path / "out.npz"
     assert cli.main(["bake", "--resolution", "32", "--samples", "8", "--quiet", "--out", str(out)]) == 130
+    assert calls["n"] == 4
     assert leftovers(tmp_path) == []
     assert "interrupted" in capsys.readouterr().err
+    assert not multiprocessing.active_children()
+    if shm.is_dir():
+        assert set(shm.iterdir()) <= before
 
 
 def test_interrupt_while_writing_leaves_the_old_file(tmp_path, monkeypatch):

@@ -129,20 +129,35 @@ class OrbitCamera:
         self.target = tuple(t)
 
 
-def camera_for_scene(scene, fov_deg: float = constants.FOV_DEG) -> OrbitCamera:
+def camera_for_scene(scene, fov_deg: float = constants.FOV_DEG, aspect: float | None = None) -> OrbitCamera:
     """The opening view of a scene: its own (the built-in scenes), or framed from its bounds: the
-    orbit's centre at the middle of the bounding box, far enough that the bounding sphere fits the
-    vertical field of view, looking from the same south-south-west direction and height angle as
-    the built-in view."""
+    orbit's centre at the middle of the bounding box, looking from the built-in view's direction
+    (south-south-west, 38 degrees down), as close as it can be with all eight corners of the box
+    inside the view (``aspect`` width / height; default the window's)."""
     view = getattr(scene, "view", None)
     if view is not None:
         return OrbitCamera(target=tuple(view.target), distance=view.distance, yaw_deg=view.yaw_deg,
                            pitch_deg=view.pitch_deg, fov_deg=fov_deg)
+    aspect = aspect or constants.WINDOW_SIZE[0] / constants.WINDOW_SIZE[1]
     b = scene.bounds
     radius = max(float(np.linalg.norm(b[1] - b[0])) / 2.0, 1e-3)
-    distance = radius / np.sin(np.deg2rad(fov_deg) / 2.0)
-    return OrbitCamera(target=tuple(float(v) for v in b.mean(axis=0)), distance=float(distance), fov_deg=fov_deg,
-                       radius=radius)
+    camera = OrbitCamera(target=tuple(float(v) for v in b.mean(axis=0)), fov_deg=fov_deg, radius=radius)
+    corners = np.array([[x, y, z, 1.0] for x in b[:, 0] for y in b[:, 1] for z in b[:, 2]])
+
+    def fits(distance: float) -> bool:
+        camera.distance = distance
+        clip = corners @ camera.view_proj(aspect).T
+        if (clip[:, 3] <= 0).any():
+            return False
+        ndc = clip[:, :2] / clip[:, 3:]
+        return bool((np.abs(ndc) <= 0.95).all())
+
+    lo, hi = 0.0, radius / np.sin(np.deg2rad(fov_deg) / 2.0) / min(1.0, aspect)  # the bounding sphere fits at hi
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if fits(mid) else (mid, hi)
+    camera.distance = float(hi)
+    return camera
 
 
 def top_down_camera(centre=(0.0, 0.0, 0.0), height: float = 14.0, fov_deg: float = 50.0) -> OrbitCamera:

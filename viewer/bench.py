@@ -59,6 +59,36 @@ QUICK = BenchConfig(size=(320, 180), seconds=0.3, warmup_frames=1, slow_frames=2
 
 FULL_SCREEN_CAMERA = dict(centre=(0.5, -0.5, 0.0), height=5.5, fov_deg=50.0)  # the floor and the cube fill 16:9
 DOLLY_DIRECTION = dict(yaw_deg=-110.0, pitch_deg=38.0)
+BUILTIN_RADIUS_M = 7.35  # half the diagonal of thesis-room's bounds: the dolly distances are for this size
+
+
+def full_screen_camera(scene, aspect: float = 16 / 9) -> OrbitCamera:
+    """A top-down view in which the scene covers every pixel: the built-in scenes' fixed one, or,
+    for a file, one centred on its bounds and as high as lets the frame at the bounds' lowest
+    level lie inside their horizontal extent."""
+    if scene.view is not None:
+        return top_down_camera(**FULL_SCREEN_CAMERA)
+    b = scene.bounds
+    half = (b[1] - b[0])[:2] / 2
+    tan = np.tan(np.deg2rad(FULL_SCREEN_CAMERA["fov_deg"]) / 2)
+    height = min(half[0] / (tan * aspect), half[1] / tan)
+    centre = (*b.mean(axis=0)[:2], b[0, 2])
+    camera = top_down_camera(centre=tuple(float(v) for v in centre), height=float(height),
+                             fov_deg=FULL_SCREEN_CAMERA["fov_deg"])
+    camera.radius = float(np.linalg.norm(b[1] - b[0]) / 2)
+    return camera
+
+
+def dolly_camera(scene, distance: float) -> OrbitCamera:
+    """The dolly's view at ``distance`` (metres for the built-in scenes; scaled by the scene's
+    size for a file, from its opening view's direction)."""
+    from viewer.render.camera import camera_for_scene
+
+    if scene.view is not None:
+        return OrbitCamera(distance=distance, **DOLLY_DIRECTION)
+    camera = camera_for_scene(scene)
+    camera.distance = distance * camera.radius / BUILTIN_RADIUS_M
+    return camera
 
 
 def _stats(values):
@@ -237,7 +267,7 @@ def run_bench(data, config: BenchConfig, ctx, bake_path=None, progress=True, log
 
     # --- full screen, sun moving ---------------------------------------------------------
     full = Runner(renderer, config.size, rows, "fullscreen", config.cycle_s)
-    camera = top_down_camera(**FULL_SCREEN_CAMERA)
+    camera = full_screen_camera(data.scene, config.size[0] / config.size[1])
     coverage = full.coverage("lerp", camera)
     modes = {}
     for mode in BENCH_MODES:
@@ -253,7 +283,7 @@ def run_bench(data, config: BenchConfig, ctx, bake_path=None, progress=True, log
     dolly = Runner(renderer, config.size, rows, "dolly", config.cycle_s)
     dolly_out = {m: [] for m in BENCH_MODES}
     for distance in config.dolly_distances:
-        cam = OrbitCamera(distance=distance, **DOLLY_DIRECTION)
+        cam = dolly_camera(data.scene, distance)
         cov = dolly.coverage("lerp", cam)
         for mode in BENCH_MODES:
             recorded = dolly.run(mode, cam, frames=1 if mode in SLOW_MODES else config.dolly_frames,

@@ -23,7 +23,9 @@ def run_bake_benchmark(scene_spec: str, settings, json_path: Path | None, progre
     from viewer.bake import bake, write_bake
     from viewer.scene import load_scene
 
+    start = time.perf_counter()
     scene = load_scene(scene_spec, up=up)
+    load_s = time.perf_counter() - start
     start = time.perf_counter()
     result = bake(scene, settings, progress=progress)
     bake_s = time.perf_counter() - start
@@ -46,6 +48,7 @@ def run_bake_benchmark(scene_spec: str, settings, json_path: Path | None, progre
         "settings": settings.as_meta(),
         "stages_s": {"atlas": s.atlas_s, "gbuffer": s.gbuffer_s, "sky": s.sky_s, "sun": s.sun_s,
                      "write": write_s},
+        "load_s": load_s,
         "bake_s": bake_s,
         "bake_and_write_s": bake_s + write_s,
         "file_bytes": file_bytes,
@@ -58,14 +61,19 @@ def run_bake_benchmark(scene_spec: str, settings, json_path: Path | None, progre
         "sun_embree_raw_rays_per_s": derived["sun_embree_rays_per_s"],
         "sun_throughput_ratio": derived["sun_throughput_ratio"],
         "sky_throughput_ratio": s.sky_embree_s / s.sky_s,
-        "goals": {"throughput_ratio_min": 0.70, "bake_s_max": 60.0},
+        # the default scene's bake in a minute; a level from a file (zdm2: 58k triangles) in 90 s
+        "goals": {"throughput_ratio_min": 0.70, "bake_s_max": 60.0 if scene.source.startswith("builtin:") else 90.0},
+        "atlas": {"coverage": s.coverage, "texels_per_metre": s.texels_per_metre, "charts": s.charts},
     }
     rows = [
         ("scene", f"{scene.name}, {settings.resolution}x{settings.resolution}, {settings.samples} samples, "
                   f"{settings.shadow_rays} shadow rays, {settings.sky_rays} sky rays"),
+        ("load", f"loaded in {load_s:.2f} s, {len(scene.faces):,} triangles"),
         ("covered texels", f"{s.covered_texels:,}"),
         ("stages (s)", ", ".join(f"{k} {v:.2f}" for k, v in report["stages_s"].items())),
-        ("bake time", f"{bake_s:.1f} s (+ {write_s:.1f} s to write {file_bytes / 2**20:.0f} MiB)"),
+        ("atlas", f"{s.charts:,} charts, {s.texels_per_metre:.2f} texels/m, coverage {s.coverage:.1%}"),
+        ("bake time", f"{bake_s:.1f} s (+ {write_s:.1f} s to write {file_bytes / 2**20:.0f} MiB); goal "
+                      f"< {report['goals']['bake_s_max']:g} s"),
         ("rays traced", f"{rays / 1e6:.1f} M ({s.sun_rays / 1e6:.1f} M sun, {s.sky_rays / 1e6:.1f} M sky)"),
         ("bake rays/s", f"{report['bake_rays_per_s'] / 1e6:.1f} M/s (tracing stages, wall clock)"),
         ("embreex raw rays/s", f"{report['embree_raw_rays_per_s'] / 1e6:.1f} M/s (same rays, run() alone)"),

@@ -1,4 +1,5 @@
-"""Command line: ``dynlight [view]``, ``bake``, ``encode``, ``expand``, ``export-scenes``, ``bench-bake``.
+"""Command line: ``dynlight [view]``, ``bake``, ``encode``, ``expand``, ``shot``, ``quality``, ``bench``,
+``export-scenes``, ``bench-bake``, ``bench-scene``.
 
 Exit status (SPEC.md): 0 success, 2 bad input (one line on stderr), 1 other failure.
 """
@@ -141,6 +142,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_view_options(p)
     p.add_argument("--size", default="1280x720", help="WxH pixels (default: 1280x720)")
     p.add_argument("--out", type=Path, required=True, help="PNG to write")
+    p.add_argument("--phases", default=None, metavar="P1,P2,...",
+                   help="instead of --phase: a strip of one frame per phase side by side, each labelled with its "
+                        "hour (WxH is the size of one frame)")
     p.add_argument("--camera", default=None,
                    help="orbit camera yaw,pitch,distance[,x,y,z] (degrees, degrees, metres; the orbit's centre in "
                         "metres; default: the scene's own view, or one framed from its bounds)")
@@ -195,6 +199,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench-bake", help="time a bake: rays/s against Embree's own occlusion throughput")
     _add_bake_options(p)
     p.add_argument("--json", type=Path, help="write the numbers as JSON")
+
+    p = sub.add_parser("bench-scene", help="a level's load time, atlas and lerp frame time next to thesis-room's, "
+                                           "and albedo textures drawn per texture vs from an array")
+    _add_bake_options(p)
+    p.add_argument("--json", type=Path, help="write the numbers as JSON")
+    p.add_argument("--size", default="1920x1080", help="WxH of the frames (default: 1920x1080)")
+    p.add_argument("--seconds", type=float, default=6.0, help="seconds of lerp frames per scene (default: 6)")
     return parser
 
 
@@ -288,7 +299,7 @@ def _headless_main_job(args) -> int:
 def _cmd_shot(args) -> int:
     import numpy as np
 
-    from viewer.headless import create_context, parse_mode, parse_size, render_image, save_image
+    from viewer.headless import create_context, parse_mode, parse_size, phase_strip, render_image, save_image
     from viewer.render.camera import camera_for_scene
     from viewer.render.modes import FrameState
     from viewer.render.renderer import Renderer
@@ -299,6 +310,14 @@ def _cmd_shot(args) -> int:
     if args.out.suffix.lower() != ".png":
         raise UserError(f"--out must name a .png file, got {args.out}")
     _check_out(args.out)
+    phases = None
+    if args.phases:
+        try:
+            phases = [float(v) for v in args.phases.split(",")]
+        except ValueError:
+            raise UserError(f"--phases must be a comma-separated list of phases, got {args.phases!r}") from None
+        if not all(np.isfinite(p) and 0.0 <= p < 1.0 for p in phases) or not 1 <= len(phases) <= 16:
+            raise UserError(f"--phases must list 1 to 16 phases in [0, 1), got {args.phases}")
     view = None
     if args.camera:
         try:
@@ -322,6 +341,15 @@ def _cmd_shot(args) -> int:
     renderer = Renderer(ctx, data)
     state = FrameState(phase=args.phase, blur=not args.no_blur, sigmoid=not args.no_sigmoid,
                        light_only=args.light_only)
+    if phases:
+        strip = phase_strip(renderer, mode, state, phases, size, camera)
+        from viewer.contact import save_png
+
+        save_png(strip, args.out)
+        print(f"shot: wrote {args.out} ({renderer.mode(parse_mode(mode)[0]).label(state)}, phases "
+              f"{', '.join(f'{p:g}' for p in phases)}, {len(phases)} x {size[0]}x{size[1]})")
+        renderer.release()
+        return 0
     image, times = render_image(renderer, mode, state, size, camera=camera)
     save_image(image, args.out)
     wall = ", ".join(f"{k} {v:.1f}" for k, v in times.wall_ms.items())
@@ -440,6 +468,19 @@ def _cmd_bench_bake(args) -> int:
     return 0
 
 
+def _cmd_bench_scene(args) -> int:
+    from viewer.bench_scene import run_scene_benchmark
+    from viewer.headless import parse_size
+
+    settings = _settings(args)
+    _check_out(args.json, "--json")
+    if not (0 < args.seconds <= 600):
+        raise UserError(f"--seconds must be in (0, 600], got {args.seconds}")
+    run_scene_benchmark(args.scene, args.up, settings, args.json, size=parse_size(args.size), seconds=args.seconds,
+                        progress=not args.quiet)
+    return 0
+
+
 COMMANDS = {
     "view": _cmd_view,
     "shot": _cmd_shot,
@@ -450,6 +491,7 @@ COMMANDS = {
     "bench": _cmd_bench,
     "export-scenes": _cmd_export_scenes,
     "bench-bake": _cmd_bench_bake,
+    "bench-scene": _cmd_bench_scene,
 }
 
 

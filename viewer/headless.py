@@ -90,13 +90,20 @@ CONTACT_MODES = ("nearest", "lerp", "cpu-idct", "gpu-idct/fast", "gpu-idct/thesi
 CONTACT_PHASES = (0.15, 0.35, 0.65, 0.85)
 
 
+def tile_label(renderer, mode: str, state: FrameState) -> str:
+    """'lerp   phase 0.35 (10:12)': the label of a contact sheet's or a strip's tile."""
+    from viewer.sun import hour
+
+    h = float(hour(state.phase))
+    name = renderer.mode(parse_mode(mode)[0]).label(state)
+    return f"{name}   phase {state.phase:.2f} ({int(h):02d}:{int(h % 1 * 60):02d})"
+
+
 def contact_sheet(renderer, tile=(480, 270), modes=CONTACT_MODES, phases=CONTACT_PHASES, progress=True):
     """A labelled PIL image: one row per mode, one column per phase."""
     from PIL import Image, ImageDraw
 
     from viewer.progress import progress_bar
-
-    from viewer.sun import hour
 
     label_h = 18
     sheet = Image.new("RGB", (tile[0] * len(phases), (tile[1] + label_h) * len(modes)), (20, 20, 20))
@@ -109,13 +116,28 @@ def contact_sheet(renderer, tile=(480, 270), modes=CONTACT_MODES, phases=CONTACT
                 image, _ = render_image(renderer, mode, state, tile, target=target)
                 x, y = col * tile[0], row * (tile[1] + label_h)
                 sheet.paste(Image.fromarray(image), (x, y + label_h))
-                h = float(hour(phase))
-                name = renderer.mode(parse_mode(mode)[0]).label(state)
-                draw.text((x + 4, y + 3), f"{name}   phase {phase:.2f} ({int(h):02d}:{int(h % 1 * 60):02d})",
-                          fill=(235, 235, 235))
+                draw.text((x + 4, y + 3), tile_label(renderer, mode, state), fill=(235, 235, 235))
                 bar.update(1)
     target.release()
     return sheet
+
+
+def phase_strip(renderer, mode: str, state: FrameState, phases, size, camera, label_h: int = 18):
+    """One frame per phase side by side, each labelled with the mode, the phase and its hour (PIL image)."""
+    from dataclasses import replace
+
+    from PIL import Image, ImageDraw
+
+    strip = Image.new("RGB", (size[0] * len(phases), size[1] + label_h), (20, 20, 20))
+    draw = ImageDraw.Draw(strip)
+    target = Offscreen(renderer.ctx, size)
+    for i, phase in enumerate(phases):
+        s = replace(state, phase=phase)
+        image, _ = render_image(renderer, mode, s, size, camera=camera, target=target)
+        strip.paste(Image.fromarray(image), (i * size[0], label_h))
+        draw.text((i * size[0] + 4, 3), tile_label(renderer, mode, s), fill=(235, 235, 235))
+    target.release()
+    return strip
 
 
 def frame_table(renderer, modes=CONTACT_MODES, size=(960, 540), frames=8, fps=60.0, cycle_s=64.0):

@@ -105,6 +105,7 @@ class Renderer:
         ctx.enable(ctx.DEPTH_TEST | ctx.CULL_FACE)
         ctx.cull_face = "back"
         mode.update(state)
+        self.mesh.sort_for_view(view_proj)
         fbo.use()
         fbo.clear(*constants.BACKGROUND_RGB, 1.0, depth=1.0)
         with self.timer.measure("scene"):

@@ -4,7 +4,8 @@
 * **atlas**: at 1024^2 and 2048^2: charts, texels per metre, coverage (the share of the atlas's
   texels on a surface, by the bake's conservative rasterization), seconds;
 * **frame**: ``lerp`` at 1920x1080 with the sun moving, the level and thesis-room alternating
-  (each scene's full-screen top-down view, where it covers every pixel, and its opening view);
+  (each scene's full-screen top-down view, where it covers every pixel, and its opening view),
+  and the geometry reference (the mesh with its albedo alone), which bounds the ratio from below;
 * **albedo textures**: one draw per texture (what the viewer does) against one draw from a
   texture array, on a full screen of quads with a texture each, for 1 .. 256 textures.
 
@@ -65,8 +66,10 @@ def atlas_figures(scene, settings, resolutions=ATLAS_RESOLUTIONS) -> list[dict]:
 
 
 def lerp_frames(ctx, datas: dict, size, seconds: float, rounds: int = 3) -> dict:
-    """Median wall ms of lerp frames per (scene, view), the scenes alternating ``rounds`` times."""
-    from viewer.bench import Runner, full_screen_camera, summarize
+    """Median wall ms of lerp frames per (scene, view), the scenes alternating ``rounds`` times, and
+    of the geometry reference (the same mesh with its albedo alone, no light: what drawing the
+    polygons costs whatever lights them, viewer/bench.py)."""
+    from viewer.bench import GEOMETRY, Runner, full_screen_camera, summarize
     from viewer.render.camera import camera_for_scene
     from viewer.render.renderer import Renderer
 
@@ -79,14 +82,16 @@ def lerp_frames(ctx, datas: dict, size, seconds: float, rounds: int = 3) -> dict
                 for view, camera in (("full screen", full_screen_camera(scene, size[0] / size[1])),
                                      ("opening view", camera_for_scene(scene, aspect=size[0] / size[1]))):
                     runner = Runner(renderer, size, [], "bench-scene", 64.0)
-                    rows.setdefault((name, view), []).extend(
-                        runner.run("lerp", camera, seconds=seconds / rounds, warmup=2))
+                    for mode in ("lerp", GEOMETRY):
+                        rows.setdefault((name, view, mode), []).extend(
+                            runner.run(mode, camera, seconds=seconds / rounds / (2 if mode == "lerp" else 4),
+                                       warmup=2))
                     runner.release()
     finally:
         for renderer in renderers.values():
             renderer.release()
-    return {f"{name} / {view}": {"wall_ms_median": summarize(r)["wall_ms_median"], "frames": len(r)}
-            for (name, view), r in rows.items()}
+    return {f"{name} / {view} / {mode}": {"wall_ms_median": summarize(r)["wall_ms_median"], "frames": len(r)}
+            for (name, view, mode), r in rows.items()}
 
 
 def albedo_draws_vs_array(ctx, size=(1920, 1080), counts=TEXTURE_COUNTS, texture_px=256, frames=12) -> list[dict]:
@@ -185,13 +190,17 @@ def run_scene_benchmark(scene_spec: str, up: str, settings, json_path: Path | No
     textures = albedo_draws_vs_array(ctx, size)
     renderer_name = ctx.info.get("GL_RENDERER")
     ctx.release()
-    full_level = frames[f"{scene.name} / full screen"]["wall_ms_median"]
-    full_room = frames["thesis-room / full screen"]["wall_ms_median"]
+    ms = lambda name, mode: frames[f"{name} / full screen / {mode}"]["wall_ms_median"]  # noqa: E731
+    full_level, full_room = ms(scene.name, "lerp"), ms("thesis-room", "lerp")
+    # the least ratio any lighting could give here: the level's polygons alone, plus the default
+    # scene's light (its lerp frame minus its own geometry)
+    floor = (ms(scene.name, "geometry") + full_room - ms("thesis-room", "geometry")) / full_room
     report = {
         "scene": scene.name, "scene_spec": scene_spec, "renderer": renderer_name, "size": list(size),
         "clock": "wall (time.perf_counter; frames around ctx.finish())",
         "load": load, "atlas": atlas, "lerp": frames,
         "lerp_vs_builtin": full_level / full_room,
+        "lerp_vs_builtin_floor_from_geometry": floor,
         "albedo_textures": textures,
         "goals": GOALS,
         "met": {"load": load["median_s"] <= GOALS["load_s_max"],
@@ -215,9 +224,10 @@ def format_report(r: dict) -> str:
                      f"coverage {a['coverage']:.1%}, {a['seconds']:.1f} s")
     lines.append(f"lerp at {r['size'][0]}x{r['size'][1]}, sun moving, median wall ms:")
     for key, v in r["lerp"].items():
-        lines.append(f"  {key:<32} {v['wall_ms_median']:7.1f}  ({v['frames']} frames)")
+        lines.append(f"  {key:<42} {v['wall_ms_median']:7.1f}  ({v['frames']} frames)")
     lines.append(f"  full screen, {r['scene']} / thesis-room = {r['lerp_vs_builtin']:.2f} "
-                 f"(goal <= {r['goals']['lerp_vs_builtin_max']:g}: {ok(r['met']['lerp_vs_builtin'])})")
+                 f"(goal <= {r['goals']['lerp_vs_builtin_max']:g}: {ok(r['met']['lerp_vs_builtin'])}); the least any "
+                 f"light could give, from the geometry alone: {r['lerp_vs_builtin_floor_from_geometry']:.2f}")
     lines.append("albedo textures, full screen of quads, median wall ms: one draw per texture | one texture array")
     for t in r["albedo_textures"]:
         lines.append(f"  {t['textures']:>4} textures: {t['draws_ms']:7.1f} | {t['array_ms']:7.1f}")

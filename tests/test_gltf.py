@@ -74,8 +74,9 @@ def test_one_mesh_instanced_by_two_nodes(level):
 def test_zero_area_triangle_is_dropped_and_counted(level):
     assert len(level.object_faces("sliver")) == 1
     assert level.report.dropped_degenerate == 1
-    # the kept one has no normals in the file: flat normals, as the spec says
+    # the kept one has no normals in the file: flat normals, as the spec says, and counted
     assert np.allclose(level.normals[level.faces[level.object_faces("sliver")]], (0, 0, 1), atol=1e-6)
+    assert level.report.normals_computed == 3
 
 
 def test_texture_material_and_uv_sets(level):

@@ -275,3 +275,42 @@ def test_cornell_box_comes_in_the_right_way_up():
     assert scene.report.double_sided_copies == len(scene.faces) // 2
     emitter = next(m for m in scene.materials if m.name == "Emitter")
     assert max(emitter.emissive) > 1.0  # KHR_materials_emissive_strength applied
+
+
+def test_triangles_are_drawn_front_to_back_without_changing_the_picture(ctx, level, level_bake):
+    from viewer.headless import render_image
+    from viewer.render.camera import camera_for_scene
+    from viewer.render.gl import SORT_BUCKETS
+    from viewer.render.modes import FrameState
+    from viewer.render.renderer import Renderer
+
+    data = make_view_data(level_bake.meta, level_bake.arrays, keep=8, scene=level)
+    renderer = Renderer(ctx, data)
+    try:
+        mesh = renderer.mesh
+        assert len(mesh.draws) == 2  # the textured floor, and everything else
+        camera = camera_for_scene(level)
+        view_proj = camera.view_proj(4 / 3)
+        file_order = np.frombuffer(mesh.index_buffer.read(), np.uint32).reshape(-1, 3).copy()
+        assert mesh.sort_for_view(view_proj) and not mesh.sort_for_view(view_proj)  # once per view
+        sorted_order = np.frombuffer(mesh.index_buffer.read(), np.uint32).reshape(-1, 3)
+        direction = view_proj[3, :3] / np.linalg.norm(view_proj[3, :3])
+        vertices = np.frombuffer(mesh.buffer.read(), np.float32).reshape(mesh.vertex_count, -1)[:, :3]
+        near = (vertices[sorted_order] @ direction).min(axis=1)
+        lo, hi = near.min(), near.max()
+        for _, first, count in mesh.draws:
+            rows = slice(first // 3, (first + count) // 3)
+            # the same triangles in each draw, their depth slices in order
+            assert sorted(map(tuple, sorted_order[rows])) == sorted(map(tuple, file_order[rows]))
+            bucket = np.minimum(((near[rows] - lo) / (hi - lo) * SORT_BUCKETS).astype(int), SORT_BUCKETS - 1)
+            assert (np.diff(bucket) >= 0).all()
+        camera.yaw_deg += 30
+        assert mesh.sort_for_view(camera.view_proj(4 / 3))  # a turned view sorts again
+        # the order changes what is shaded, not what is seen
+        a, _ = render_image(renderer, "lerp", FrameState(phase=0.3), (160, 120), camera=camera)
+        mesh.index_buffer.write(np.ascontiguousarray(file_order).tobytes())
+        mesh.sort_for_view = lambda vp: False
+        b, _ = render_image(renderer, "lerp", FrameState(phase=0.3), (160, 120), camera=camera)
+        assert np.abs(a.astype(int) - b).max() <= 1
+    finally:
+        renderer.release()

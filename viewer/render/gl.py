@@ -118,6 +118,7 @@ class SceneProgram:
 
 
 GL_SRGB8_ALPHA8 = 0x8C43
+SORT_BUCKETS = 16  # slices of the view depth the triangles are ordered by (SceneMesh.sort_for_view)
 ALBEDO_UNIT = 7  # texture unit of the albedo maps (modes use 0..2)
 
 
@@ -194,9 +195,9 @@ class SceneMesh:
         self.vertex_count = len(first)
         self.index_count = len(corners)
         self.buffer = ctx.buffer(corners[first].tobytes())
-        self.triangles = inverse.astype("u4").reshape(-1, 3)  # the index buffer, as triangles
-        self.index_buffer = ctx.buffer(self.triangles.tobytes())
-        self._corner_positions = positions.reshape(-1, 3, 3).astype(np.float32)  # per triangle, as above
+        self._file_triangles = inverse.astype("u4").reshape(-1, 3)  # in file order (within each draw)
+        self.index_buffer = ctx.buffer(self._file_triangles.tobytes())
+        self._file_corners = positions.reshape(-1, 3, 3).astype(np.float32)  # their corners' positions
         self._radius = max(float(np.linalg.norm(np.ptp(scene.positions, axis=0))) / 2, 1e-6)
         self._sorted_for = None
         self.ctx = ctx
@@ -210,12 +211,15 @@ class SceneMesh:
         self.textured = bool(self.textures)
 
     def sort_for_view(self, view_proj: np.ndarray) -> bool:
-        """Order each draw's triangles front to back for a perspective view (by the view depth of
-        their nearest corner), so that the depth test rejects hidden fragments before they are
-        shaded. A level seen from above has 2.3 layers of surfaces per pixel; measured on zdm2 at
-        1920x1080 (llvmpipe): lerp 85 ms a frame in file order, 57 ms sorted. Done again only when
-        the view has turned or moved by more than a hundredth (of a radian, of the scene's radius).
-        Returns whether it sorted."""
+        """Order each draw's triangles front to back for a perspective view, coarsely: by which of
+        SORT_BUCKETS slices of the view depth their nearest corner falls in, keeping the file's
+        order within a slice (which keeps the vertices a GPU has just shaded close together). The
+        depth test then rejects hidden fragments before they are shaded: a level seen from above
+        has 2.3 layers of surfaces per pixel. Measured on zdm2 at 1920x1080 (llvmpipe), lerp: 79 ms
+        a frame in file order, 62 ms with 16 slices, 64 ms sorted triangle by triangle (which costs
+        thesis-room subdivided to 1e6 triangles a fifth of its frame; 16 slices cost it nothing
+        measurable). Sorted again only when the view has turned or moved by more than a hundredth
+        (of a radian, of the scene's radius). Returns whether it sorted."""
         depth_row = np.asarray(view_proj, dtype=np.float64)[3]  # clip w = view depth (perspective)
         if not np.abs(depth_row[:3]).any():
             return False  # orthographic: no depth in w
@@ -225,14 +229,14 @@ class SceneMesh:
         if last is not None and np.abs(direction - last[0]).max() < 0.01 and abs(offset - last[1]) < 0.01 * self._radius:
             return False
         self._sorted_for = (direction, offset)
-        depth = (self._corner_positions @ direction.astype(np.float32)).min(axis=1)
+        depth = (self._file_corners @ direction.astype(np.float32)).min(axis=1)
+        lo, hi = float(depth.min()), float(depth.max())
+        key = np.minimum(((depth - lo) * (SORT_BUCKETS / max(hi - lo, 1e-30))).astype(np.int64), SORT_BUCKETS - 1)
         order = np.empty(len(depth), dtype=np.int64)
         for _, first, count in self.draws:
             a, b = first // 3, (first + count) // 3
-            order[a:b] = a + np.argsort(depth[a:b], kind="stable")
-        self.triangles = self.triangles[order]
-        self._corner_positions = self._corner_positions[order]
-        self.index_buffer.write(self.triangles.tobytes())
+            order[a:b] = a + np.argsort(key[a:b], kind="stable")
+        self.index_buffer.write(np.ascontiguousarray(self._file_triangles[order]).tobytes())
         return True
 
     def vao(self, prog):

@@ -380,6 +380,7 @@ class SceneBuilder:
             unit = cross / np.linalg.norm(cross, axis=1, keepdims=True)
             normals = np.repeat(unit, 3, axis=0)
             faces = np.arange(len(corner), dtype=np.int64).reshape(-1, 3)
+            self.report.normals_computed += len(corner)
         else:
             # drop vertices no kept face uses
             used, inverse = np.unique(faces.reshape(-1), return_inverse=True)

@@ -219,8 +219,29 @@ def test_texture_transform_and_webp_and_emission(tmp_path):
     ref = m.base_color_texture
     assert ref is not None and tuple(s.images[ref.image].pixels[0, 0, :3]) == (10, 200, 10)  # the WebP source
     assert not warnings  # the webp was preferred: the missing fallback was never needed
-    # KHR_texture_transform: uv' = T R S uv, R rotating counter-clockwise: (1, 0) -> S (2, 0) -> R (0, 2) -> T (0.5, 2)
-    assert np.allclose(ref.apply(np.array([[1.0, 0.0]])), [[0.5, 2.0]], atol=1e-9)
+    # a WebP that does not decode falls back to the plain source silently, when that one works
+    webp.write_bytes(b"not a webp")
+    Image.new("RGB", (4, 4), (200, 10, 10)).save(tmp_path / "missing-fallback.png")
+    warnings = []
+    s = load_scene(str(tmp_path / "w.gltf"), warn=warnings.append)
+    assert tuple(s.images[s.materials[0].base_color_texture.image].pixels[0, 0, :3]) == (200, 10, 10)
+    assert not warnings
+    # KHR_texture_transform: uv' = T R S uv, R turning the UVs counter-clockwise on the image (v down):
+    # (1, 0) -> S (2, 0) -> R (0, -2) -> T (0.5, -2)
+    assert np.allclose(ref.apply(np.array([[1.0, 0.0]])), [[0.5, -2.0]], atol=1e-9)
+
+
+def test_texture_transform_matches_the_extensions_example():
+    """KHR_texture_transform's README: offset [0, 1], rotation pi/2, scale 0.5 'utilizes only the
+    lower left quadrant of the source image, rotated clockwise 90 degrees'."""
+    from viewer.scene.gltf import _texture_transform
+    from viewer.scene.model import TextureRef
+
+    ref = TextureRef(image=0, transform=_texture_transform({"offset": [0, 1], "rotation": np.pi / 2, "scale": [0.5, 0.5]}))
+    corners = ref.apply(np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]))
+    assert np.allclose(corners.min(axis=0), (0.0, 0.5)) and np.allclose(corners.max(axis=0), (0.5, 1.0))
+    # the image turned clockwise: the UV square's top edge (v = 0) lands on the quadrant's left edge
+    assert np.allclose(corners[:2, 0], 0.0)
 
 
 # --- bad files --------------------------------------------------------------------------------------
@@ -302,3 +323,42 @@ def test_normals_follow_the_inverse_transpose_of_a_non_uniform_scale(tmp_path):
     expected = np.array([0.0, 1.0 / 3.0, 1.0])  # inverse-transpose of diag(1, 3, 1) applied to (0, 1, 1)
     expected = expected / np.linalg.norm(expected)
     assert np.allclose(geometric, (expected[0], -expected[2], expected[1]), atol=1e-6)  # (x, y, z) -> (x, -z, y)
+
+
+def _quad_file(tmp_path, name, edit):
+    g = RawGltf()
+    p, f = quad_xz(2.0)
+    uv = np.zeros((4, 2), np.float32)
+    g.node(name="q", mesh=g.mesh([{"attributes": {"POSITION": g.accessor(p), "TEXCOORD_0": g.accessor(uv, "VEC2")},
+                                   "indices": g.accessor(f.reshape(-1), "SCALAR", 5125)}]), rotation=[0, 0, 0, 1])
+    edit(g)
+    return g.write(tmp_path / name, embed=name.startswith("embed"))
+
+
+@pytest.mark.parametrize("name, edit, message", [
+    ("count.gltf", lambda g: g.doc["accessors"][1].update(count=2), "TEXCOORD_0 has 2 elements"),
+    ("length.gltf", lambda g: g.doc["bufferViews"][0].pop("byteLength"), "malformed glTF"),
+    ("rotation.gltf", lambda g: g.doc["nodes"][0].update(rotation=[0, 0, 1]), "malformed glTF"),
+    ("sparse.gltf", lambda g: g.doc["accessors"][0].update(sparse={"count": 1, "indices": {
+        "bufferView": 0, "componentType": 9999}, "values": {"bufferView": 0}}), "malformed glTF"),
+    ("mesh.gltf", lambda g: g.doc["nodes"][0].update(mesh=7), r"meshes\[7\] does not exist"),
+])
+def test_malformed_files_are_one_line_errors(tmp_path, name, edit, message):
+    path = _quad_file(tmp_path, name, edit)
+    with pytest.raises(UserError, match=message) as info:
+        load_scene(str(path), warn=lambda line: None)
+    assert str(info.value).startswith("cannot read scene file") and "\n" not in str(info.value)
+
+
+def test_percent_encoded_data_uri(tmp_path):
+    g = RawGltf()
+    p, f = quad_xz(2.0)
+    g.node(name="q", mesh=g.mesh([{"attributes": {"POSITION": g.accessor(p)},
+                                   "indices": g.accessor(f.reshape(-1), "SCALAR", 5125)}]))
+    path = g.write(tmp_path / "u.gltf")
+    doc = json.loads(path.read_text())
+    blob = path.with_suffix(".bin").read_bytes()
+    doc["buffers"][0]["uri"] = "data:application/octet-stream," + "".join(f"%{b:02X}" for b in blob)
+    path.write_text(json.dumps(doc))
+    s = load_scene(str(path), warn=lambda line: None)
+    assert len(s.faces) == 2

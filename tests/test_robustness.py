@@ -100,6 +100,33 @@ def test_sigint_to_a_running_bake(tmp_path):
     assert leftovers(tmp_path) == []
 
 
+def test_ctrl_c_to_the_process_group_of_a_bake_with_helpers(tmp_path):
+    """Ctrl-C reaches every process of the terminal's group: the bake and its tracing helpers. One
+    line, exit 130, no traceback from any helper, no file and no process left."""
+    out = tmp_path / "big.npz"
+    proc = subprocess.Popen([sys.executable, "-m", "viewer", "bake", "--resolution", "512", "--samples", "128",
+                             "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    deadline = time.time() + 60
+    while time.time() < deadline and proc.poll() is None:  # wait until the sun's samples are traced
+        time.sleep(0.5)
+        children = subprocess.run(["pgrep", "-g", str(proc.pid)], capture_output=True, text=True).stdout.split()
+        if len(children) > 1:
+            time.sleep(2.0)
+            break
+    assert proc.poll() is None, "the bake finished before it could be interrupted"
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and err.strip().splitlines()[-1].startswith("dynlight: interrupted"), err
+    assert leftovers(tmp_path) == []
+    for _ in range(50):  # multiprocessing's resource tracker leaves a moment after the bake
+        if subprocess.run(["pgrep", "-g", str(proc.pid)], capture_output=True).returncode == 1:
+            break
+        time.sleep(0.1)
+    assert subprocess.run(["pgrep", "-g", str(proc.pid)], capture_output=True).returncode == 1  # none left
+
+
 @pytest.mark.parametrize("args, message", [
     (["--scene", "no-such-scene"], "unknown scene"),
     (["--resolution", "0"], "--resolution"),

@@ -130,7 +130,7 @@ def texel_albedo(scene: Scene, g, lightmap_uv: np.ndarray, resolution: int) -> n
     return (total / m).astype(np.float32)
 
 
-def _trace(tracer, settings: BakeSettings, normal_sorted, group_starts, order, g, nearest, phases, suns,
+def _trace(tracer, settings: BakeSettings, normal_sorted, frame, group_starts, order, g, nearest, phases, suns,
            stats: BakeStats, progress):
     """The sky term (once) and every sample's sun light, encoded and dilated. ``order``: texels
     (g.texels order) in the tracer's (normal group) order; ``nearest`` (H*W,) each atlas texel's
@@ -140,7 +140,7 @@ def _trace(tracer, settings: BakeSettings, normal_sorted, group_starts, order, g
     origins = tracer.origins
     t0 = time.perf_counter()
     with progress_bar(settings.sky_rays, "sky", progress, unit="ray") as bar:
-        sky = sky_visibility(tracer, origins, normal_sorted, settings.sky_rays, progress=bar.update)
+        sky = sky_visibility(tracer, origins, normal_sorted, settings.sky_rays, progress=bar.update, frame=frame)
     sky_s = time.perf_counter() - t0
     stats.sky_rays, stats.sky_embree_s = tracer.rays, tracer.embree_s
     tracer.rays, tracer.embree_s = 0, 0.0
@@ -225,9 +225,13 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True) -> BakeRes
     nearest = nearest_covered(g.mask)  # (H*W,) flat index of each texel's nearest covered texel
     phases = sample_phases(n)
     suns = toward_sun(phases, settings.yaw_deg)
-    with TracePool(triangles, origins, sky_frames(normal_sorted), workers=workers) as tracer:
-        samples, sky, stats.sky_s, stats.sun_s = _trace(tracer, settings, normal_sorted, group_starts, order, g,
-                                                      nearest, phases, suns, stats, progress)
+    frame = sky_frames(normal_sorted)
+    with TracePool(triangles, origins, frame, workers=workers) as tracer:
+        del origins  # the pool holds them (in shared memory when it has helpers)
+        if tracer.note:
+            print(f"dynlight: warning: {tracer.note}", file=sys.stderr)
+        samples, sky, stats.sky_s, stats.sun_s = _trace(tracer, settings, normal_sorted, frame, group_starts, order,
+                                                      g, nearest, phases, suns, stats, progress)
 
     meta = {
         "format": constants.BAKE_FORMAT,

@@ -11,9 +11,10 @@ calling process included; results are exactly those of a single process, ray for
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import os
-import time
+import signal
 from multiprocessing import shared_memory
 
 import numpy as np
@@ -23,7 +24,27 @@ POOL_MIN_RAYS = 50_000_000
 
 
 def cores() -> int:
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    """Cores this process may use: its CPU affinity, capped by a cgroup CPU quota (containers
+    started with --cpus see every core of the host but get a share of them)."""
+    n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    try:
+        quota, period = open("/sys/fs/cgroup/cpu.max").read().split()[:2]
+        if quota != "max":
+            n = min(n, max(1, int(int(quota) / int(period))))
+    except (OSError, ValueError):
+        pass
+    return n
+
+
+def shared_memory_free() -> int | None:
+    """Bytes free in /dev/shm, where shared memory lives (64 MiB in a default Docker container),
+    or None where it cannot be told."""
+    import shutil
+
+    try:
+        return shutil.disk_usage("/dev/shm").free
+    except OSError:
+        return None
 
 
 class _Shared:
@@ -61,10 +82,28 @@ def _sky_rows(tracer, origins, frame, a, b, local, first, out):
     out[a:b] = sky_free_count(tracer, origins[a:b], frame[3 * a:3 * b], local, first)
 
 
+@contextlib.contextmanager
+def _sigint_ignored():
+    """SIGINT ignored while helpers start: Ctrl-C reaches the whole process group, and the bake's
+    own process handles it (and stops the helpers). A process started with SIGINT ignored keeps it
+    ignored (Python installs its KeyboardInterrupt handler only over the default disposition), so
+    no helper prints a traceback of its own, even one interrupted while it is still starting."""
+    try:
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread: nothing to change
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def _worker(conn, specs):
     from viewer.bake.raytrace import OcclusionTracer
     from viewer.threads import single_threaded_blas
 
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # as it started (_sigint_ignored), whatever happens
     single_threaded_blas().__enter__()  # this process only traces: no spinning BLAS threads
     shared = {key: _Shared(shape, dtype, name=name) for key, (name, shape, dtype) in specs.items()}
     tracer = OcclusionTracer(shared["triangles"].array.reshape(-1, 3, 3))
@@ -110,7 +149,10 @@ class TracePool:
 
     origins (T, M, 3) float32: each texel's M jittered, offset ray origins; frame (3T, 3) float32
     (optional, for the sky): per texel the rows of its tangent frame (raytrace.sky_visibility).
-    ``rays`` / ``embree_s`` count every ray and the wall time of the calls (all processes at once).
+    ``rays`` counts every ray; ``embree_s`` is the time each process spent inside Embree, averaged
+    over the processes: rays / embree_s is Embree's own throughput on these cores, with nothing of
+    the pool's overhead or of uneven shares in it. Where /dev/shm cannot hold the shared arrays the
+    pool runs in this process alone (``workers`` becomes 0, ``note`` says why).
     """
 
     def __init__(self, triangles: np.ndarray, origins: np.ndarray, frame: np.ndarray | None = None,
@@ -121,8 +163,16 @@ class TracePool:
         self.tracer = OcclusionTracer(triangles)
         self.origins = origins
         self.rays, self.embree_s = 0, 0.0
+        self.note = None
         self._shared, self._conns, self._procs = {}, [], []
         self.out = np.zeros(len(origins), dtype=np.float32)
+        need = origins.nbytes + np.asarray(triangles, dtype=np.float32).nbytes + len(origins) * 4 \
+            + (0 if frame is None else frame.nbytes)
+        free = shared_memory_free()
+        if self.workers > 0 and free is not None and need > 0.8 * free:
+            self.note = (f"/dev/shm has {free / 2**20:.0f} MiB free, the helper processes would share "
+                         f"{need / 2**20:.0f} MiB: tracing on one core")
+            self.workers = 0
         if self.workers <= 0:
             return
         try:
@@ -137,13 +187,14 @@ class TracePool:
             self.out = self._shared["out"].array
             specs = {k: s.spec for k, s in self._shared.items()}
             ctx = mp.get_context("spawn")
-            for _ in range(self.workers):
-                parent, child = ctx.Pipe()
-                proc = ctx.Process(target=_worker, args=(child, specs), daemon=True)
-                proc.start()
-                child.close()
-                self._conns.append(parent)
-                self._procs.append(proc)
+            with _sigint_ignored():  # inherited by the helpers from their first instruction on
+                for _ in range(self.workers):
+                    parent, child = ctx.Pipe()
+                    proc = ctx.Process(target=_worker, args=(child, specs), daemon=True)
+                    proc.start()
+                    child.close()
+                    self._conns.append(parent)
+                    self._procs.append(proc)
             for conn in self._conns:  # started and holding their Embree scenes: not timed as tracing
                 if conn.recv() != "ready":
                     raise RuntimeError("a tracing process did not start")
@@ -152,17 +203,17 @@ class TracePool:
             raise
 
     def _run(self, tasks, own):
-        """Send one task to each worker, run ``own`` here, wait for all; count rays and time."""
-        start = time.perf_counter()
+        """Send one task to each worker, run ``own`` here, wait for all; count rays and Embree time."""
         for conn, task in zip(self._conns, tasks):
             conn.send(task)
         self.tracer.rays, self.tracer.embree_s = 0, 0.0
         own()
-        rays = self.tracer.rays
+        rays, embree_s = self.tracer.rays, self.tracer.embree_s
         for conn in self._conns:
-            worker_rays, _ = conn.recv()
+            worker_rays, worker_s = conn.recv()
             rays += worker_rays
-        self.embree_s += time.perf_counter() - start
+            embree_s += worker_s
+        self.embree_s += embree_s / (len(self._conns) + 1)
         self.rays += rays
 
     def sun_visibility(self, rows, direction: np.ndarray) -> np.ndarray:

@@ -112,15 +112,16 @@ def sky_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.nda
 
 
 def sky_visibility(tracer, origins: np.ndarray, normals: np.ndarray, rays: int, progress=None,
-                   chunk: int = 8) -> np.ndarray:
+                   chunk: int = 8, frame: np.ndarray | None = None) -> np.ndarray:
     """Cosine-weighted fraction of the hemisphere above each texel that sees the sky.
 
     origins (T, M, 3) float32 offset jittered points; normals (T, 3) unit shading normals
     -> (T,) float32. Directions: sky_directions(rays) in each texel's sky_frames frame; ray k
     leaves from jittered point k mod M. ``tracer``: an OcclusionTracer, or a TracePool (whose
-    processes share the rows of each chunk of ``chunk`` ray directions).
+    processes share the rows of each chunk of ``chunk`` ray directions). ``frame``: sky_frames(normals)
+    where the caller has it already.
     """
-    frame = sky_frames(normals)
+    frame = sky_frames(normals) if frame is None else frame
     local = sky_directions(rays)
     free = np.zeros(len(origins), dtype=np.float64)
     for first in range(0, rays, chunk):

@@ -198,7 +198,6 @@ class SceneMesh:
         self._file_triangles = inverse.astype("u4").reshape(-1, 3)  # in file order (within each draw)
         self.index_buffer = ctx.buffer(self._file_triangles.tobytes())
         self._file_corners = positions.reshape(-1, 3, 3).astype(np.float32)  # their corners' positions
-        self._radius = max(float(np.linalg.norm(np.ptp(scene.positions, axis=0))) / 2, 1e-6)
         self._sorted_for = None
         self.ctx = ctx
         self._vaos: dict[int, object] = {}
@@ -218,17 +217,16 @@ class SceneMesh:
         has 2.3 layers of surfaces per pixel. Measured on zdm2 at 1920x1080 (llvmpipe), lerp: 79 ms
         a frame in file order, 62 ms with 16 slices, 64 ms sorted triangle by triangle (which costs
         thesis-room subdivided to 1e6 triangles a fifth of its frame; 16 slices cost it nothing
-        measurable). Sorted again only when the view has turned or moved by more than a hundredth
-        (of a radian, of the scene's radius). Returns whether it sorted."""
+        measurable). Sorted again only when the view has turned by more than a hundredth of a
+        radian (moving the eye does not change the order). Returns whether it sorted."""
         depth_row = np.asarray(view_proj, dtype=np.float64)[3]  # clip w = view depth (perspective)
         if not np.abs(depth_row[:3]).any():
             return False  # orthographic: no depth in w
         direction = depth_row[:3] / np.linalg.norm(depth_row[:3])
-        offset = depth_row[3] / np.linalg.norm(depth_row[:3])
-        last = self._sorted_for
-        if last is not None and np.abs(direction - last[0]).max() < 0.01 and abs(offset - last[1]) < 0.01 * self._radius:
+        # the order by view depth, forward . (p - eye), depends on the direction only, not on the eye
+        if self._sorted_for is not None and np.abs(direction - self._sorted_for).max() < 0.01:
             return False
-        self._sorted_for = (direction, offset)
+        self._sorted_for = direction
         depth = (self._file_corners @ direction.astype(np.float32)).min(axis=1)
         lo, hi = float(depth.min()), float(depth.max())
         key = np.minimum(((depth - lo) * (SORT_BUCKETS / max(hi - lo, 1e-30))).astype(np.int64), SORT_BUCKETS - 1)

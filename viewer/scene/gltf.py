@@ -30,7 +30,7 @@ import io
 import json
 import struct
 from pathlib import Path
-from urllib.parse import unquote
+from urllib.parse import unquote, unquote_to_bytes
 
 import numpy as np
 
@@ -141,7 +141,7 @@ class GltfDocument:
                     return base64.b64decode(payload, validate=False)
                 except ValueError as exc:
                     raise GltfError(f"bad base64 data URI in {what} ({exc})") from None
-            return unquote(payload).encode("latin-1")
+            return unquote_to_bytes(payload)
         path = self.path.parent / unquote(uri)
         data = path.read_bytes()
         self.files[unquote(uri)] = data
@@ -271,6 +271,7 @@ class _Loader:
         self.j = doc.json
         self.material_index: dict[int | None, int] = {}
         self.image_index: dict[int, int | None] = {}
+        self.image_errors: dict[int, str] = {}
         self.texcoord_sets: set = set()
 
     # --- materials -----------------------------------------------------------------------------
@@ -307,13 +308,13 @@ class _Loader:
         if "source" in tex:
             sources.append(tex["source"])
         image = None
-        for source in sources:
-            image = self.image(source, what)
+        for source in sources:  # the first that decodes: EXT_texture_webp's, then the plain fallback
+            image = self.image(source)
             if image is not None:
                 break
         if image is None:
-            if not sources:
-                self.b.warn(f"{what}: texture {info['index']} has no image dynlight can read; using the colour factor alone")
+            reasons = "; ".join(self.image_errors[i] for i in sources) or "no image"
+            self.b.warn(f"{what}: texture {info['index']}: {reasons}; using the colour factor alone")
             return None
         transform = info.get("extensions", {}).get("KHR_texture_transform", {})
         texcoord = int(transform.get("texCoord", info.get("texCoord", 0)))
@@ -329,7 +330,9 @@ class _Loader:
             nearest=sampler.get("magFilter") == NEAREST,
         )
 
-    def image(self, index: int, what: str) -> int | None:
+    def image(self, index: int) -> int | None:
+        """The scene image of images[index], decoded once; None (the reason in image_errors) if it
+        is missing or cannot be decoded."""
         if index in self.image_index:
             return self.image_index[index]
         from PIL import Image
@@ -350,10 +353,10 @@ class _Loader:
                                        img["uri"].startswith("data:") else f"image{index}")
             result = self.b.add_image(SceneImage(name, pixels, hashlib.sha256(data).hexdigest()))
         except FileNotFoundError:
-            self.b.warn(f"{what}: image {label!r} is missing; using the colour factor alone")
+            self.image_errors[index] = f"image {label!r} is missing"
         except Exception as exc:  # noqa: BLE001 - an unreadable image only loses its texture
             reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-            self.b.warn(f"{what}: image {label!r} cannot be read ({reason}); using the colour factor alone")
+            self.image_errors[index] = f"image {label!r} cannot be read ({reason})"
         self.image_index[index] = result
         return result
 
@@ -410,12 +413,17 @@ class _Loader:
             self.b.report.skipped_primitives["no-POSITION"] = self.b.report.skipped_primitives.get("no-POSITION", 0) + 1
             return
         acc = self.doc.accessor
-        positions = acc(attrs["POSITION"])[:, :3].copy()
+        positions = acc(attrs["POSITION"])[:, :3].astype(np.float64)
         if not np.isfinite(positions).all():
             bad = int((~np.isfinite(positions).all(axis=1)).sum())
             raise GltfError(f"{label} has {bad:,} non-finite vertex positions "
                             f"(accessors[{attrs['POSITION']}])")
-        normals = acc(attrs["NORMAL"])[:, :3].copy() if "NORMAL" in attrs else None
+        normals = acc(attrs["NORMAL"])[:, :3].astype(np.float64) if "NORMAL" in attrs else None
+        for key, index in attrs.items():  # every attribute has one element per vertex (3.7.2.1)
+            if key in ("POSITION", "NORMAL", "TEXCOORD_0", "TEXCOORD_1", "COLOR_0") or key.startswith(("JOINTS_", "WEIGHTS_")):
+                if self.doc.accessor(index).shape[0] != len(positions):
+                    raise GltfError(f"{label}: attribute {key} has {self.doc.accessor(index).shape[0]:,} elements, "
+                                    f"POSITION {len(positions):,}")
         targets = prim.get("targets", [])
         if targets and weights:
             for w, target in zip(weights, targets):
@@ -480,7 +488,12 @@ def _texture_transform(ext: dict) -> tuple:
     sx, sy = ext.get("scale", (1.0, 1.0))
     c, s = np.cos(r), np.sin(r)
     t = np.array([[1, 0, ox], [0, 1, oy], [0, 0, 1]], dtype=np.float64)
-    rot = np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]], dtype=np.float64).T  # the README's column-major mat3
+    # uv' = (c u + s v, -s u + c v): the UVs turn counter-clockwise as seen on the image (v down),
+    # the image clockwise. This is what the extension's example means ("offset [0, 1], rotation
+    # pi/2, scale 0.5 uses the lower left quadrant, rotated clockwise 90 degrees") and what
+    # three.js and the Khronos TextureTransformTest expect; the README's GLSL, read as
+    # column-major, would turn the other way.
+    rot = np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]], dtype=np.float64)
     sc = np.diag([sx, sy, 1.0])
     m = t @ rot @ sc
     return tuple(tuple(float(v) for v in row) for row in m)
@@ -504,6 +517,11 @@ def load_gltf(path: Path, up: str = "y") -> SceneBuilder:
         return _load(path, up)
     except GltfError as exc:
         raise UserError(f"cannot read scene file {path}: {exc}") from None
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError, OverflowError) as exc:
+        # a structure the spec does not allow (a missing required property, a wrong type, an
+        # array of the wrong length): malformed, whatever the detail
+        detail = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+        raise UserError(f"cannot read scene file {path}: malformed glTF ({detail})") from None
 
 
 def _load(path: Path, up: str) -> SceneBuilder:

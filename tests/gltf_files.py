@@ -133,7 +133,7 @@ PARENT_ROTATION_Y_DEG = 90.0
 CHILD_SCALE = (1.0, 2.0, 3.0)
 
 
-def textured_level(path: Path, image_uri: str | None = None, glb: bool = False) -> Path:
+def textured_level(path: Path, image_uri: str | None = None, glb: bool = False, double_sided: bool = False) -> Path:
     """A small level built with pygltflib (a tool other than dynlight):
 
     * ``floor``: an 8 m square in the glTF ground plane (normal +Y), TEXCOORD_0 spanning the
@@ -142,7 +142,8 @@ def textured_level(path: Path, image_uri: str | None = None, glb: bool = False) 
     * ``group`` (translation PARENT_TRANSLATION, a rotation of PARENT_ROTATION_Y_DEG about +Y)
       with a child ``pillar`` (scale CHILD_SCALE) instancing ``box``;
     * ``mirror``: the same box at scale (-1, 1, 1), translated to x = -2;
-    * ``sliver``: a primitive of two triangles, one of them with zero area.
+    * ``sliver``: a primitive of two triangles, one of them with zero area;
+    * ``double_sided``: the floor's material is double-sided (its triangles get back-facing twins).
     """
     import pygltflib as g
 
@@ -199,7 +200,7 @@ def textured_level(path: Path, image_uri: str | None = None, glb: bool = False) 
         meshes=[g.Mesh(name="floor", primitives=[floor_prim]), g.Mesh(name="box", primitives=[box_prim]),
                 g.Mesh(name="sliver", primitives=[sliver_prim])],
         materials=[
-            g.Material(name="checker", pbrMetallicRoughness=g.PbrMetallicRoughness(
+            g.Material(name="checker", doubleSided=double_sided, pbrMetallicRoughness=g.PbrMetallicRoughness(
                 baseColorTexture=g.TextureInfo(index=0), metallicFactor=0.0)),
             g.Material(name="grey", pbrMetallicRoughness=g.PbrMetallicRoughness(
                 baseColorFactor=[0.5, 0.5, 0.5, 1.0], metallicFactor=0.0)),

@@ -108,3 +108,30 @@ def test_dilation_fills_from_the_nearest_covered_texel():
     out = dilate(image, mask)
     assert (out[mask] == image[mask]).all()
     assert (out[0, 0] == 100).all() and (out[4, 5] == 200).all() and (out[3, 6] == 200).all()
+
+
+def test_tiny_triangles_are_charted():
+    """xatlas ignores triangles below FLT_EPSILON of area in its own units: a 1 mm x 0.2 mm bevel,
+    or a small one under a lightmap scale of 0.25, must still get a chart."""
+    from viewer.scene import SceneObject, scene_from_objects
+    from viewer.scene.builtin import thesis_room_objects
+
+    objects = thesis_room_objects()
+    tiny = np.array([[0, 0, 2.5], [0.001, 0, 2.5], [0, 0.0002, 2.5]], np.float32)
+    objects.append(SceneObject("tiny", tiny, np.array([[0, 1, 2]], np.int32),
+                               np.tile(np.float32([0, 0, 1]), (3, 1)), (0.5, 0.5, 0.5)))
+    scene = scene_from_objects("tiny-bevel", objects, "builtin:test")
+    for patterns in ((), (("*", 0.25),)):
+        atlas = build_atlas(scene, 128, scale_patterns=patterns)
+        assert (atlas.chart >= 0).all() and 0 <= atlas.uv.min() and atlas.uv.max() <= 1
+
+
+def test_uncharted_triangles_adopt_a_neighbour():
+    from viewer.bake.atlas import _adopt_uncharted
+
+    chart = np.array([3, -1, 5, -1])
+    faces = np.array([[0, 1, 2], [2, 3, 4], [5, 6, 7], [8, 9, 10]])  # face 1 shares vertex 2 with face 0
+    uv = np.arange(4 * 3 * 2, dtype=np.float64).reshape(4, 3, 2)
+    _adopt_uncharted(chart, uv, faces)
+    assert chart.tolist() == [3, 3, 5, 3]  # face 3 touches nothing: the first charted triangle's chart
+    assert np.allclose(uv[1], uv[0].mean(axis=0)) and np.allclose(uv[3], uv[0].mean(axis=0))

@@ -362,3 +362,31 @@ def test_percent_encoded_data_uri(tmp_path):
     path.write_text(json.dumps(doc))
     s = load_scene(str(path), warn=lambda line: None)
     assert len(s.faces) == 2
+
+
+def test_skinned_bind_pose_with_unweighted_vertices_and_a_mirrored_joint(tmp_path):
+    """Bind pose: each vertex goes through its joints' world x inverse bind matrices; a vertex with
+    no weights keeps the node's transform; a mirroring joint rewinds the triangles."""
+    g = RawGltf()
+    p = np.array([[0, 0, 0], [1, 0, 0], [0, 0, -1], [3, 0, 0], [4, 0, 0], [3, 0, -1]], np.float32)  # faces +Y
+    joints = np.zeros((6, 4), np.uint16)
+    weights = np.zeros((6, 4), np.float32)
+    weights[:3, 0] = 1.0  # the first triangle bound to joint 0, the second to nothing
+    mesh = g.mesh([{"attributes": {"POSITION": g.accessor(p), "JOINTS_0": g.accessor(joints, "VEC4", component=USHORT),
+                                   "WEIGHTS_0": g.accessor(weights, "VEC4")}}])
+    joint = g.node(root=False, name="joint", translation=[0.0, 5.0, 0.0], scale=[1.0, -1.0, 1.0])  # mirrors y
+    g.doc["skins"] = [{"joints": [joint]}]  # no inverseBindMatrices: identity
+    g.node(name="skinned", mesh=mesh, skin=0, translation=[0.0, 0.0, 10.0], children=[joint])
+    s = load_scene(str(g.write(tmp_path / "skin.gltf")), warn=lambda line: None)
+    order = np.argsort(s.triangles[:, :, 0].mean(axis=1))
+    bound, free = s.triangles[order]
+    normal_bound, normal_free = s.face_normals[order]
+    # joint world = node (z + 10) @ joint (y + 5) @ mirror(y): glTF (0,0,0), (1,0,0), (0,0,-1) ->
+    # (0,5,10), (1,5,10), (0,5,9) -> dynlight (x, -z, y): (0,-10,5), (1,-10,5), (0,-9,5)
+    expected_bound = {(0.0, -10.0, 5.0), (1.0, -10.0, 5.0), (0.0, -9.0, 5.0)}
+    assert {tuple(np.round(c, 5)) for c in bound} == expected_bound
+    # the mirror turns the surface's normal from glTF +Y to -Y (dynlight -z): the triangle was rewound
+    assert np.allclose(normal_bound, (0, 0, -1))
+    # no weights: the node's own transform (z + 10), not the joints'
+    assert {tuple(np.round(c, 5)) for c in free} == {(3.0, -10.0, 0.0), (4.0, -10.0, 0.0), (3.0, -9.0, 0.0)}
+    assert np.allclose(normal_free, (0, 0, 1))

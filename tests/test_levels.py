@@ -314,3 +314,23 @@ def test_triangles_are_drawn_front_to_back_without_changing_the_picture(ctx, lev
         assert np.abs(a.astype(int) - b).max() <= 1
     finally:
         renderer.release()
+
+
+def test_double_sided_texcoord1_serves_both_sides(tmp_path):
+    """A double-sided material's back-facing twins share the file's TEXCOORD_1: each side keeps the
+    layout in a block of its own, and no texel holds both."""
+    from viewer.bake.gbuffer import rasterize
+
+    scene = quiet(textured_level(tmp_path / "two-sided.gltf", double_sided=True))
+    floors = [i for i, o in enumerate(scene.objects) if o.name == "floor"]
+    assert len(floors) == 2 and [scene.objects[i].back for i in floors] == [False, True]
+    front, back = (np.flatnonzero(scene.face_object == i) for i in floors)
+    assert np.allclose(scene.face_normals[front], (0, 0, 1)) and np.allclose(scene.face_normals[back], (0, 0, -1))
+    atlas = build_atlas(scene, 128)
+    assert [atlas.uv_source[i] for i in floors] == ["file", "file"]
+    g = rasterize(atlas.uv, scene.triangles, scene.normals[scene.faces].astype(np.float64), scene.face_normals,
+                  atlas.chart, 128, 2)
+    assert g.shared_texels == 0
+    a, b = atlas.uv[front].reshape(-1, 2), atlas.uv[back].reshape(-1, 2)
+    assert a.min(axis=0)[0] >= b.max(axis=0)[0] or b.min(axis=0)[0] >= a.max(axis=0)[0] or \
+        a.min(axis=0)[1] >= b.max(axis=0)[1] or b.min(axis=0)[1] >= a.max(axis=0)[1]  # separate blocks

@@ -135,15 +135,48 @@ def _uv_charts(uv: np.ndarray) -> tuple[np.ndarray, int]:
     return labels.astype(np.int32), int(count)
 
 
+XATLAS_MIN_AREA = 1e-4  # smallest triangle area, in xatlas's units, _Layout scales its input to
+
+
+def _adopt_uncharted(chart: np.ndarray, uv: np.ndarray, faces: np.ndarray) -> None:
+    """Triangles xatlas left out of every chart (too small for it even after scaling) take a point
+    of a charted neighbour (one sharing a vertex; else the first charted triangle): all three
+    corners at that neighbour's UV centroid and its chart, so they read its light and take no
+    texels of their own. In place: chart (F,), uv (F, 3, 2) texels, faces (F, 3) welded vertices."""
+    lost = np.flatnonzero(chart < 0)
+    if not len(lost) or (chart < 0).all():
+        return
+    charted = np.flatnonzero(chart >= 0)
+    owner = np.full(faces.max() + 1, -1, dtype=np.int64)
+    owner[faces[charted].reshape(-1)] = np.repeat(charted, 3)
+    for f in lost:
+        neighbours = owner[faces[f]]
+        n = neighbours[neighbours >= 0][0] if (neighbours >= 0).any() else charted[0]
+        uv[f] = uv[n].mean(axis=0)
+        chart[f] = chart[n]
+
+
 class _Layout:
     """Everything that does not change with the density: objects, their faces, welded meshes."""
 
     def __init__(self, scene, scales, file_objects):
         self.scene = scene
         self.faces_of = [np.flatnonzero(scene.face_object == o) for o in range(len(scene.objects))]
-        self.meshes = []  # xatlas inputs: (object, faces, welded positions * scale, welded faces)
-        self.blocks = []  # file-UV objects: (object, faces, uv (Fo, 3, 2), bbox, texels per uv unit at density 1)
+        self.meshes = []  # xatlas inputs: (object, faces, welded positions * scale * unit, welded faces)
+        self.blocks = []  # file-UV objects: (object, faces, uv (Fo, 3, 2), bbox, texels per uv unit at density 1,
+        #                   its charts, their count)
         areas = scene.face_areas
+        # xatlas ignores triangles whose area is below FLT_EPSILON in its own units (1.2e-7): a
+        # 1 mm x 0.2 mm bevel in metres. Its input is scaled by a power of two (exact in float32)
+        # that lifts the smallest triangle well above that, and the density divided by the same.
+        generated = np.isin(scene.face_object, [o for o in range(len(scene.objects)) if o not in file_objects])
+        self.unit = 1.0
+        if generated.any():
+            smallest = float((areas * scales[scene.face_object] ** 2)[generated].min())
+            largest = float(np.abs(scene.positions).max() * scales.max()) or 1.0
+            if smallest < XATLAS_MIN_AREA:
+                unit = 2.0 ** np.ceil(0.5 * np.log2(XATLAS_MIN_AREA / max(smallest, 1e-300)))
+                self.unit = float(min(unit, 2.0 ** np.floor(np.log2(1e6 / largest))))  # coordinates below 1e6
         for o, faces in enumerate(self.faces_of):
             if not len(faces):
                 continue
@@ -152,11 +185,12 @@ class _Layout:
                 lo, hi = uv.reshape(-1, 2).min(axis=0), uv.reshape(-1, 2).max(axis=0)
                 uv_area = np.abs(_area2(uv)).sum() / 2
                 per_unit = scales[o] * np.sqrt(areas[faces].sum() / max(uv_area, 1e-30))
-                self.blocks.append((o, faces, uv, (lo, hi), per_unit))
+                self.blocks.append((o, faces, uv, (lo, hi), per_unit, *_uv_charts(uv)))
             else:
                 p, f = _weld(scene.positions[scene.faces[faces]].reshape(-1, 3).astype(np.float32),
                              np.arange(3 * len(faces)).reshape(-1, 3))
-                self.meshes.append((o, faces, (p * np.float32(scales[o])).astype(np.float32), f.astype(np.uint32)))
+                self.meshes.append((o, faces, (p * np.float32(scales[o] * self.unit)).astype(np.float32),
+                                    f.astype(np.uint32)))
 
     def pack(self, density: float, resolution: int, padding: int):
         """Lay the atlas out at ``density`` texels per metre. Returns (side, uv_texels (F, 3, 2), chart, count)
@@ -175,7 +209,7 @@ class _Layout:
             pack.padding = padding
             pack.bilinear = True
             pack.resolution = 0  # never split into several atlases; the density controls the size
-            pack.texels_per_unit = float(density)
+            pack.texels_per_unit = float(density / self.unit)
             atlas.generate(xatlas.ChartOptions(), pack)
             w, h = atlas.width, atlas.height
             faces_all, uv_all, chart_all = [], [], []
@@ -190,15 +224,15 @@ class _Layout:
                 n_charts = atlas.get_mesh_chart_count(i)
                 for k in range(n_charts):
                     c[np.asarray(atlas.get_mesh_chart(i, k).faces, dtype=np.int64)] = offset + k
+                _adopt_uncharted(c, uv_all[-1], self.meshes[i][3])
                 chart_all.append(c)
                 offset += n_charts
             rects.append((w, h, np.concatenate(faces_all), np.concatenate(uv_all), np.concatenate(chart_all), offset))
         margin = padding + 1  # as xatlas: the bilinear footprint plus the padding
-        for _, faces, fuv, (lo, hi), per_unit in self.blocks:
+        for _, faces, fuv, (lo, hi), per_unit, charts, count in self.blocks:
             s = density * per_unit  # texels per UV unit
             size = np.ceil((hi - lo) * s).astype(int) + 2 * margin
             local = (fuv - lo) * s + margin
-            charts, count = _uv_charts(fuv)
             rects.append((int(size[0]), int(size[1]), faces, local, charts, count))
         if len(rects) == 1:
             w, h, faces, local, charts, count = rects[0]

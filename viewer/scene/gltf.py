@@ -442,8 +442,11 @@ class _Loader:
 
         uv0, uv1 = attr("TEXCOORD_0", 2), attr("TEXCOORD_1", 2)
         colour = attr("COLOR_0", 4)
+        flip = None
         if skin is not None and "JOINTS_0" in attrs and "WEIGHTS_0" in attrs:
-            positions, normals, matrix = self.skinned(skin, attrs, positions, normals, world)
+            positions, normals, flip = self.skinned(skin, attrs, positions, normals, world, matrix)
+            faces = np.where(flip[faces[:, 0]][:, None], faces[:, [0, 2, 1]], faces)
+            matrix = np.eye(4)
         m3 = matrix[:3, :3]
         positions = positions @ m3.T + matrix[:3, 3]
         if normals is not None:
@@ -459,8 +462,10 @@ class _Loader:
             normals = normals @ self.up.T
         self.b.add_triangles(obj, self.material(prim.get("material")), positions, faces, normals, uv0, uv1, colour)
 
-    def skinned(self, skin, attrs, positions, normals, world):
-        """Bind-pose skinning (3.7.3): the node's own transform is replaced by the joints'."""
+    def skinned(self, skin, attrs, positions, normals, world, node_matrix):
+        """Bind-pose skinning (3.7.3): the node's own transform is replaced by the joints' (a vertex
+        whose weights are all zero, which exporters do write, keeps the node's). Returns world
+        positions, normals and, per vertex, whether its transform mirrors (the winding flips)."""
         acc = self.doc.accessor
         joints = skin.get("joints", [])
         inverse_bind = (acc(skin["inverseBindMatrices"]).reshape(-1, 4, 4).transpose(0, 2, 1)
@@ -475,10 +480,16 @@ class _Loader:
             wts = acc(attrs[wk])
             for c in range(4):
                 blend += wts[:, c, None, None] * joint_matrix[j_ids[:, c]]
+        unweighted = np.abs(blend[:, :3, :3]).sum(axis=(1, 2)) < 1e-12
+        blend[unweighted] = node_matrix
         p = np.einsum("vij,vj->vi", blend[:, :3, :3], positions) + blend[:, :3, 3]
+        det = np.linalg.det(blend[:, :3, :3])
         if normals is not None:
-            normals = np.einsum("vij,vj->vi", np.linalg.inv(blend[:, :3, :3]).transpose(0, 2, 1), normals)
-        return p, normals, np.eye(4)
+            regular = np.abs(det) > 1e-30
+            inverse = np.zeros_like(blend[:, :3, :3])
+            inverse[regular] = np.linalg.inv(blend[regular, :3, :3])
+            normals = np.einsum("vij,vj->vi", inverse.transpose(0, 2, 1), normals)  # zero where singular: recomputed
+        return p, normals, det < 0
 
 
 def _texture_transform(ext: dict) -> tuple:

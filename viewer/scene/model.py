@@ -89,6 +89,7 @@ class ObjectInfo:
     name: str  # node name
     mesh: str  # mesh name
     lightmap_scale: float | None = None  # from the file (a node's extras.lightmap_scale), None if unset
+    back: bool = False  # the back-facing twin of a double-sided object's triangles (its own lightmap block)
 
 
 @dataclass
@@ -269,6 +270,7 @@ class SceneBuilder:
         self.report = LoadReport()
         self.view: CameraHint | None = None
         self._parts: list[_Part] = []
+        self._back_of: dict[int, int] = {}  # object -> its back-facing twin (double-sided materials)
 
     def add_object(self, info: ObjectInfo) -> int:
         self.objects.append(info)
@@ -297,9 +299,13 @@ class SceneBuilder:
         self._parts.append(part)
         if self.materials[material].double_sided:
             # Both sides get light of their own: a back copy with the winding and normals reversed
-            # (its own vertices, so smooth normals of the two sides never average to zero).
+            # (its own vertices, so smooth normals of the two sides never average to zero), in a twin
+            # object of its own, so that a TEXCOORD_1 layout serves both sides, each in its own block.
             self.report.double_sided_copies += len(faces)
-            back = _Part(obj, material, part.positions, faces[:, [0, 2, 1]],
+            if obj not in self._back_of:
+                front = self.objects[obj]
+                self._back_of[obj] = self.add_object(ObjectInfo(front.name, front.mesh, front.lightmap_scale, back=True))
+            back = _Part(self._back_of[obj], material, part.positions, faces[:, [0, 2, 1]],
                          None if part.normals is None else -part.normals, part.uv0, part.uv1, part.colour)
             self._parts.append(back)
 
@@ -356,7 +362,10 @@ class SceneBuilder:
         faces, pos = p.faces, p.positions
         if faces.min() < 0 or faces.max() >= len(pos):
             raise UserError(f"scene {self.source_label}: a primitive's indices point past its {len(pos)} vertices")
-        tri = pos[faces]
+        # judged as stored (float32): a corner beyond float32's range is not finite, and corners
+        # that coincide once rounded make a triangle with no area
+        with np.errstate(over="ignore"):
+            tri = pos.astype(np.float32).astype(np.float64)[faces]
         ok = np.isfinite(tri).all(axis=(1, 2))
         self.report.dropped_nonfinite += int((~ok).sum())
         with np.errstate(invalid="ignore", over="ignore"):
@@ -431,7 +440,7 @@ def scene_identity(scene: Scene, options: dict) -> str:
         "loader": LOADER_VERSION,
         "options": options,
         "up": scene.up,
-        "objects": [[o.name, o.mesh, o.lightmap_scale] for o in scene.objects],
+        "objects": [[o.name, o.mesh, o.lightmap_scale, o.back] for o in scene.objects],
         "materials": [m.identity() for m in scene.materials],
         "images": [[i.digest, list(i.pixels.shape)] for i in scene.images],
     }

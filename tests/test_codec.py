@@ -234,3 +234,16 @@ def test_non_finite_float16_coefficients_are_refused(small_bake_path, tmp_path):
     bad = tmp_path / "bad.npz"
     write_npz(bad, arrays, meta)
     assert one_line_error(run_cli("expand", bad, "--phase", "0.1", "--out", tmp_path / "x.png"), "non-finite")
+
+
+def test_chart_blur_against_brute_force():
+    rng = np.random.default_rng(11)
+    chart = rng.integers(0, 4, size=(13, 17)).astype(np.int32)  # many small charts, as in a level
+    layers = rng.normal(size=(3, 13, 17, 3)).astype(np.float32)
+    out = chart_box_blur(layers, chart)
+    for y in range(13):
+        for x in range(17):
+            ys, xs = slice(max(0, y - 2), y + 3), slice(max(0, x - 2), x + 3)
+            same = chart[ys, xs] == chart[y, x]
+            expected = layers[:, ys, xs][:, same].mean(axis=1)
+            assert np.allclose(out[:, y, x], expected, atol=1e-5), (y, x)

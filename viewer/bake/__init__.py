@@ -119,15 +119,11 @@ def texel_albedo(scene: Scene, g, lightmap_uv: np.ndarray, resolution: int) -> n
     """(T,) texels -> (T, 3) float32 linear albedo: the mean over each texel's jittered points of
     baseColorFactor x COLOR_0 x baseColorTexture, the texture read at the mip level of the
     point's footprint (viewer/scene/texture.py)."""
-    from viewer.scene.texture import surface_albedo, texture_footprint
+    from viewer.scene import texture
 
     m = g.point_face.shape[0]
-    footprint = texture_footprint(scene, lightmap_uv, resolution, m) if scene.textured else None
-    chains: dict = {}
-    total = np.zeros((g.point_face.shape[1], 3), dtype=np.float64)
-    for j in range(m):
-        total += surface_albedo(scene, g.point_face[j], g.point_bary[j], footprint, chains)
-    return (total / m).astype(np.float32)
+    footprint = texture.texture_footprint(scene, lightmap_uv, resolution, m) if scene.textured else None
+    return texture.texel_albedo(scene, g.point_face, g.point_bary, footprint)
 
 
 def _trace(tracer, settings: BakeSettings, normal_sorted, frame, group_starts, order, g, nearest, phases, suns,

@@ -23,6 +23,7 @@ from viewer.bake.dilate import nearest_covered
 BLUR_SIZE = 5  # texels, the thesis's kernel
 
 PREFILTERS = ("none", "blur5")
+LAYERS_AT_ONCE = 8  # coefficient layers corrected together (bounds the temporaries)
 
 
 def box_blur(layers: np.ndarray, size: int = BLUR_SIZE) -> np.ndarray:
@@ -34,33 +35,31 @@ def chart_box_blur(layers: np.ndarray, chart: np.ndarray, size: int = BLUR_SIZE)
     """size x size box blur of (K, H, W, C) layers within charts: each texel averages the texels of
     its window whose ``chart`` (H, W) label equals its own (texels outside the image never count).
 
-    Texels whose whole window lies in their chart get the plain box (fast, separable); only those
-    near a chart border are summed tap by tap.
+    The window's sum over the whole image (separable, fast) minus the taps that fall in another
+    chart: few where charts are large (thesis-room: under 1 % of all taps), a fifth of them in a
+    level cut into 10,000 charts.
     """
     layers = layers.astype(np.float32, copy=False)
     k, h, w, c = layers.shape
     r = size // 2
-    out = box_blur(layers, size)
-    lo = ndimage.minimum_filter(chart, size=size, mode="constant", cval=np.iinfo(np.int32).min)
-    hi = ndimage.maximum_filter(chart, size=size, mode="constant", cval=np.iinfo(np.int32).max)
-    border = np.flatnonzero((lo != chart) | (hi != chart))  # windows that hold another chart or the edge
-    if not len(border):
-        return out
-    y, x = border // w, border % w
-    label = chart.reshape(-1)[border]
-    flat = layers.reshape(k, h * w, c)
-    total = np.zeros((k, len(border), c), dtype=np.float64)
-    count = np.zeros(len(border), dtype=np.float64)
+    total = ndimage.uniform_filter(layers, size=(1, size, size, 1), mode="constant", cval=0.0) * np.float32(size * size)
+    yy, xx = np.mgrid[0:h, 0:w]
+    count = np.full((h, w), float(size * size), dtype=np.float32)
+    flat_chart = chart.reshape(-1)
+    flat, out = layers.reshape(k, h * w, c), total.reshape(k, h * w, c)
     for dy in range(-r, r + 1):
         for dx in range(-r, r + 1):
-            yy, xx = y + dy, x + dx
-            inside = (yy >= 0) & (yy < h) & (xx >= 0) & (xx < w)
-            tap = np.clip(yy, 0, h - 1) * w + np.clip(xx, 0, w - 1)
-            same = inside & (chart.reshape(-1)[tap] == label)
-            total += flat[:, tap] * same[None, :, None]
-            count += same
-    out.reshape(k, h * w, c)[:, border] = (total / count[None, :, None]).astype(np.float32)
-    return out
+            inside = (yy + dy >= 0) & (yy + dy < h) & (xx + dx >= 0) & (xx + dx < w)
+            count -= ~inside  # taps outside the image: zeros in the sum already
+            t = np.flatnonzero(inside.reshape(-1))
+            t = t[flat_chart[t + dy * w + dx] != flat_chart[t]]  # taps in another chart
+            if not len(t):
+                continue
+            count.reshape(-1)[t] -= 1
+            for k0 in range(0, k, LAYERS_AT_ONCE):  # bounded temporaries
+                out[k0:k0 + LAYERS_AT_ONCE, t] -= flat[k0:k0 + LAYERS_AT_ONCE, t + dy * w + dx]
+    total /= count[None, :, :, None]
+    return total
 
 
 def apply_prefilter(name: str, layers: np.ndarray, mask: np.ndarray, chart: np.ndarray | None = None) -> np.ndarray:

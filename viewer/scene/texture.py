@@ -2,8 +2,8 @@
 applied to texel indices, bilinear filtering from a box-filtered mip chain.
 
 Used by the bake for the per-texel albedo of the lightmap atlas (each lightmap texel averages
-the base colour over its jittered surface points), so the bake sees the same albedo as the
-viewer's fragments.
+the base colour over its jittered surface points, texel_albedo), so the bake sees the same albedo
+as the viewer's fragments.
 """
 
 from __future__ import annotations
@@ -24,12 +24,13 @@ def wrap_index(i: np.ndarray, size: int, mode: str) -> np.ndarray:
 
 
 class MipChain:
-    """Linear-light mip levels of one image: level 0 is the image, each next one a 2x2 box average."""
+    """Linear-light RGB mip levels of one image: level 0 is the image, each next one a 2x2 box average.
+
+    float32 RGB, about 16 bytes per pixel of the image with its mips (268 MB for a 4096^2 one):
+    the bake builds one at a time (texel_albedo)."""
 
     def __init__(self, pixels: np.ndarray):
-        rgb = decode_u8(pixels[..., :3])
-        alpha = pixels[..., 3:4].astype(np.float32) / np.float32(255.0)
-        level = np.concatenate([rgb, alpha], axis=2).astype(np.float32)
+        level = decode_u8(pixels[..., :3])
         self.levels = [level]
         while max(level.shape[:2]) > 1:
             h, w = level.shape[:2]
@@ -39,12 +40,12 @@ class MipChain:
             self.levels.append(level.astype(np.float32))
 
     def sample(self, uv: np.ndarray, wrap: tuple, lod: np.ndarray | None = None, nearest: bool = False) -> np.ndarray:
-        """Bilinear (or nearest) samples at ``uv`` (n, 2) in glTF convention -> (n, 4) linear RGBA.
+        """Bilinear (or nearest) samples at ``uv`` (n, 2) in glTF convention -> (n, 3) linear RGB.
 
         ``lod`` (n,) float: the mip level of each sample (rounded to the nearest level).
         """
         uv = np.asarray(uv, dtype=np.float64)
-        out = np.empty((len(uv), 4), dtype=np.float32)
+        out = np.empty((len(uv), 3), dtype=np.float32)
         levels = np.zeros(len(uv), dtype=np.int64) if lod is None else \
             np.clip(np.rint(lod), 0, len(self.levels) - 1).astype(np.int64)
         for level in np.unique(levels):
@@ -69,39 +70,62 @@ class MipChain:
         return out
 
 
-def surface_albedo(scene, faces: np.ndarray, bary: np.ndarray, footprint_texels: np.ndarray | None = None,
-                   chains: dict | None = None) -> np.ndarray:
-    """Linear albedo at surface points: baseColorFactor x COLOR_0 x baseColorTexture (RGB).
-
-    faces (n,) int face indices; bary (n, 3) barycentric coordinates. ``footprint_texels`` (F,)
-    optional: per face, how many texels of its base-colour image one sample stands for along
-    each axis (the mip level is its log2). ``chains``: a cache of MipChain per image index.
-    Returns (n, 3) float32.
-    """
+def base_albedo(scene, faces: np.ndarray, bary: np.ndarray) -> np.ndarray:
+    """baseColorFactor x COLOR_0 at surface points: faces (n,) int, bary (n, 3) -> (n, 3) float32."""
     faces = np.asarray(faces, dtype=np.int64)
-    bary = np.asarray(bary, dtype=np.float64)
-    corners = scene.faces[faces]  # (n, 3)
-    colour = np.einsum("nc,ncd->nd", bary, scene.colour[corners][..., :3].astype(np.float64))
+    colour = np.einsum("nc,ncd->nd", np.asarray(bary, dtype=np.float64),
+                       scene.colour[scene.faces[faces]][..., :3].astype(np.float64))
     factor = np.asarray([m.base_color[:3] for m in scene.materials], dtype=np.float64)
-    material = scene.face_material[faces]
-    albedo = factor[material] * colour
-    chains = {} if chains is None else chains
-    for index, m in enumerate(scene.materials):
-        ref = m.base_color_texture
-        if ref is None:
-            continue
-        sel = np.flatnonzero(material == index)
-        if not len(sel):
-            continue
-        if ref.image not in chains:
-            chains[ref.image] = MipChain(scene.images[ref.image].pixels)
-        uv_set = scene.uv1 if ref.texcoord == 1 else scene.uv0
-        uv = ref.apply(np.einsum("nc,ncd->nd", bary[sel], uv_set[corners[sel]].astype(np.float64)))
-        lod = None
-        if footprint_texels is not None:
-            lod = np.log2(np.maximum(footprint_texels[faces[sel]], 1.0))
-        albedo[sel] *= chains[ref.image].sample(uv, ref.wrap, lod, nearest=ref.nearest)[:, :3]
-    return np.clip(albedo, 0.0, 1.0).astype(np.float32)
+    return (factor[scene.face_material[faces]] * colour).astype(np.float32)
+
+
+def texture_rgb(scene, ref, chain: MipChain, faces: np.ndarray, bary: np.ndarray,
+                footprint_texels: np.ndarray | None = None) -> np.ndarray:
+    """The base-colour texture ``ref`` (linear RGB) at surface points on faces that use it, (n, 3).
+
+    ``footprint_texels`` (F,) optional: per face, how many texels of the image one sample stands
+    for along each axis (the mip level is its log2; texture_footprint)."""
+    uv_set = scene.uv1 if ref.texcoord == 1 else scene.uv0
+    uv = ref.apply(np.einsum("nc,ncd->nd", np.asarray(bary, dtype=np.float64),
+                             uv_set[scene.faces[faces]].astype(np.float64)))
+    lod = None if footprint_texels is None else np.log2(np.maximum(footprint_texels[faces], 1.0))
+    return chain.sample(uv, ref.wrap, lod, nearest=ref.nearest)
+
+
+def texel_albedo(scene, point_face: np.ndarray, point_bary: np.ndarray, footprint_texels=None) -> np.ndarray:
+    """The mean over M sample points per texel of baseColorFactor x COLOR_0 x baseColorTexture.
+
+    point_face (M, T) int, point_bary (M, T, 3) -> (T, 3) float32 linear albedo. Images are
+    decoded one at a time (MipChain), each point looked up through its material once.
+    """
+    m = point_face.shape[0]
+    albedo = [base_albedo(scene, point_face[j], point_bary[j]) for j in range(m)]
+    by_image: dict[int, list[int]] = {}
+    for index, material in enumerate(scene.materials):
+        if material.base_color_texture is not None:
+            by_image.setdefault(material.base_color_texture.image, []).append(index)
+    if by_image:
+        # per sample set: its points grouped by material (one sort), to pick each material's points
+        groups = []
+        for j in range(m):
+            material = scene.face_material[point_face[j]]
+            order = np.argsort(material, kind="stable")
+            bounds = np.searchsorted(material[order], np.arange(len(scene.materials) + 1))
+            groups.append((order, bounds))
+        for image, materials in by_image.items():
+            chain = MipChain(scene.images[image].pixels)
+            for j, (order, bounds) in enumerate(groups):
+                for index in materials:
+                    sel = order[bounds[index]:bounds[index + 1]]
+                    if len(sel):
+                        ref = scene.materials[index].base_color_texture
+                        albedo[j][sel] *= texture_rgb(scene, ref, chain, point_face[j][sel], point_bary[j][sel],
+                                                      footprint_texels)
+            del chain
+    total = np.zeros_like(albedo[0], dtype=np.float64)
+    for a in albedo:
+        total += np.clip(a, 0.0, 1.0)
+    return (total / m).astype(np.float32)
 
 
 def texture_footprint(scene, lightmap_uv: np.ndarray, resolution: int, samples_per_texel: int) -> np.ndarray:

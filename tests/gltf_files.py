@@ -114,15 +114,21 @@ def box_mesh():
     return np.array(corners, np.float32), np.array(normals, np.float32), np.array(faces, np.uint32)
 
 
-def checker_png(cells: int = 4, pixels_per_cell: int = 8) -> bytes:
-    """A red / blue checkerboard, cell (0, 0) (top left) red."""
+def cell_colour(row, col):
+    """sRGB codes of cell (row, col) of cells_png: red grows with the column, blue with the row, so
+    a swapped, mirrored or turned texture shows."""
+    row, col = np.broadcast_arrays(np.asarray(row), np.asarray(col))
+    return np.stack([40 + 60 * col, np.full(col.shape, 20), 40 + 60 * row], axis=-1)
+
+
+def cells_png(cells: int = 4, pixels_per_cell: int = 8) -> bytes:
+    """cells x cells blocks of pixels_per_cell pixels, coloured by cell_colour (row 0 at the image's top)."""
     from PIL import Image
 
     i = np.arange(cells * pixels_per_cell) // pixels_per_cell
-    red = (i[:, None] + i[None, :]) % 2 == 0
-    rgb = np.where(red[..., None], np.array([220, 30, 30], np.uint8), np.array([30, 30, 220], np.uint8))
+    rgb = cell_colour(i[:, None], i[None, :]).astype(np.uint8)
     out = io.BytesIO()
-    Image.fromarray(rgb.astype(np.uint8)).save(out, format="PNG")
+    Image.fromarray(rgb).save(out, format="PNG")
     return out.getvalue()
 
 
@@ -137,7 +143,7 @@ def textured_level(path: Path, image_uri: str | None = None, glb: bool = False, 
     """A small level built with pygltflib (a tool other than dynlight):
 
     * ``floor``: an 8 m square in the glTF ground plane (normal +Y), TEXCOORD_0 spanning the
-      checkerboard texture once, TEXCOORD_1 spanning FLOOR_LIGHTMAP_UV, the texture embedded in
+      cells texture (cells_png) once, TEXCOORD_1 spanning FLOOR_LIGHTMAP_UV, the texture embedded in
       the buffer (or at ``image_uri``);
     * ``group`` (translation PARENT_TRANSLATION, a rotation of PARENT_ROTATION_Y_DEG about +Y)
       with a child ``pillar`` (scale CHILD_SCALE) instancing ``box``;
@@ -182,7 +188,7 @@ def textured_level(path: Path, image_uri: str | None = None, glb: bool = False, 
     sliver = np.array([[5, 0, 5], [6, 0, 5], [5.5, 0, 4], [7, 0, 5], [8, 0, 5], [9, 0, 5]], np.float32)  # 2nd collinear
     sliver_prim = g.Primitive(attributes=g.Attributes(POSITION=acc(sliver, g.VEC3)), material=1)
 
-    png = checker_png()
+    png = cells_png()
     images = [g.Image(uri=image_uri)] if image_uri else [g.Image(bufferView=put(png), mimeType="image/png")]
     gltf = g.GLTF2(
         asset=g.Asset(version="2.0", generator="pygltflib (dynlight tests)"),
@@ -200,7 +206,7 @@ def textured_level(path: Path, image_uri: str | None = None, glb: bool = False, 
         meshes=[g.Mesh(name="floor", primitives=[floor_prim]), g.Mesh(name="box", primitives=[box_prim]),
                 g.Mesh(name="sliver", primitives=[sliver_prim])],
         materials=[
-            g.Material(name="checker", doubleSided=double_sided, pbrMetallicRoughness=g.PbrMetallicRoughness(
+            g.Material(name="cells", doubleSided=double_sided, pbrMetallicRoughness=g.PbrMetallicRoughness(
                 baseColorTexture=g.TextureInfo(index=0), metallicFactor=0.0)),
             g.Material(name="grey", pbrMetallicRoughness=g.PbrMetallicRoughness(
                 baseColorFactor=[0.5, 0.5, 0.5, 1.0], metallicFactor=0.0)),

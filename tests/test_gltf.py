@@ -80,11 +80,12 @@ def test_zero_area_triangle_is_dropped_and_counted(level):
 
 
 def test_texture_material_and_uv_sets(level):
-    checker = next(m for m in level.materials if m.name == "checker")
-    ref = checker.base_color_texture
+    cells = next(m for m in level.materials if m.name == "cells")
+    ref = cells.base_color_texture
     assert ref is not None and ref.texcoord == 0 and ref.wrap == ("clamp", "clamp") and ref.nearest
     pixels = level.images[ref.image].pixels
-    assert pixels.shape == (32, 32, 4) and tuple(pixels[0, 0, :3]) == (220, 30, 30)  # red cell top left
+    assert pixels.shape == (32, 32, 4) and tuple(pixels[0, 0, :3]) == (40, 20, 40)  # cell (0, 0) top left
+    assert tuple(pixels[31, 0, :3]) == (40, 20, 220) and tuple(pixels[0, 31, :3]) == (220, 20, 40)
     floor = level.object_faces("floor")
     lo, hi = FLOOR_LIGHTMAP_UV
     uv1 = level.uv1[level.faces[floor]]
@@ -92,10 +93,32 @@ def test_texture_material_and_uv_sets(level):
     assert not level.face_has_uv1[level.object_faces("pillar")].any()
 
 
-def test_identity_changes_with_what_is_loaded(level_path, tmp_path):
-    a = load_scene(str(level_path), warn=lambda line: None)
-    assert a.identity == load_scene(str(level_path), warn=lambda line: None).identity
-    assert a.identity != load_scene(str(level_path), up="z", warn=lambda line: None).identity
+def test_identity_changes_with_what_is_loaded(tmp_path):
+    """The same files give the same identity wherever they are; an option, a texture's pixels or a
+    sampler's wrap mode changes it."""
+    import shutil
+
+    from PIL import Image
+
+    from tests.gltf_files import cells_png
+
+    (tmp_path / "a").mkdir()
+    path = textured_level(tmp_path / "a" / "level.gltf", image_uri="cells.png")
+    (tmp_path / "a" / "cells.png").write_bytes(cells_png())
+    quiet = lambda p, **kw: load_scene(str(p), warn=lambda line: None, **kw)  # noqa: E731
+    a = quiet(path)
+    assert a.images and a.identity == quiet(path).identity
+    shutil.copytree(tmp_path / "a", tmp_path / "moved")
+    assert quiet(tmp_path / "moved" / "level.gltf").identity == a.identity  # moving the files changes nothing
+    assert quiet(path, up="z").identity != a.identity
+    pixels = np.asarray(Image.open(tmp_path / "a" / "cells.png")).copy()
+    pixels[0, 0] = (1, 2, 3)
+    Image.fromarray(pixels).save(tmp_path / "moved" / "cells.png")  # one pixel of the texture
+    assert quiet(tmp_path / "moved" / "level.gltf").identity != a.identity
+    doc = json.loads(path.read_text())
+    doc["samplers"][0]["wrapS"] = 10497
+    (tmp_path / "a" / "level.gltf").write_text(json.dumps(doc))  # a wrap mode
+    assert quiet(path).identity != a.identity
 
 
 # --- accessors and topologies, from hand-written JSON ----------------------------------------------
@@ -115,10 +138,10 @@ def test_interleaved_strides_sparse_and_no_buffer_view(tmp_path):
         "count": 1, "indices": {"bufferView": sparse_idx, "componentType": USHORT},
         "values": {"bufferView": sparse_val}})
     idx = g.accessor(f.reshape(-1).astype(np.uint16), kind="SCALAR", component=USHORT)
-    # an accessor without a buffer view is all zeros, sparse on top of it: only vertex 1 is set
+    # an accessor without a buffer view is all zeros, sparse on top of it: vertices 1 and 2 are set
     zero_base = g.accessor(kind="VEC3", count=3, sparse={
-        "count": 1, "indices": {"bufferView": g.view(np.array([1], np.uint8).tobytes()), "componentType": UBYTE},
-        "values": {"bufferView": g.view(np.array([[1, 0, 0]], np.float32).tobytes())}})
+        "count": 2, "indices": {"bufferView": g.view(np.array([1, 2], np.uint8).tobytes()), "componentType": UBYTE},
+        "values": {"bufferView": g.view(np.array([[1, 0, 0], [0, 0, -1]], np.float32).tobytes())}})
     g.node(name="plain", mesh=g.mesh([{"attributes": {"POSITION": pos, "NORMAL": nrm}, "indices": idx}]))
     g.node(name="sparse", mesh=g.mesh([{"attributes": {"POSITION": pos_sparse, "NORMAL": nrm}, "indices": idx}]))
     g.node(name="zeros", mesh=g.mesh([{"attributes": {"POSITION": zero_base}}]))
@@ -127,9 +150,9 @@ def test_interleaved_strides_sparse_and_no_buffer_view(tmp_path):
     assert np.allclose(np.sort(plain[:, 2]), 0) and np.allclose(s.normals[s.faces[s.object_faces("plain")]], (0, 0, 1))
     moved = object_points(s, "sparse")
     assert np.isclose(moved[:, 2].max(), 1.0) and np.allclose(moved[moved[:, 2] > 0.5][0], (1, 1, 1))
-    # "zeros": the triangle (0,0,0), (1,0,0), (0,0,0) is degenerate and dropped
-    assert "zeros" in s.object_names and len(s.object_faces("zeros")) == 0
-    assert s.report.dropped_degenerate == 1
+    # "zeros": (0, 0, 0) from no buffer view, (1, 0, 0) and (0, 0, -1) from the sparse values
+    zeros = object_points(s, "zeros")
+    assert {tuple(np.round(p, 6)) for p in zeros} == {(0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)}
 
 
 def test_normalized_integer_attributes(tmp_path):

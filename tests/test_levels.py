@@ -9,15 +9,13 @@ import numpy as np
 import pytest
 
 from tests.conftest import ROOT, make_view_data, run_cli
-from tests.gltf_files import FLOOR_LIGHTMAP_UV, FLOOR_SIZE, RawGltf, quad_xz, textured_level
+from tests.gltf_files import FLOOR_LIGHTMAP_UV, FLOOR_SIZE, RawGltf, cell_colour, quad_xz, textured_level
 from viewer.bake import BakeSettings, bake
 from viewer.bake.atlas import build_atlas
 from viewer.errors import UserError
 from viewer.scene import builtin_scene, load_scene
 
 CORNELL = ROOT / "assets" / "levels" / "cornell-box" / "CornellBox.glb"
-RED_LINEAR = 0.716  # sRGB 220 decoded
-DARK_LINEAR = 0.0129  # sRGB 30 decoded
 
 
 def quiet(path, **kw):
@@ -39,12 +37,20 @@ def level_bake(level):
     return bake(level, BakeSettings(resolution=128, samples=8), progress=False)
 
 
-def checker_cell_is_red(x, y):
-    """The floor's checkerboard (tests/gltf_files.py): u = (x + h) / 2h, v = (h - y) / 2h, 4 x 4 cells."""
+def floor_cell(x, y):
+    """(row, col) of the floor's 4 x 4 texture cells (tests/gltf_files.py) at floor points: u = (x + h) / 2h,
+    v = (h - y) / 2h; row 0 at v = 0, the image's top, which lies at the floor's +y (north) edge."""
     h = FLOOR_SIZE / 2
-    col = np.floor((x + h) / (2 * h) * 4).astype(int)
-    row = np.floor((h - y) / (2 * h) * 4).astype(int)
-    return (row + col) % 2 == 0
+    col = np.clip(np.floor((x + h) / (2 * h) * 4).astype(int), 0, 3)
+    row = np.clip(np.floor((h - y) / (2 * h) * 4).astype(int), 0, 3)
+    return row, col
+
+
+def expected_albedo(x, y):
+    """Linear albedo of the floor's texture at floor points (cell colours decoded from sRGB)."""
+    from viewer.color import decode_u8
+
+    return decode_u8(cell_colour(*floor_cell(x, y)).astype(np.uint8))
 
 
 def distance_to_cell_border(x, y):
@@ -169,10 +175,10 @@ def test_baked_albedo_follows_the_texture(level, level_bake):
     x, y = pos[sel, 0], pos[sel, 1]
     texel_m = 1.0 / level_bake.meta["atlas"]["texels_per_unit"]
     inner = distance_to_cell_border(x, y) > 1.5 * texel_m
-    red = checker_cell_is_red(x, y)[inner]
     albedo = a["albedo"][sel][inner]
-    assert np.allclose(albedo[red], (RED_LINEAR, DARK_LINEAR, DARK_LINEAR), atol=0.01)
-    assert np.allclose(albedo[~red], (DARK_LINEAR, DARK_LINEAR, RED_LINEAR), atol=0.01)
+    expected = expected_albedo(x[inner], y[inner])
+    assert len(np.unique(expected, axis=0)) == 16  # every cell is seen
+    assert np.allclose(albedo, expected, atol=0.01)
     # untextured objects carry their factor
     grey = a["albedo"][a["mask"] & (pos[..., 2] > 0.5)]
     assert np.allclose(grey, 0.5, atol=1e-6)
@@ -180,6 +186,7 @@ def test_baked_albedo_follows_the_texture(level, level_bake):
 
 @pytest.mark.parametrize("mode", ["lerp", "cpu-idct", "gpu-idct/fast", "shadowmap"])
 def test_shot_pixels_follow_the_texture(ctx, level, level_bake, mode):
+    from viewer.color import decode_u8
     from viewer.headless import render_image
     from viewer.render.camera import top_down_camera
     from viewer.render.modes import FrameState
@@ -191,20 +198,22 @@ def test_shot_pixels_follow_the_texture(ctx, level, level_bake, mode):
         size = (256, 256)
         camera = top_down_camera(centre=(0.0, 0.0, 0.0), height=10.0)
         image, _ = render_image(renderer, mode, FrameState(phase=0.3), size, camera=camera)
-        # the centre of every checker cell, projected to the screen
+        light, _ = render_image(renderer, mode, FrameState(phase=0.3, light_only=True), size, camera=camera)
+        # the centre of every texture cell, projected to the screen
         cell = FLOOR_SIZE / 4
         centres = (np.arange(4) + 0.5) * cell - FLOOR_SIZE / 2
-        x, y = np.meshgrid(centres, centres)
-        p = np.c_[x.ravel(), y.ravel(), np.zeros(16), np.ones(16)]
+        x, y = (v.ravel() for v in np.meshgrid(centres, centres))
+        p = np.c_[x, y, np.zeros(16), np.ones(16)]
         clip = (camera.view_proj(1.0) @ p.T).T
         ndc = clip[:, :2] / clip[:, 3:]
         px = np.clip(((ndc[:, 0] + 1) / 2 * size[0]).astype(int), 0, size[0] - 1)
         py = np.clip(((1 - ndc[:, 1]) / 2 * size[1]).astype(int), 0, size[1] - 1)  # image row 0 is the top
-        seen = ~((y.ravel() > 2) & (x.ravel() > 0))  # the pillar (x 0.5..3.5, y 2.5..3.5) hides two cells
-        rgb = image[py, px].astype(int)[seen]
-        red = checker_cell_is_red(x.ravel(), y.ravel())[seen]
-        assert len(rgb) == 14
-        assert (rgb[red, 0] > 2 * rgb[red, 2]).all() and (rgb[~red, 2] > 2 * rgb[~red, 0]).all(), rgb
+        seen = ~((y > 2) & (x > 0))  # the pillar (x 0.5..3.5, y 2.5..3.5) hides two cells
+        # what the screen says the albedo is: the lit frame over the light alone, in linear light
+        shown = decode_u8(image[py, px]) / np.maximum(decode_u8(light[py, px]), 1e-3)
+        expected = expected_albedo(x, y)
+        assert seen.sum() == 14
+        assert np.abs(shown[seen] - expected[seen]).max() < 0.06, np.c_[shown[seen], expected[seen]]
     finally:
         renderer.release()
 
@@ -217,11 +226,12 @@ def test_cache_misses_when_only_the_bin_changes(tmp_path):
     path = textured_level(tmp_path / "lvl.gltf")
     settings = BakeSettings(resolution=64, samples=4)
     before = cached_bake_path(quiet(path), settings)
+    gltf_bytes = path.read_bytes()
     blob = bytearray(path.with_suffix(".bin").read_bytes())
     value = np.frombuffer(bytes(blob[0:4]), np.float32)[0]
     blob[0:4] = np.float32(value - 0.25).tobytes()  # the floor's first corner moves 25 cm
     path.with_suffix(".bin").write_bytes(bytes(blob))
-    assert path.read_bytes() == path.read_bytes()  # the .gltf itself is untouched
+    assert path.read_bytes() == gltf_bytes  # the .gltf itself is untouched
     after = cached_bake_path(quiet(path), settings)
     assert after != before
 
@@ -334,3 +344,77 @@ def test_double_sided_texcoord1_serves_both_sides(tmp_path):
     a, b = atlas.uv[front].reshape(-1, 2), atlas.uv[back].reshape(-1, 2)
     assert a.min(axis=0)[0] >= b.max(axis=0)[0] or b.min(axis=0)[0] >= a.max(axis=0)[0] or \
         a.min(axis=0)[1] >= b.max(axis=0)[1] or b.min(axis=0)[1] >= a.max(axis=0)[1]  # separate blocks
+
+
+def test_viewer_textures_wrap_as_the_bake_samples_them(ctx, tmp_path):
+    """A texture repeated and mirrored over a quad (UVs from -1 to 2, wrapS mirrored repeat, wrapT
+    repeat, nearest): the viewer's fragments show the texel the bake's CPU sampler picks, at the
+    centre of every texel of the three periods (the mirrored axis is drawn from a doubled texture)."""
+    from tests.gltf_files import cells_png
+    from viewer.bench import GeometryReference
+    from viewer.headless import Offscreen
+    from viewer.render.camera import top_down_camera
+    from viewer.render.modes import FrameState
+    from viewer.render.renderer import Renderer
+    from viewer.scene.texture import MipChain
+
+    g = RawGltf()
+    p, f = quad_xz(4.0)
+    uv = np.array([[-1, 2], [2, 2], [2, -1], [-1, -1]], np.float32)
+    g.doc["images"] = [{"bufferView": g.view(cells_png(4, 4)), "mimeType": "image/png"}]
+    g.doc["samplers"] = [{"wrapS": 33648, "wrapT": 10497, "magFilter": 9728}]
+    g.doc["textures"] = [{"source": 0, "sampler": 0}]
+    g.doc["materials"] = [{"name": "tiles", "pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}}]
+    g.node(name="q", mesh=g.mesh([{"attributes": {"POSITION": g.accessor(p), "TEXCOORD_0": g.accessor(uv, "VEC2")},
+                                   "indices": g.accessor(f.reshape(-1), "SCALAR", 5125), "material": 0}]))
+    scene = quiet(g.write(tmp_path / "tiles.gltf"))
+    ref = scene.materials[0].base_color_texture
+    assert ref.wrap == ("mirror", "repeat") and ref.nearest
+    result = bake(scene, BakeSettings(resolution=32, samples=2, shadow_rays=1, sky_rays=1), progress=False)
+    renderer = Renderer(ctx, make_view_data(result.meta, result.arrays, keep=2, scene=scene))
+    target = Offscreen(ctx, (384, 384))
+    try:
+        camera = top_down_camera(centre=(0.0, 0.0, 0.0), height=5.0)
+        view_proj = camera.view_proj(1.0)
+        albedo_only = GeometryReference(renderer)
+        albedo_only.prepare()
+        renderer.frame(albedo_only, FrameState(), view_proj, target.fbo)  # albedo alone, linear
+        image = target.image()
+        # texel centres over the whole UV range [-1, 2]^2 (16 texels a period), mapped back to the floor
+        t = (np.arange(-16, 32) + 0.5) / 16
+        u, v = (a.ravel() for a in np.meshgrid(t, t))
+        x, y = 4 * (u + 1) / 3 - 2, 2 - 4 * (v + 1) / 3
+        clip = (view_proj @ np.c_[x, y, np.zeros_like(x), np.ones_like(x)].T).T
+        ndc = clip[:, :2] / clip[:, 3:]
+        px = ((ndc[:, 0] + 1) / 2 * 384).astype(int)
+        py = ((1 - ndc[:, 1]) / 2 * 384).astype(int)
+        shown = image[py, px].astype(np.float64) / 255
+        expected = MipChain(scene.images[ref.image].pixels).sample(np.c_[u, v], ref.wrap, nearest=True)
+        assert np.abs(shown - expected).max() <= 1.5 / 255
+        # and the mirror shows: the period left of u = 0 is the image flipped, the one right of 1 too
+        assert len(np.unique(np.round(expected, 4), axis=0)) == 16
+    finally:
+        target.release()
+        renderer.release()
+
+
+def test_wrap_index_and_mips():
+    from viewer.scene.texture import MipChain, wrap_index
+
+    i = np.arange(-6, 10)
+    assert wrap_index(i, 4, "repeat").tolist() == [2, 3, 0, 1, 2, 3, 0, 1, 2, 3, 0, 1, 2, 3, 0, 1]
+    assert wrap_index(i, 4, "mirror").tolist() == [2, 3, 3, 2, 1, 0, 0, 1, 2, 3, 3, 2, 1, 0, 0, 1]
+    assert wrap_index(i, 4, "clamp").tolist() == [0, 0, 0, 0, 0, 0, 0, 1, 2, 3, 3, 3, 3, 3, 3, 3]
+    rng = np.random.default_rng(2)
+    pixels = rng.integers(0, 256, (6, 5, 4), dtype=np.uint8)
+    chain = MipChain(pixels)
+    assert [lv.shape[:2] for lv in chain.levels] == [(6, 5), (3, 3), (2, 2), (1, 1)]
+    from viewer.color import decode_u8
+
+    linear = decode_u8(pixels[..., :3])
+    assert np.allclose(chain.levels[1][0, 0], linear[:2, :2].mean(axis=(0, 1)), atol=1e-6)  # a 2x2 box
+    # bilinear at a point a quarter between texel centres, in the interior
+    uv = np.array([[(1.5 + 0.25) / 5, (2.5 + 0.5) / 6]])
+    got = chain.sample(uv, ("clamp", "clamp"))[0]
+    want = 0.5 * (0.75 * linear[2, 1] + 0.25 * linear[2, 2]) + 0.5 * (0.75 * linear[3, 1] + 0.25 * linear[3, 2])
+    assert np.allclose(got, want, atol=1e-6)

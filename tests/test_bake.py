@@ -188,11 +188,17 @@ def test_trace_pool_gives_the_rays_of_one_process():
     sun /= np.linalg.norm(sun)
     rows = [(0, 700), (900, 2500), (2600, 3000)]
     results = []
-    for workers in (0, 1):
+    other = -sun * np.float32([1, 1, -1])
+    for workers in (0, 2):
         with TracePool(scene.triangles, origins, sky_frames(normals), workers=workers) as pool:
-            results.append((pool.sun_visibility(rows, sun), sky_visibility(pool, origins, normals, 16), pool.rays))
-    (sun0, sky0, rays0), (sun1, sky1, rays1) = results
-    assert np.array_equal(sun0, sun1) and np.array_equal(sky0, sky1) and rays0 == rays1
-    assert rays0 == (700 + 1600 + 400) * m + t * 16
+            assert pool.workers == workers
+            pool.submit_sun(rows, sun, 0)
+            pool.submit_sun(rows[:1], other, 1)  # two samples in flight, as the bake has them
+            first, second = pool.collect(0), pool.collect(1)
+            results.append((first, second, sky_visibility(pool, origins, normals, 16), pool.rays))
+    (sun0, other0, sky0, rays0), (sun1, other1, sky1, rays1) = results
+    assert np.array_equal(sun0, sun1) and np.array_equal(other0, other1) and np.array_equal(sky0, sky1)
+    assert rays0 == rays1 and not np.array_equal(sun0[:700], other0[:700])
+    assert rays0 == (700 + 1600 + 400 + 700) * m + t * 16
     assert 0.05 < (sun0[:700] < 1).mean() < 0.95  # the cube's shadow falls on some of them
     assert np.all(sun0[700:900] == 0)  # rows not asked for stay 0

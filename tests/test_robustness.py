@@ -47,7 +47,7 @@ def test_interrupt_during_bake_leaves_no_file(tmp_path, monkeypatch, capsys, poo
     from viewer.bake.parallel import TracePool
 
     calls = {"n": 0}
-    real = TracePool.sun_visibility
+    real = TracePool.collect
 
     def interrupted(self, *args, **kwargs):
         calls["n"] += 1
@@ -55,7 +55,7 @@ def test_interrupt_during_bake_leaves_no_file(tmp_path, monkeypatch, capsys, poo
             raise KeyboardInterrupt
         return real(self, *args, **kwargs)
 
-    monkeypatch.setattr(TracePool, "sun_visibility", interrupted)
+    monkeypatch.setattr(TracePool, "collect", interrupted)
     if pool:
         monkeypatch.setattr(bake_module, "POOL_MIN_RAYS", 0)
         monkeypatch.setattr(bake_module, "cores", lambda: 2)

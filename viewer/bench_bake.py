@@ -1,9 +1,10 @@
 """Bake benchmark: the bake's rays per second next to Embree's own throughput on the same rays.
 
-Every occlusion query of the bake is timed around ``EmbreeScene.run`` alone (wall clock,
-``time.perf_counter``): rays divided by that time is embreex's raw throughput on exactly
-the rays the bake traced, in the same run. The bake's own rate divides the same rays by the
-wall time of the whole tracing stage (ray setup, lighting, encoding, dilation included).
+Embree's raw throughput is measured on the bake's own rays, cores and processes: after the
+bake, a few samples' sun rays and a chunk of its sky rays are traced again back to back, with
+nothing else to do in between (wall clock, ``time.perf_counter``). The bake's own rate divides
+all its rays by the wall time of the whole tracing stages (ray setup, lighting, encoding,
+dilation included). The time inside ``EmbreeScene.run`` of every tracing process is reported too.
 """
 
 from __future__ import annotations
@@ -27,8 +28,8 @@ def run_bake_benchmark(scene_spec: str, settings, json_path: Path | None, progre
     scene = load_scene(scene_spec, up=up)
     load_s = time.perf_counter() - start
     start = time.perf_counter()
-    result = bake(scene, settings, progress=progress)
-    bake_s = time.perf_counter() - start
+    result = bake(scene, settings, progress=progress, calibrate=True)
+    bake_s = time.perf_counter() - start - result.stats.raw_sun_s - result.stats.raw_sky_s  # less the calibration
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         target = Path(tmp) / "bench.npz"
@@ -36,10 +37,11 @@ def run_bake_benchmark(scene_spec: str, settings, json_path: Path | None, progre
         write_s = time.perf_counter() - t0
         file_bytes = os.path.getsize(target)
     s = result.stats
-    derived = s.as_dict()
     traced_s = s.sun_s + s.sky_s
     rays = s.sun_rays + s.sky_rays
     embree_s = s.sun_embree_s + s.sky_embree_s
+    raw_sun, raw_sky = s.raw_sun_rays / s.raw_sun_s, s.raw_sky_rays / s.raw_sky_s
+    raw = rays / (s.sun_rays / raw_sun + s.sky_rays / raw_sky)  # the same mix of rays at the raw rates
     report = {
         "clock": "wall (time.perf_counter)",
         "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(),
@@ -55,12 +57,14 @@ def run_bake_benchmark(scene_spec: str, settings, json_path: Path | None, progre
         "covered_texels": s.covered_texels,
         "rays": {"sun": s.sun_rays, "sky": s.sky_rays, "total": rays},
         "bake_rays_per_s": rays / traced_s,
-        "embree_raw_rays_per_s": rays / embree_s,
-        "throughput_ratio": (rays / traced_s) / (rays / embree_s),
-        "sun_rays_per_s": derived["sun_rays_per_s"],
-        "sun_embree_raw_rays_per_s": derived["sun_embree_rays_per_s"],
-        "sun_throughput_ratio": derived["sun_throughput_ratio"],
-        "sky_throughput_ratio": s.sky_embree_s / s.sky_s,
+        "embree_raw_rays_per_s": raw,
+        "throughput_ratio": (rays / traced_s) / raw,
+        "sun_rays_per_s": s.sun_rays / s.sun_s,
+        "sun_embree_raw_rays_per_s": raw_sun,
+        "sun_throughput_ratio": s.sun_rays / s.sun_s / raw_sun,
+        "sky_throughput_ratio": s.sky_rays / s.sky_s / raw_sky,
+        "calibration": {"sun_rays": s.raw_sun_rays, "sun_s": s.raw_sun_s, "sky_rays": s.raw_sky_rays, "sky_s": s.raw_sky_s},
+        "inside_run_rays_per_s": rays / embree_s,  # time inside EmbreeScene.run, averaged over the processes
         # the default scene's bake in a minute; a level from a file (zdm2: 58k triangles) in 90 s
         "goals": {"throughput_ratio_min": 0.70, "bake_s_max": 60.0 if scene.source.startswith("builtin:") else 90.0},
         "atlas": {"coverage": s.coverage, "texels_per_metre": s.texels_per_metre, "charts": s.charts},
@@ -76,7 +80,9 @@ def run_bake_benchmark(scene_spec: str, settings, json_path: Path | None, progre
                       f"< {report['goals']['bake_s_max']:g} s"),
         ("rays traced", f"{rays / 1e6:.1f} M ({s.sun_rays / 1e6:.1f} M sun, {s.sky_rays / 1e6:.1f} M sky)"),
         ("bake rays/s", f"{report['bake_rays_per_s'] / 1e6:.1f} M/s (tracing stages, wall clock)"),
-        ("embreex raw rays/s", f"{report['embree_raw_rays_per_s'] / 1e6:.1f} M/s (same rays, run() alone)"),
+        ("embreex raw rays/s", f"{report['embree_raw_rays_per_s'] / 1e6:.1f} M/s (the bake's rays traced again back "
+                               f"to back on the same processes; {report['inside_run_rays_per_s'] / 1e6:.1f} M/s by "
+                               "the time inside run())"),
         ("ratio", f"{report['throughput_ratio']:.0%} (sun {report['sun_throughput_ratio']:.0%}, "
                   f"sky {report['sky_throughput_ratio']:.0%}); goal >= 70%"),
     ]

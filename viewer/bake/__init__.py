@@ -78,6 +78,10 @@ class BakeStats:
     dropped_degenerate: int = 0  # zero-area triangles the loader dropped
     dropped_nonfinite: int = 0
     skipped_primitives: int = 0  # primitives that are not triangles (points, lines)
+    raw_sun_rays: int = 0  # calibration (bake(..., calibrate=True)): rays traced back to back ...
+    raw_sun_s: float = 0.0  # ... and their wall time
+    raw_sky_rays: int = 0
+    raw_sky_s: float = 0.0
 
     def as_dict(self) -> dict:
         d = dict(self.__dict__)
@@ -126,8 +130,30 @@ def texel_albedo(scene: Scene, g, lightmap_uv: np.ndarray, resolution: int) -> n
     return texture.texel_albedo(scene, g.point_face, g.point_bary, footprint)
 
 
+CALIBRATION_SAMPLES = 8  # sun samples traced again back to back for Embree's raw throughput (bench-bake)
+
+
+def _calibrate(tracer, stats: BakeStats, suns, normal_sorted, group_starts, ends, frame) -> None:
+    """Embree's raw throughput on the bake's own rays and cores: a few samples' sun rays and one
+    chunk of sky rays traced again, one after the other, with nothing else to do in between (wall
+    clock, the same tracer and helper processes)."""
+    from viewer.bake.raytrace import sky_directions
+
+    rays0 = tracer.rays
+    t0 = time.perf_counter()
+    for i in np.linspace(0, len(suns) - 1, CALIBRATION_SAMPLES).astype(int):
+        sun = suns[i].astype(np.float32)
+        facing = np.maximum.reduceat(normal_sorted @ sun, group_starts) > 0.0
+        tracer.sun_visibility(zip(group_starts[facing], ends[facing]), sun)
+    stats.raw_sun_s, stats.raw_sun_rays = time.perf_counter() - t0, tracer.rays - rays0
+    rays0 = tracer.rays
+    t0 = time.perf_counter()
+    tracer.sky_free_count(frame, sky_directions(8))
+    stats.raw_sky_s, stats.raw_sky_rays = time.perf_counter() - t0, tracer.rays - rays0
+
+
 def _trace(tracer, settings: BakeSettings, normal_sorted, frame, group_starts, order, g, nearest, phases, suns,
-           stats: BakeStats, progress):
+           stats: BakeStats, progress, calibrate: bool = False):
     """The sky term (once) and every sample's sun light, encoded and dilated. ``order``: texels
     (g.texels order) in the tracer's (normal group) order; ``nearest`` (H*W,) each atlas texel's
     nearest covered texel. Returns (samples (N, H*W, 3) uint8, sky (T,) in g.texels order,
@@ -153,13 +179,19 @@ def _trace(tracer, settings: BakeSettings, normal_sorted, frame, group_starts, o
     index = np.empty((res * res, 3), dtype=np.float32)
     ends = np.append(group_starts[1:], len(order))
 
+    def submit(i):  # the texel runs whose normals face the sun at sample i, traced in slot i % 2
+        sun = suns[i].astype(np.float32)
+        facing = np.maximum.reduceat(normal_sorted @ sun, group_starts) > 0.0
+        tracer.submit_sun(zip(group_starts[facing], ends[facing]), sun, i % 2)
+
     t0 = time.perf_counter()
     with progress_bar(n, "bake", progress, unit="sample") as bar:
+        submit(0)
         for i in range(n):
-            sun = suns[i].astype(np.float32)
-            ndotl = normal_sorted @ sun
-            facing = np.maximum.reduceat(ndotl, group_starts) > 0.0
-            direct = tracer.sun_visibility(zip(group_starts[facing], ends[facing]), sun)
+            if i + 1 < n:
+                submit(i + 1)  # traced by the helper processes while this one encodes sample i
+            direct = tracer.collect(i % 2)
+            ndotl = normal_sorted @ suns[i].astype(np.float32)
             np.maximum(ndotl, 0.0, out=ndotl)
             direct *= ndotl
             # linear light, pre-scaled to the sRGB table's index
@@ -169,12 +201,15 @@ def _trace(tracer, settings: BakeSettings, normal_sorted, frame, group_starts, o
             bar.update(1)
     sun_s = time.perf_counter() - t0
     stats.sun_rays, stats.sun_embree_s = tracer.rays, tracer.embree_s
+    if calibrate:
+        _calibrate(tracer, stats, suns, normal_sorted, group_starts, ends, frame)
     sky = sky[rank]  # back to g.texels order
     return samples, sky, sky_s, sun_s
 
 
-def bake(scene: Scene, settings: BakeSettings, progress: bool = True) -> BakeResult:
-    """Bake ``settings.samples`` lightmaps of ``scene``. Pure function of its inputs."""
+def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate: bool = False) -> BakeResult:
+    """Bake ``settings.samples`` lightmaps of ``scene``. Pure function of its inputs. ``calibrate``:
+    also measure Embree's raw throughput on the bake's rays (stats.raw_*; bench-bake)."""
     settings.validate()
     stats = BakeStats()
     res, n = settings.resolution, settings.samples
@@ -217,7 +252,7 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True) -> BakeRes
     origins = np.ascontiguousarray(origins, dtype=np.float32)
     # helper processes trace on the other cores where the bake is big enough to pay their start
     expected_rays = len(order) * (settings.shadow_rays * n / 2 + settings.sky_rays)
-    workers = cores() - 1 if expected_rays >= POOL_MIN_RAYS else 0
+    workers = cores() if expected_rays >= POOL_MIN_RAYS and cores() > 1 else 0
     nearest = nearest_covered(g.mask)  # (H*W,) flat index of each texel's nearest covered texel
     phases = sample_phases(n)
     suns = toward_sun(phases, settings.yaw_deg)
@@ -227,7 +262,7 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True) -> BakeRes
         if tracer.note:
             print(f"dynlight: warning: {tracer.note}", file=sys.stderr)
         samples, sky, stats.sky_s, stats.sun_s = _trace(tracer, settings, normal_sorted, frame, group_starts, order,
-                                                      g, nearest, phases, suns, stats, progress)
+                                                      g, nearest, phases, suns, stats, progress, calibrate)
 
     meta = {
         "format": constants.BAKE_FORMAT,

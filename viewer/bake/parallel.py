@@ -1,12 +1,13 @@
 """Occlusion rays on every core: helper processes sharing the bake's ray origins.
 
 embreex traces one ray at a time and holds Python's GIL while it does (measured here: two
-threads reach 1.15 cores), so threads do not help. ``TracePool`` starts ``workers`` helper
-processes (spawned, each with its own Embree scene of the same triangles) and puts the
-triangles, the texels' ray origins, their tangent frames and one output array in shared
-memory: a task is only a few numbers (which texel rows, which direction), the rays never
-travel through a pipe. Each call splits its rows into equal shares, one per process, the
-calling process included; results are exactly those of a single process, ray for ray.
+threads reach 1.15 cores), so threads do not help. ``TracePool`` starts one helper process per
+core (spawned, each with its own Embree scene of the same triangles) and puts the triangles,
+the texels' ray origins, their tangent frames and the output slots in shared memory: a task is
+only a few numbers (which texel rows, which direction), the rays never travel through a pipe.
+Each task's rows are split into equal shares, one per helper; the bake's own process encodes
+one sample while the helpers trace the next. Results are exactly those of a single process,
+ray for ray.
 """
 
 from __future__ import annotations
@@ -116,10 +117,11 @@ def _worker(conn, specs):
                 break
             tracer.rays, tracer.embree_s = 0, 0.0
             if task[0] == "sun":
-                _sun_rows(tracer, origins, task[1], task[2], out)
+                _, rows, direction, slot = task
+                _sun_rows(tracer, origins, rows, direction, out[slot])
             else:
-                _, a, b, local, first = task
-                _sky_rows(tracer, origins, shared["frame"].array, a, b, local, first, out)
+                _, a, b, local, first, slot = task
+                _sky_rows(tracer, origins, shared["frame"].array, a, b, local, first, out[slot])
             conn.send((tracer.rays, tracer.embree_s))
     finally:
         for s in shared.values():
@@ -145,28 +147,36 @@ def _split(rows, parts: int):
 
 
 class TracePool:
-    """Sun and sky visibility of the bake's texels on ``workers`` helper processes plus this one.
+    """Sun and sky visibility of the bake's texels, on ``workers`` helper processes or in this one.
+
+    With helpers, this process only hands out work and uses the results: ``submit_sun`` sends a
+    sample's rays and returns at once, so the bake can encode the previous sample while the
+    helpers trace the next one (``collect`` waits for a sample's result). Two output slots in
+    shared memory hold the sample being traced and the one being used.
 
     origins (T, M, 3) float32: each texel's M jittered, offset ray origins; frame (3T, 3) float32
     (optional, for the sky): per texel the rows of its tangent frame (raytrace.sky_visibility).
-    ``rays`` counts every ray; ``embree_s`` is the time each process spent inside Embree, averaged
-    over the processes: rays / embree_s is Embree's own throughput on these cores, with nothing of
+    ``rays`` counts every ray; ``embree_s`` is the time each tracing process spent inside Embree,
+    averaged over them: rays / embree_s is Embree's own throughput on these cores, with nothing of
     the pool's overhead or of uneven shares in it. Where /dev/shm cannot hold the shared arrays the
     pool runs in this process alone (``workers`` becomes 0, ``note`` says why).
     """
+
+    SLOTS = 2
 
     def __init__(self, triangles: np.ndarray, origins: np.ndarray, frame: np.ndarray | None = None,
                  workers: int | None = None):
         from viewer.bake.raytrace import OcclusionTracer
 
-        self.workers = cores() - 1 if workers is None else workers
-        self.tracer = OcclusionTracer(triangles)
+        self.workers = cores() if workers is None else workers
+        self.tracer = OcclusionTracer(triangles)  # this process's own, when it traces alone
         self.origins = origins
         self.rays, self.embree_s = 0, 0.0
         self.note = None
         self._shared, self._conns, self._procs = {}, [], []
-        self.out = np.zeros(len(origins), dtype=np.float32)
-        need = origins.nbytes + np.asarray(triangles, dtype=np.float32).nbytes + len(origins) * 4 \
+        self.out = np.zeros((self.SLOTS, len(origins)), dtype=np.float32)
+        self._pending: dict[int, bool] = {}
+        need = origins.nbytes + np.asarray(triangles, dtype=np.float32).nbytes + self.out.nbytes \
             + (0 if frame is None else frame.nbytes)
         free = shared_memory_free()
         if self.workers > 0 and free is not None and need > 0.8 * free:
@@ -174,12 +184,13 @@ class TracePool:
                          f"{need / 2**20:.0f} MiB: tracing on one core")
             self.workers = 0
         if self.workers <= 0:
+            self.workers = 0
             return
         try:
             self._shared = {
                 "triangles": _Shared((len(triangles) * 3, 3), np.float32, data=np.asarray(triangles).reshape(-1, 3)),
                 "origins": _Shared(origins.shape, np.float32, data=origins),
-                "out": _Shared((len(origins),), np.float32),
+                "out": _Shared(self.out.shape, np.float32),
             }
             if frame is not None:
                 self._shared["frame"] = _Shared(frame.shape, np.float32, data=frame)
@@ -202,38 +213,62 @@ class TracePool:
             self.close()
             raise
 
-    def _run(self, tasks, own):
-        """Send one task to each worker, run ``own`` here, wait for all; count rays and Embree time."""
-        for conn, task in zip(self._conns, tasks):
-            conn.send(task)
-        self.tracer.rays, self.tracer.embree_s = 0, 0.0
-        own()
-        rays, embree_s = self.tracer.rays, self.tracer.embree_s
+    def _count(self, rays: int, embree_s: float, processes: int) -> None:
+        self.rays += rays
+        self.embree_s += embree_s / processes
+
+    def _gather(self) -> None:
+        """Wait for one reply from every helper (the oldest task each has) and count it."""
+        rays = embree_s = 0.0
         for conn in self._conns:
             worker_rays, worker_s = conn.recv()
             rays += worker_rays
             embree_s += worker_s
-        self.embree_s += embree_s / (len(self._conns) + 1)
-        self.rays += rays
+        self._count(int(rays), embree_s, len(self._conns))
+
+    def submit_sun(self, rows, direction: np.ndarray, slot: int) -> None:
+        """Start tracing the sun visibility of the texels in the row ranges ``rows`` into ``slot``."""
+        if slot in self._pending:
+            raise RuntimeError(f"slot {slot} still holds a result nobody collected")
+        direction = np.asarray(direction, dtype=np.float32)
+        self.out[slot] = 0.0
+        rows = list(rows)
+        if not self._conns:
+            self.tracer.rays, self.tracer.embree_s = 0, 0.0
+            _sun_rows(self.tracer, self.origins, rows, direction, self.out[slot])
+            self._count(self.tracer.rays, self.tracer.embree_s, 1)
+        else:
+            for conn, share in zip(self._conns, _split(rows, len(self._conns))):
+                conn.send(("sun", share, direction, slot))
+        self._pending[slot] = True
+
+    def collect(self, slot: int) -> np.ndarray:
+        """(T,) float32: the result of the oldest submitted sample, which is in ``slot``, 0 outside its rows."""
+        if not self._pending.pop(slot, False):
+            raise RuntimeError(f"nothing was submitted to slot {slot}")
+        if self._conns:
+            self._gather()
+        return self.out[slot].copy()
 
     def sun_visibility(self, rows, direction: np.ndarray) -> np.ndarray:
         """(T,) float32: the sun visibility of the texels in the row ranges ``rows``, 0 elsewhere."""
-        self.out[:] = 0.0
-        shares = _split(list(rows), len(self._conns) + 1)
-        direction = np.asarray(direction, dtype=np.float32)
-        self._run([("sun", share, direction) for share in shares[1:]],
-                  lambda: _sun_rows(self.tracer, self.origins, shares[0], direction, self.out))
-        return self.out.copy()
+        self.submit_sun(rows, direction, 0)
+        return self.collect(0)
 
     def sky_free_count(self, frame: np.ndarray, local: np.ndarray, first: int = 0) -> np.ndarray:
         """(T,) float32: how many of the rays ``local`` (rays, 3) see the sky from each texel
         (raytrace.sky_free_count, split over the processes by texel rows)."""
         t = len(self.origins)
-        bounds = np.linspace(0, t, len(self._conns) + 2).astype(int)
-        self._run([("sky", int(a), int(b), local, first) for a, b in zip(bounds[1:-1], bounds[2:])],
-                  lambda: _sky_rows(self.tracer, self.origins, frame, int(bounds[0]), int(bounds[1]), local, first,
-                                    self.out))
-        return self.out.copy()
+        if not self._conns:
+            self.tracer.rays, self.tracer.embree_s = 0, 0.0
+            _sky_rows(self.tracer, self.origins, frame, 0, t, local, first, self.out[0])
+            self._count(self.tracer.rays, self.tracer.embree_s, 1)
+            return self.out[0].copy()
+        bounds = np.linspace(0, t, len(self._conns) + 1).astype(int)
+        for conn, a, b in zip(self._conns, bounds[:-1], bounds[1:]):
+            conn.send(("sky", int(a), int(b), local, first, 0))
+        self._gather()
+        return self.out[0].copy()
 
     def close(self) -> None:
         for conn in self._conns:

@@ -399,7 +399,7 @@ class _Loader:
                                            lightmap_scale=lightmap_scale))
         weights = node.get("weights", mesh.get("weights"))
         skin = self.doc._item("skins", node["skin"]) if "skin" in node else None
-        for p_index, prim in enumerate(mesh.get("primitives", [])):
+        for prim in mesh.get("primitives", []):
             self.primitive(obj, prim, matrix, weights, skin, world, f"mesh {mesh.get('name') or mesh_index!r}")
 
     def primitive(self, obj, prim, matrix, weights, skin, world, label) -> None:

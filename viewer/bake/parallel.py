@@ -169,7 +169,7 @@ class TracePool:
         from viewer.bake.raytrace import OcclusionTracer
 
         self.workers = cores() if workers is None else workers
-        self.tracer = OcclusionTracer(triangles)  # this process's own, when it traces alone
+        self.tracer = None  # this process's own Embree scene, built only when it traces alone
         self.origins = origins
         self.rays, self.embree_s = 0, 0.0
         self.note = None
@@ -185,6 +185,7 @@ class TracePool:
             self.workers = 0
         if self.workers <= 0:
             self.workers = 0
+            self.tracer = OcclusionTracer(triangles)
             return
         try:
             self._shared = {

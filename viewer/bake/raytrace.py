@@ -117,8 +117,8 @@ def sky_visibility(tracer, origins: np.ndarray, normals: np.ndarray, rays: int, 
 
     origins (T, M, 3) float32 offset jittered points; normals (T, 3) unit shading normals
     -> (T,) float32. Directions: sky_directions(rays) in each texel's sky_frames frame; ray k
-    leaves from jittered point k mod M. ``tracer``: an OcclusionTracer, or a TracePool (whose
-    processes share the rows of each chunk of ``chunk`` ray directions). ``frame``: sky_frames(normals)
+    leaves from jittered point k mod M. ``tracer``: a TracePool (viewer/bake/parallel.py), whose
+    processes share the rows of each chunk of ``chunk`` ray directions. ``frame``: sky_frames(normals)
     where the caller has it already.
     """
     frame = sky_frames(normals) if frame is None else frame
@@ -126,10 +126,7 @@ def sky_visibility(tracer, origins: np.ndarray, normals: np.ndarray, rays: int, 
     free = np.zeros(len(origins), dtype=np.float64)
     for first in range(0, rays, chunk):
         part = local[first:first + chunk]
-        if hasattr(tracer, "sky_free_count"):
-            free += tracer.sky_free_count(frame, part, first)
-        else:
-            free += sky_free_count(tracer, origins, frame, part, first)
+        free += tracer.sky_free_count(frame, part, first)
         if progress is not None:
             progress(len(part))
     return (free / rays).astype(np.float32)

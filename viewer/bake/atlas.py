@@ -191,6 +191,12 @@ class _Layout:
                              np.arange(3 * len(faces)).reshape(-1, 3))
                 self.meshes.append((o, faces, (p * np.float32(scales[o] * self.unit)).astype(np.float32),
                                     f.astype(np.uint32)))
+        if self.meshes:  # every generated object in one mesh, vertices kept apart (pack())
+            starts = np.cumsum([0] + [len(p) for _, _, p, _ in self.meshes])
+            self._xatlas_input = (
+                np.concatenate([faces for _, faces, _, _ in self.meshes]),
+                np.concatenate([p for _, _, p, _ in self.meshes]),
+                np.concatenate([f + np.uint32(a) for (_, _, _, f), a in zip(self.meshes, starts)]).astype(np.uint32))
 
     def pack(self, density: float, resolution: int, padding: int):
         """Lay the atlas out at ``density`` texels per metre. Returns (side, uv_texels (F, 3, 2), chart, count)
@@ -202,9 +208,13 @@ class _Layout:
         chart = np.full(f_total, -1, dtype=np.int32)
         rects = []  # (w, h, faces, uv_local, chart_local, chart count)
         if self.meshes:
+            # One xatlas mesh of every generated object: objects share no vertices, so no chart
+            # spans two of them. (An Atlas of several meshes crashes now and then, measured here:
+            # 2 of 2 runs of 3,000 packs of thesis-room's four objects ended in a segmentation
+            # fault, none of 6,000 packs of the same objects as one mesh.)
+            faces, positions, indices = self._xatlas_input
             atlas = xatlas.Atlas()
-            for _, _, p, f in self.meshes:
-                atlas.add_mesh(p, f)
+            atlas.add_mesh(positions, indices)
             pack = xatlas.PackOptions()
             pack.padding = padding
             pack.bilinear = True
@@ -212,22 +222,16 @@ class _Layout:
             pack.texels_per_unit = float(density / self.unit)
             atlas.generate(xatlas.ChartOptions(), pack)
             w, h = atlas.width, atlas.height
-            faces_all, uv_all, chart_all = [], [], []
-            offset = 0
-            for i, (_, faces, _, _) in enumerate(self.meshes):
-                _, indices, uvs = atlas[i]
-                if len(indices) != len(faces):
-                    raise RuntimeError("xatlas changed the number of triangles")
-                faces_all.append(faces)
-                uv_all.append((uvs * (w, h))[indices])
-                c = np.full(len(faces), -1, dtype=np.int32)
-                n_charts = atlas.get_mesh_chart_count(i)
-                for k in range(n_charts):
-                    c[np.asarray(atlas.get_mesh_chart(i, k).faces, dtype=np.int64)] = offset + k
-                _adopt_uncharted(c, uv_all[-1], self.meshes[i][3])
-                chart_all.append(c)
-                offset += n_charts
-            rects.append((w, h, np.concatenate(faces_all), np.concatenate(uv_all), np.concatenate(chart_all), offset))
+            _, out_indices, uvs = atlas[0]
+            if len(out_indices) != len(faces):
+                raise RuntimeError("xatlas changed the number of triangles")
+            local = (uvs * (w, h))[out_indices]
+            charts = np.full(len(faces), -1, dtype=np.int32)
+            count = atlas.get_mesh_chart_count(0)
+            for k in range(count):
+                charts[np.asarray(atlas.get_mesh_chart(0, k).faces, dtype=np.int64)] = k
+            _adopt_uncharted(charts, local, indices)
+            rects.append((w, h, faces, local, charts, count))
         margin = padding + 1  # as xatlas: the bilinear footprint plus the padding
         for _, faces, fuv, (lo, hi), per_unit, charts, count in self.blocks:
             s = density * per_unit  # texels per UV unit

@@ -81,7 +81,7 @@ def make_view_data(bake_meta, bake_arrays, keep, quantizer="affine8", scene=None
     """ViewData built in memory (no cache): the bake plus its plain and blur5 encodings.
     ``scene``: the scene it was baked from (default: the built-in scene the meta names)."""
     from viewer.codec.codecfile import encode_bake
-    from viewer.render.data import ViewData
+    from viewer.pipeline import ViewData
     from viewer.scene import builtin_scene
 
     coeffs, meta = {}, None

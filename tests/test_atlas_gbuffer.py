@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from viewer.bake.atlas import build_atlas
-from viewer.bake.dilate import dilate, nearest_covered
+from viewer.dilate import dilate, nearest_covered
 from viewer.bake.gbuffer import _closest_barycentric, rasterize
 from viewer.scene import builtin_scene
 

@@ -44,7 +44,7 @@ HELP_LINES = [line.strip() for line in __doc__.split("Hotkeys")[1].splitlines()[
 
 @dataclass
 class ViewOptions:
-    data: object = None  # viewer.render.data.ViewData
+    data: object = None  # viewer.pipeline.ViewData
     mode: str = "gpu-idct"
     phase: float = 0.3
     implementation: str = "fast"

@@ -174,7 +174,7 @@ def run_scene_benchmark(scene_spec: str, up: str, settings, json_path: Path | No
                         seconds: float = 3.0, progress: bool = True, log=print) -> dict:
     from viewer.bake import BakeSettings
     from viewer.headless import create_context
-    from viewer.render.data import load_view_data
+    from viewer.pipeline import load_view_data
 
     load, scene = timed_loads(scene_spec, up)
     log(f"bench-scene: loaded {scene.name} ({load['triangles']:,} triangles) in {load['first_s']:.2f} s "

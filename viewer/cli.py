@@ -97,7 +97,7 @@ def _add_view_options(p: argparse.ArgumentParser) -> None:
 
 
 def _view_data(args):
-    from viewer.render.data import load_view_data
+    from viewer.pipeline import load_view_data
 
     if not (0.0 <= args.phase < 1.0):
         raise UserError(f"--phase must be in [0, 1), got {args.phase}")
@@ -429,7 +429,7 @@ def _cmd_bench(args) -> int:
     from viewer.bench import QUICK, BenchConfig, format_summary, run_bench, save_outputs
     from viewer.cache import cached_bake_path
     from viewer.headless import create_context, parse_size
-    from viewer.render.data import load_view_data
+    from viewer.pipeline import load_view_data
 
     for path, what in ((args.json, "--json"), (args.csv, "--csv"), (args.report, "--report")):
         _check_out(path, what)

@@ -16,7 +16,7 @@ import numpy as np
 from viewer import __version__, constants
 from viewer.assets import write_npz
 from viewer.bake.atlas import LIGHTMAP_UV_MODES, build_atlas
-from viewer.bake.dilate import nearest_covered
+from viewer.dilate import nearest_covered
 from viewer.bake.gbuffer import rasterize
 from viewer.bake.parallel import POOL_MIN_RAYS, TracePool, cores
 from viewer.bake.raytrace import sky_frames, sky_visibility

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from viewer.bake.dilate import nearest_covered
+from viewer.dilate import nearest_covered
 
 BLUR_SIZE = 5  # texels, the thesis's kernel
 

@@ -1,4 +1,4 @@
-"""What the viewer needs: the scene, its bake and its encoded coefficient layers.
+"""The pipeline step before viewing: the scene, its bake and its encoded coefficient layers.
 
 On first use the bake and the encodings come from the cache (viewer/cache.py): baked and
 encoded once, validated in full on every later load.

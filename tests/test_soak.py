@@ -1,0 +1,107 @@
+"""Soak: the interactive app headless for 10,000 frames, every mode and toggle, across the wrap.
+
+Marked ``soak``: left out of the default run (a few minutes), run by ``.ci/run`` with ``-m soak``.
+The key presses go through the window's key handler as a user's would. The schedule repeats every
+PERIOD frames and leaves the app's state where it found it, so the first and the last period
+after warm-up draw the same modes with the same toggles: their frame times are comparable.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import statistics
+from dataclasses import replace
+
+import pytest
+from moderngl_window import create_window_config_instance
+from moderngl_window.context.glfw.keys import Keys
+
+from viewer.app import DynlightApp, ViewOptions
+
+pytestmark = pytest.mark.soak
+
+FRAMES = 10_000
+PERIOD = 1_000  # frames; the schedule repeats
+SEGMENT = 25  # frames between key presses
+WARM_UP = PERIOD  # the first period compiles programs and uploads every mode's resources
+CYCLE_S = 2.0  # seconds per sun cycle: at 1x one wrap per 120 frames, many wraps at 16x
+
+# One period: (keys pressed at the start of a segment). Every toggle is pressed a multiple of
+# its cycle length and the speed keys return to 1x, so each period ends in the state it began.
+_MODES = [Keys.NUMBER_1 + i for i in range(7)]
+SCHEDULE = [
+    [_MODES[0]], [_MODES[1]], [_MODES[2]], [_MODES[3]], [_MODES[4]], [_MODES[5]], [_MODES[6]],
+    [_MODES[3], Keys.I],  # gpu-idct/thesis
+    [Keys.B], [Keys.I],  # gpu-idct/fast without blur
+    [Keys.G, _MODES[2]], [Keys.G], [Keys.G],  # every sigmoid choice (the G key cycles them)
+    [Keys.L, _MODES[1]], [Keys.L, Keys.B, _MODES[5]], [Keys.C],
+    [Keys.MINUS, Keys.MINUS, _MODES[3]],  # 0.25x
+    [Keys.EQUAL] * 6,  # 16x
+    [Keys.MINUS] * 2, [Keys.MINUS] * 2,  # 4x, 1x
+    [Keys.C] * 3, [_MODES[6]], [_MODES[4]], [_MODES[0]],
+]
+assert len(SCHEDULE) * SEGMENT <= PERIOD
+
+
+def _rss_bytes() -> int:
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+
+def test_soak(view_data, tmp_path):
+    log = tmp_path / "frames.csv"
+    DynlightApp.options = ViewOptions(data=view_data, mode="nearest", phase=0.9, log_frames=log,
+                                      screenshot_dir=tmp_path, cycle_s=CYCLE_S)
+    app = create_window_config_instance(DynlightApp, args=["--window", "headless", "--backend", "egl",
+                                                           "--size", "96x64"])
+    start_state = None
+    errors, phases, rss = [], [], {}
+    try:
+        for frame in range(FRAMES):
+            in_period = frame % PERIOD
+            if in_period == 0:
+                state = (app.mode_name, app.speed, replace(app.state, phase=0.0))
+                assert start_state is None or state == start_state, "the schedule must return to its start"
+                start_state = state
+            if in_period % SEGMENT == 0 and in_period // SEGMENT < len(SCHEDULE):
+                for key in SCHEDULE[in_period // SEGMENT]:
+                    app.wnd.key_event_func(key, Keys.ACTION_PRESS, app.wnd.modifiers)
+                    app.wnd.key_event_func(key, Keys.ACTION_RELEASE, app.wnd.modifiers)
+            app.wnd.use()
+            app.wnd.render(frame / 60.0, 1 / 60.0)
+            error = app.ctx.error
+            if error != "GL_NO_ERROR":
+                errors.append((frame, app.label(), error))
+            phases.append(app.state.phase)
+            if frame in (WARM_UP, FRAMES - 1):
+                rss[frame] = _rss_bytes()
+        app.on_close()
+    finally:
+        app.wnd.destroy()
+
+    assert errors == [], f"GL errors: {errors[:5]}"
+    wraps = sum(1 for a, b in zip(phases, phases[1:]) if b < a - 0.5)
+    assert wraps >= 50, f"only {wraps} wraps of the cycle"
+    growth = rss[FRAMES - 1] / rss[WARM_UP] - 1.0
+    assert growth < 0.05, f"resident memory grew {growth:.1%} after warm-up"
+
+    rows = list(csv.DictReader(open(log)))
+    assert [int(r["frame"]) for r in rows] == list(range(FRAMES)), "frame-log rows lost or out of order"
+    assert {r["mode"] for r in rows} >= {"nearest", "lerp", "cpu-idct", "gpu-idct/fast", "gpu-idct/thesis",
+                                         "shadowmap"}
+
+    def period_ms(first: int) -> float:
+        """Sum over the period's segments of each segment's median wall time (robust to spikes)."""
+        total = 0.0
+        for seg in range(PERIOD // SEGMENT):
+            walls = [float(r["wall_ms"]) for r in rows[first + seg * SEGMENT: first + (seg + 1) * SEGMENT]
+                     if r["pass_wall"] == "0"]
+            total += statistics.median(walls)
+        return total
+
+    early, late = period_ms(WARM_UP), period_ms(FRAMES - PERIOD)
+    print(f"soak: {FRAMES} frames, {wraps} wraps, resident memory {rss[WARM_UP] / 2**20:.0f} -> "
+          f"{rss[FRAMES - 1] / 2**20:.0f} MiB ({growth:+.2%}), period wall time {early:.0f} -> {late:.0f} ms "
+          f"({late / early:.3f}x)")
+    assert late <= 1.2 * early, f"frame time of the last {PERIOD} frames {late:.0f} ms vs {early:.0f} ms"

@@ -91,42 +91,58 @@ def test_affine8_beats_thesis_on_real_coefficients(small_bake):
 
 
 def test_sigmoid_fixed_points_and_shape():
-    for t in np.linspace(6, 18, 49):
-        assert sigmoid(0.0, t) == 0.0
-        assert sigmoid(0.5, t) == pytest.approx(0.5)
-        assert sigmoid(1.0, t) == pytest.approx(1.0)
-    x = np.linspace(0, 1, 101)
-    assert sigmoid(0.75, 12.0) > 0.75 and sigmoid(0.25, 12.0) < 0.25  # more contrast at noon
-    assert sigmoid(0.75, 6.0) < 0.75 and sigmoid(0.25, 6.0) > 0.25  # less at the ends of the day
-    assert np.allclose(sigmoid(x, 9.0), sigmoid(x, 15.0))  # symmetric about noon
+    for curve in ("monotone", "thesis"):
+        for t in np.linspace(6, 18, 49):
+            assert sigmoid(0.0, t, curve) == 0.0
+            assert sigmoid(0.5, t, curve) == pytest.approx(0.5)
+            assert sigmoid(1.0, t, curve) == pytest.approx(1.0)
+        x = np.linspace(0, 1, 101)
+        assert sigmoid(0.75, 12.0, curve) > 0.75 and sigmoid(0.25, 12.0, curve) < 0.25  # more contrast at noon
+        assert sigmoid(0.75, 6.0, curve) < 0.75 and sigmoid(0.25, 6.0, curve) > 0.25  # less at the ends of the day
+        assert np.allclose(sigmoid(x, 9.0, curve), sigmoid(x, 15.0, curve))  # symmetric about noon
     assert hour(0.5) == 12.0
 
 
 def test_sigmoid_equals_the_thesis_cubic_with_corrected_b():
     for t in (6.0, 8.5, 12.0, 17.0):
-        a = contrast_a(t)
+        a = contrast_a(t, "thesis")
         x = np.linspace(0.2, 0.8, 13)  # where no clipping happens
         cubic = a * x ** 3 + (-1.5 * a) * x ** 2 + (a / 2 + 1) * x
-        assert np.allclose(sigmoid(x, t), np.clip(cubic, 0, 1))
+        assert np.allclose(sigmoid(x, t, "thesis"), np.clip(cubic, 0, 1))
 
 
-def test_sigmoid_monotonicity():
+def test_the_default_curve_is_the_monotone_one_and_equals_the_thesis_where_it_is_monotonic():
+    x = np.linspace(0, 1, 257)
+    assert np.array_equal(sigmoid(x, 12.0), sigmoid(x, 12.0, "monotone"))
+    assert contrast_a(12.0, "thesis") == pytest.approx(-4.8, abs=0.02) and contrast_a(12.0) == -2.0
+    for t in (6.0, 8.0, 10.0, 14.0, 18.0):  # a(t) within [-2, 4]: the two curves are the same
+        assert -2.0 <= contrast_a(t, "thesis") <= 4.0
+        assert np.array_equal(sigmoid(x, t, "monotone"), sigmoid(x, t, "thesis"))
+    with pytest.raises(ValueError):
+        sigmoid(x, 12.0, "on")
+
+
+def test_sigmoid_monotonicity_every_minute_of_the_day():
     x = np.linspace(0, 1, 2001)
-    hours = np.linspace(6, 18, 121)
-    for t in hours:
-        for monotone in (False, True):
-            assert (np.diff(sigmoid(x, t, monotone=monotone)) >= -1e-12).all(), t
-        # the monotone variant never crushes a non-zero value to black
-        assert (sigmoid(x[1:], t, monotone=True) > 0).all()
-    # the thesis's raw cubic is not monotonic near noon, where a(t) < -2: clipping turns its dip
-    # below 0 into a crushed range (documented in viewer/codec/sigmoid.py)
-    def raw(x, t):
-        a = contrast_a(t)
-        return x + a * x * (x - 0.5) * (x - 1)
-    bad = [t for t in hours if (np.diff(raw(x, t)) < 0).any()]
-    assert bad and min(bad) > 10.4 and max(bad) < 13.6
-    assert all(contrast_a(t) < -2 for t in bad)
-    assert sigmoid(0.2, 12.0) == 0.0 and sigmoid(0.2, 12.0, monotone=True) > 0.0
+    for t in np.arange(6 * 60, 18 * 60 + 1) / 60.0:  # every minute from 6:00 to 18:00
+        y = sigmoid(x, t, "monotone")
+        # strictly increasing: no two values crushed together, no dip clipped away
+        assert (np.diff(y) > 0).all(), t
+        assert (sigmoid(x, t, "thesis")[1:] >= sigmoid(x, t, "thesis")[:-1]).all(), t  # clipping: non-decreasing
+    # the thesis's curve at noon is not monotonic: its cubic dips below black and comes back
+    # (clipped: every x up to ~0.23 is crushed to 0) and rises above white and comes back
+    thesis_noon = sigmoid(x, 12.0, "thesis")
+    crushed = x[(thesis_noon == 0.0)]
+    assert crushed.max() == pytest.approx(0.23, abs=0.01)
+    assert (x[thesis_noon == 1.0].min() == pytest.approx(0.77, abs=0.01))
+    assert (sigmoid(x[1:], 12.0, "monotone") > 0).all()
+    # the unclipped cubic (the same a(t), no clip) shows the dip: f(0.1) < 0 = f(0)
+    a = contrast_a(12.0, "thesis")
+    assert 0.1 + a * 0.1 * (0.1 - 0.5) * (0.1 - 1.0) < 0.0
+    # where the thesis's cubic is not monotonic: a(t) < -2, between about 10:29 and 13:31
+    hours = np.arange(6 * 60, 18 * 60 + 1) / 60.0
+    bad = [t for t in hours if contrast_a(t, "thesis") < -2.0]
+    assert min(bad) == pytest.approx(10 + 29 / 60, abs=1 / 60) and max(bad) == pytest.approx(13 + 31 / 60, abs=1 / 60)
 
 
 def test_blur_prefilter_commutes_with_the_idct(small_bake):

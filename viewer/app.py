@@ -1,21 +1,10 @@
 """The interactive viewer: a moderngl-window WindowConfig.
 
-Hotkeys (each shows a short on-screen message and logs one line on stdout):
-
-    1..7        mode: 1 nearest, 2 lerp, 3 cpu-idct, 4 gpu-idct, 5 shadowmap, 6 split, 7 difference
-    Space       pause / resume the sun
-    Left/Right  scrub the phase by a quarter of a sample interval (also while paused)
-    + / -       sun speed x2 / /2 (0.25x .. 16x of one cycle per 64 s)
-    B           5x5 blur on/off (cpu-idct, gpu-idct)
-    G           sigmoid contrast curve (eq. 4.2) on/off (cpu-idct, gpu-idct)
-    I           gpu-idct implementation: fast / thesis
-    L           light only (albedo 1) on/off
-    C           split/difference: cycle the right-hand mode
-    P           screenshot (PNG in the current folder)
-    H           help on/off
-    Esc         quit
-
-Mouse: drag to orbit, wheel to zoom; W/A/S/D move the orbit's centre.
+The hotkeys are one declarative table, ``key_table()`` (key codes, label, help text, action):
+it drives ``DynlightApp.on_key_event``, the on-screen help (H) and the README's hotkey table
+(``markdown_key_table()``; tests/test_app.py checks that the README holds it exactly). Each key
+shows a short on-screen message and logs one line on stdout (``mode: gpu-idct/fast``), so
+scripted runs can follow.
 """
 
 from __future__ import annotations
@@ -32,14 +21,72 @@ import moderngl_window as mglw
 
 from viewer import constants
 from viewer.assets import commit_temp, temp_beside
-from viewer.codec.sigmoid import contrast_a
+from viewer.errors import UserError
+from viewer.codec.sigmoid import DEFAULT_CURVE, contrast_a
 from viewer.render.camera import camera_for_scene
 from viewer.render.gl import PASS_NAMES, is_software_renderer
-from viewer.render.modes import MODE_ORDER, FrameState
+from viewer.render.modes import MODES, SIGMOID_CURVES, FrameState, compare_candidates, mode_order
 from viewer.sun import hour
 
 PASS_WALL_EVERY = 8  # frames between frames whose passes are timed with the wall clock
-HELP_LINES = [line.strip() for line in __doc__.split("Hotkeys")[1].splitlines()[2:] if line.strip()]
+
+
+@dataclass(frozen=True)
+class Key:
+    """One row of the hotkey table."""
+
+    label: str  # how the help and the README name the key(s)
+    help: str  # what it does (`code` in backticks for the README; the on-screen help drops them)
+    action: str | None  # the DynlightApp method called as method(key_code); None: not a key (the mouse)
+    codes: tuple[int, ...] = ()  # GLFW key codes
+
+
+def _mode_keys() -> Key:
+    keyed = [(MODES[m].hotkey, m) for m in mode_order()]
+    numbers = [n for n, _ in keyed]
+    contiguous = numbers == list(range(numbers[0], numbers[-1] + 1))
+    label = f"{numbers[0]} .. {numbers[-1]}" if contiguous and len(numbers) > 2 else " / ".join(map(str, numbers))
+    codes = tuple(glfw.KEY_0 + n for n in numbers) + tuple(glfw.KEY_KP_0 + n for n in numbers)
+    return Key(label, "mode: " + ", ".join(f"{n} `{m}`" for n, m in keyed), "switch_mode", codes)
+
+
+def key_table() -> tuple[Key, ...]:
+    """Every hotkey, in the order of the help (built from the mode registry, so a new mode has a key)."""
+    steps = constants.SPEED_STEPS
+    impls = " / ".join(MODES["gpu-idct"].implementations)
+    return (
+        _mode_keys(),
+        Key("Space", "pause / resume the sun", "toggle_pause", (glfw.KEY_SPACE,)),
+        Key("Left / Right", "scrub the phase by a quarter of a sample interval (also while paused)", "scrub",
+            (glfw.KEY_LEFT, glfw.KEY_RIGHT)),
+        Key("+ / -", f"sun speed x2 / /2 ({min(steps):g}x .. {max(steps):g}x; 1x is one cycle in "
+                     f"{constants.CYCLE_S:g} s)", "change_speed",
+            (glfw.KEY_EQUAL, glfw.KEY_KP_ADD, glfw.KEY_MINUS, glfw.KEY_KP_SUBTRACT)),
+        Key("B", "5x5 blur on / off (`cpu-idct`, `gpu-idct`)", "toggle_blur", (glfw.KEY_B,)),
+        Key("G", "sigmoid of eq. 4.2 (`cpu-idct`, `gpu-idct`): " + " -> ".join(SIGMOID_CURVES) + ", cycled",
+            "cycle_sigmoid", (glfw.KEY_G,)),
+        Key("I", f"`gpu-idct` implementation: {impls}", "cycle_implementation", (glfw.KEY_I,)),
+        Key("L", "light only (albedo 1) on / off", "toggle_light_only", (glfw.KEY_L,)),
+        Key("C", "`split` / `difference`: cycle the right-hand mode", "cycle_compare", (glfw.KEY_C,)),
+        Key("P", "screenshot (`dynlight-<mode>-<frame>.png` in the current folder)", "request_screenshot",
+            (glfw.KEY_P,)),
+        Key("H", "help on / off", "toggle_help", (glfw.KEY_H,)),
+        Key("Esc", "quit", "quit", (glfw.KEY_ESCAPE,)),
+        Key("W / A / S / D", "move the orbit's centre", "move_camera", (glfw.KEY_W, glfw.KEY_A, glfw.KEY_S, glfw.KEY_D)),
+        Key("mouse", "drag to orbit, wheel to zoom", None),
+    )
+
+
+def help_lines(keys=None) -> list[str]:
+    """The on-screen help: one line per key."""
+    return [f"{k.label:<14}{k.help.replace('`', '')}" for k in (keys or key_table())]
+
+
+def markdown_key_table(keys=None) -> str:
+    """The README's hotkey table."""
+    rows = ["| key | action |", "|---|---|"]
+    rows += [f"| {k.label} | {k.help} |" for k in (keys or key_table())]
+    return "\n".join(rows)
 
 
 @dataclass
@@ -49,7 +96,8 @@ class ViewOptions:
     phase: float = 0.3
     implementation: str = "fast"
     blur: bool = True
-    sigmoid: bool = True
+    sigmoid: str = DEFAULT_CURVE  # one of SIGMOID_CURVES
+    light_only: bool = False
     paused: bool = False
     speed: float = 1.0
     frames: int = 0  # stop after this many frames (0: run until closed)
@@ -63,7 +111,7 @@ class FrameLog:
     """CSV, one row per frame; written to a temporary file and renamed into place at close."""
 
     COLUMNS = (["frame", "mode", "phase"] + [f"gpu_{p}_ms" for p in PASS_NAMES]
-               + [f"wall_{p}_ms" for p in PASS_NAMES] + ["gpu_ms", "wall_ms", "pass_wall"])
+               + [f"wall_{p}_ms" for p in PASS_NAMES] + ["gpu_ms", "wall_ms", "pass_wall", "sigmoid"])
 
     def __init__(self, path: Path):
         self.path = Path(path)
@@ -72,12 +120,12 @@ class FrameLog:
         self.writer = csv.writer(self.fh)
         self.writer.writerow(self.COLUMNS)
 
-    def row(self, frame, mode, phase, times, wall_ms, pass_wall: bool):
+    def row(self, frame, mode, phase, times, wall_ms, pass_wall: bool, sigmoid: str):
         gpu = [times.gpu_ms.get(p, "") for p in PASS_NAMES]
         wall = [times.wall_ms.get(p, "") for p in PASS_NAMES]
         fmt = lambda v: f"{v:.3f}" if isinstance(v, float) else v  # noqa: E731
         self.writer.writerow([frame, mode, f"{phase:.6f}", *map(fmt, gpu), *map(fmt, wall),
-                              f"{sum(times.gpu_ms.values()):.3f}", f"{wall_ms:.3f}", int(pass_wall)])
+                              f"{sum(times.gpu_ms.values()):.3f}", f"{wall_ms:.3f}", int(pass_wall), sigmoid])
 
     def close(self):
         """Commit the log (fsync, usual permissions, rename into place)."""
@@ -107,25 +155,52 @@ class DynlightApp(mglw.WindowConfig):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        self.renderer = self.hud = self.frame_log = None
+        try:
+            self._start()
+        except BaseException as exc:
+            self._release_started()  # nothing left behind: no GL objects, no frame-log temp file
+            if isinstance(exc, Exception) and not isinstance(exc, UserError):
+                first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+                raise UserError(f"cannot start the viewer in mode {self.options.mode} "
+                                f"({type(exc).__name__}: {first})") from None
+            raise
+
+    def _start(self):
         from viewer.hud import Hud
         from viewer.render.renderer import Renderer
 
         o = self.options
         self.renderer = Renderer(self.ctx, o.data)
         self.camera = camera_for_scene(o.data.scene)
-        self.state = FrameState(phase=o.phase % 1.0, blur=o.blur, sigmoid=o.sigmoid, implementation=o.implementation)
+        self.state = FrameState(phase=o.phase % 1.0, blur=o.blur, sigmoid=o.sigmoid, implementation=o.implementation,
+                                light_only=o.light_only)
         self.mode_name = o.mode
         self.paused = o.paused
         self.speed = o.speed
+        self.keys = key_table()
+        self.help_lines = help_lines(self.keys)
         self.hud = Hud(self.ctx) if o.hud else None
-        self.frame_log = FrameLog(o.log_frames) if o.log_frames else None
         self.frame = 0
         self.want_screenshot = False  # taken at the end of the next frame, before the buffer swap
         self.last_wall_ms = 0.0
         self.last_pass_times: tuple[dict, dict] = ({}, {})  # (wall, gpu) ms of the last sampled frame
         self.software = is_software_renderer(self.ctx)
         self._title_at = 0.0
-        self.log(f"mode: {self.label()}")
+        self.log(f"mode: {self.label()}")  # prepares the first mode
+        self.frame_log = FrameLog(o.log_frames) if o.log_frames else None  # last: nothing can fail after it
+
+    def _release_started(self):
+        """Free what a failed ``_start`` made, and the window no caller will get back."""
+        if self.frame_log is not None:
+            self.frame_log.abort()
+        for release in (getattr(self.hud, "release", None), getattr(self.renderer, "release", None),
+                        self.wnd.destroy):
+            if release is not None:
+                try:
+                    release()
+                except Exception:  # noqa: BLE001 - the first error is the one to report
+                    pass
 
     # --- helpers ---------------------------------------------------------------------------
     def label(self) -> str:
@@ -144,7 +219,10 @@ class DynlightApp(mglw.WindowConfig):
             f"phase {s.phase:.4f}  sample {s.phase * d.samples:6.2f}/{d.samples}  "
             f"{int(h):02d}:{int(h % 1 * 60):02d}  {'paused' if self.paused else f'speed x{self.speed:g}'}",
             f"K = {d.keep} of N = {d.samples} ({d.quantizer})  blur {'on' if s.blur else 'off'}  "
-            f"sigmoid {'on' if s.sigmoid else 'off'} (a = {contrast_a(h):+.2f})  impl {s.implementation}",
+            f"sigmoid {s.sigmoid}"
+            + (f" (a = {float(contrast_a(h, s.sigmoid)):+.2f})" if s.sigmoid != "off" else "")
+            + f"  impl {s.implementation}"
+            + ("  light only" if s.light_only else ""),
         ]
         wall, gpu = self.last_pass_times
         passes = "  ".join(f"{p} {wall[p]:.1f}/{gpu.get(p, 0.0):.1f}" for p in PASS_NAMES if p in wall)
@@ -167,7 +245,7 @@ class DynlightApp(mglw.WindowConfig):
         times = self.renderer.frame(self.mode_name, self.state, self.camera.view_proj(aspect), fbo)
         if self.hud is not None:
             with self.renderer.timer.measure("hud"):
-                self.hud.render(self.status_lines(), HELP_LINES, fbo)
+                self.hud.render(self.status_lines(), self.help_lines, fbo)
         self.ctx.finish()
         wall_ms = (time.perf_counter() - start) * 1e3
         if times.wall_ms:
@@ -180,7 +258,7 @@ class DynlightApp(mglw.WindowConfig):
             if self.hud is not None:
                 self.hud.history.append(wall_ms)
         if self.frame_log is not None:
-            self.frame_log.row(self.frame, self.label(), self.state.phase, times, wall_ms, sampled)
+            self.frame_log.row(self.frame, self.label(), self.state.phase, times, wall_ms, sampled, self.state.sigmoid)
         now = time.monotonic()
         if now - self._title_at > 0.5:
             self._title_at = now
@@ -197,64 +275,85 @@ class DynlightApp(mglw.WindowConfig):
         if self.frame_log is not None:
             self.frame_log.close()
 
-    # --- input --------------------------------------------------------------------------------
+    # --- input: key_table() names one of the methods below for each key ----------------------
     def on_key_event(self, key, action, modifiers):
         if action != glfw.PRESS:
             return
-        number_keys = [glfw.KEY_1 + i for i in range(len(MODE_ORDER))]
-        keypad_keys = [glfw.KEY_KP_1 + i for i in range(len(MODE_ORDER))]
+        for entry in self.keys:
+            if key in entry.codes:
+                getattr(self, entry.action)(key)
+                return
+
+    def switch_mode(self, key):
+        number = key - (glfw.KEY_KP_0 if glfw.KEY_KP_0 <= key <= glfw.KEY_KP_9 else glfw.KEY_0)
+        self.mode_name = next(m for m in mode_order() if MODES[m].hotkey == number)
+        self.log(f"mode: {self.label()}")
+
+    def toggle_pause(self, key):
+        self.paused = not self.paused
+        self.log("sun: paused" if self.paused else "sun: running")
+
+    def scrub(self, key):
         s = self.state
-        if key in number_keys or key in keypad_keys:
-            index = (number_keys if key in number_keys else keypad_keys).index(key)
-            self.mode_name = MODE_ORDER[index]
-            self.log(f"mode: {self.label()}")
-        elif key == glfw.KEY_SPACE:
-            self.paused = not self.paused
-            self.log("sun: paused" if self.paused else "sun: running")
-        elif key in (glfw.KEY_LEFT, glfw.KEY_RIGHT):
-            step = constants.SCRUB_SAMPLES / self.renderer.data.samples
-            s.phase = (s.phase + (step if key == glfw.KEY_RIGHT else -step)) % 1.0
-            self.log(f"phase: {s.phase:.4f}")
-        elif key in (glfw.KEY_EQUAL, glfw.KEY_KP_ADD, glfw.KEY_MINUS, glfw.KEY_KP_SUBTRACT):
-            steps = constants.SPEED_STEPS
-            i = min(range(len(steps)), key=lambda j: abs(steps[j] - self.speed))
-            i = min(i + 1, len(steps) - 1) if key in (glfw.KEY_EQUAL, glfw.KEY_KP_ADD) else max(i - 1, 0)
-            self.speed = steps[i]
-            self.log(f"speed: x{self.speed:g}")
-        elif key == glfw.KEY_B:
-            s.blur = not s.blur
-            self.log(f"blur: {'on' if s.blur else 'off'}")
-        elif key == glfw.KEY_G:
-            s.sigmoid = not s.sigmoid
-            self.log(f"sigmoid: {'on' if s.sigmoid else 'off'}")
-        elif key == glfw.KEY_I:
-            s.implementation = "thesis" if s.implementation == "fast" else "fast"
-            self.log(f"implementation: gpu-idct/{s.implementation}")
-        elif key == glfw.KEY_L:
-            s.light_only = not s.light_only
-            self.log(f"light only: {'on' if s.light_only else 'off'}")
-        elif key == glfw.KEY_C:
-            candidates = [m for m in MODE_ORDER[:5] if m != s.compare[0]]
-            right = candidates[(candidates.index(s.compare[1]) + 1) % len(candidates)] \
-                if s.compare[1] in candidates else candidates[0]
-            s.compare = (s.compare[0], right)
-            self.log(f"compare: {s.compare[0]} | {s.compare[1]}")
-        elif key == glfw.KEY_P:
-            self.want_screenshot = True  # the back buffer is undefined after a swap: read it next frame
-        elif key == glfw.KEY_H:
-            if self.hud is not None:
-                self.hud.show_help = not self.hud.show_help
-            self.log("help: " + ("on" if self.hud is None or self.hud.show_help else "off"))
-            if self.hud is None:
-                for line in HELP_LINES:
-                    print(line)
-        elif key == glfw.KEY_ESCAPE:
-            self.log("quit")
-            self.wnd.close()
-        elif key in (glfw.KEY_W, glfw.KEY_S):
-            self.camera.move(self.camera.move_step if key == glfw.KEY_W else -self.camera.move_step, 0.0)
-        elif key in (glfw.KEY_A, glfw.KEY_D):
-            self.camera.move(0.0, self.camera.move_step if key == glfw.KEY_D else -self.camera.move_step)
+        step = constants.SCRUB_SAMPLES / self.renderer.data.samples
+        s.phase = (s.phase + (step if key == glfw.KEY_RIGHT else -step)) % 1.0
+        self.log(f"phase: {s.phase:.4f}")
+
+    def change_speed(self, key):
+        steps = constants.SPEED_STEPS
+        i = min(range(len(steps)), key=lambda j: abs(steps[j] - self.speed))
+        i = min(i + 1, len(steps) - 1) if key in (glfw.KEY_EQUAL, glfw.KEY_KP_ADD) else max(i - 1, 0)
+        self.speed = steps[i]
+        self.log(f"speed: x{self.speed:g}")
+
+    def toggle_blur(self, key):
+        self.state.blur = not self.state.blur
+        self.log(f"blur: {'on' if self.state.blur else 'off'}")
+
+    def cycle_sigmoid(self, key):
+        s = self.state
+        s.sigmoid = SIGMOID_CURVES[(SIGMOID_CURVES.index(s.sigmoid) + 1) % len(SIGMOID_CURVES)]
+        self.log(f"sigmoid: {s.sigmoid}")
+
+    def cycle_implementation(self, key):
+        s, impls = self.state, MODES["gpu-idct"].implementations
+        s.implementation = impls[(impls.index(s.implementation) + 1) % len(impls)] \
+            if s.implementation in impls else impls[0]
+        self.log(f"implementation: gpu-idct/{s.implementation}")
+
+    def toggle_light_only(self, key):
+        self.state.light_only = not self.state.light_only
+        self.log(f"light only: {'on' if self.state.light_only else 'off'}")
+
+    def cycle_compare(self, key):
+        s = self.state
+        candidates = [m for m in compare_candidates() if m != s.compare[0]]
+        right = candidates[(candidates.index(s.compare[1]) + 1) % len(candidates)] \
+            if s.compare[1] in candidates else candidates[0]
+        s.compare = (s.compare[0], right)
+        self.log(f"compare: {s.compare[0]} | {s.compare[1]}")
+
+    def request_screenshot(self, key):
+        self.want_screenshot = True  # the back buffer is undefined after a swap: read it next frame
+
+    def toggle_help(self, key):
+        if self.hud is not None:
+            self.hud.show_help = not self.hud.show_help
+        self.log("help: " + ("on" if self.hud is None or self.hud.show_help else "off"))
+        if self.hud is None:
+            for line in self.help_lines:
+                print(line)
+
+    def quit(self, key):
+        self.log("quit")
+        self.wnd.close()
+
+    def move_camera(self, key):
+        step = self.camera.move_step
+        if key in (glfw.KEY_W, glfw.KEY_S):
+            self.camera.move(step if key == glfw.KEY_W else -step, 0.0)
+        else:
+            self.camera.move(0.0, step if key == glfw.KEY_D else -step)
 
     def on_mouse_drag_event(self, x, y, dx, dy):
         self.camera.rotate(dx, dy)
@@ -277,8 +376,6 @@ class DynlightApp(mglw.WindowConfig):
 
 def run(options: ViewOptions, window_args: list[str]) -> None:
     """Open the window (``window_args`` for moderngl-window, e.g. ['--window', 'headless'])."""
-    from viewer.errors import UserError
-
     import warnings
 
     DynlightApp.options = options

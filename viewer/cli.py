@@ -83,22 +83,37 @@ def _add_view_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", default=None,
                    help="nearest, lerp, cpu-idct, gpu-idct, gpu-idct/fast, gpu-idct/thesis, shadowmap, split, "
                         "difference (default: gpu-idct)")
-    p.add_argument("--phase", type=float, default=0.3, help="phase of the sun in [0, 1) (default: 0.3)")
+    p.add_argument("--phase", type=float, default=None, help="phase of the sun in [0, 1) (default: 0.3)")
     p.add_argument("--coeffs", type=_positive_int, default=None,
                    help=f"K, DCT coefficients (default: {constants.COEFFS}, or N if fewer samples)")
     p.add_argument("--quant", default=constants.QUANTIZER,
                    help=f"quantizer: thesis, affine8, float16 (default: {constants.QUANTIZER})")
     p.add_argument("--no-blur", action="store_true", help="start with the 5x5 blur off")
-    p.add_argument("--no-sigmoid", action="store_true", help="start with the sigmoid off")
+    from viewer.codec.sigmoid import CURVES
+
+    curve = p.add_mutually_exclusive_group()
+    curve.add_argument("--sigmoid", choices=CURVES + ("off",), default=None,
+                       help="the contrast curve of eq. 4.2: monotone (a(t) clamped to [-2, 4], never crushes "
+                            "shadows), thesis (the thesis's exact curve) or off (default: monotone)")
+    curve.add_argument("--no-sigmoid", action="store_true", help="the same as --sigmoid off")
     p.add_argument("--light-only", action="store_true", help="show the light alone (albedo 1)")
     p.add_argument("--bake-file", type=Path, default=None,
                    help="use this bake file (from `dynlight bake`) instead of the cached bake; --scene must "
                         "name the scene it was baked from")
 
 
+def _sigmoid(args) -> str:
+    """The curve --sigmoid names (--no-sigmoid: off; neither: monotone)."""
+    from viewer.codec.sigmoid import DEFAULT_CURVE
+
+    return "off" if args.no_sigmoid else (args.sigmoid or DEFAULT_CURVE)
+
+
 def _view_data(args):
     from viewer.pipeline import load_view_data
 
+    if args.phase is None:
+        args.phase = 0.3
     if not (0.0 <= args.phase < 1.0):
         raise UserError(f"--phase must be in [0, 1), got {args.phase}")
     return load_view_data(args.scene, _settings(args), keep=args.coeffs, quantizer=args.quant,
@@ -261,14 +276,15 @@ def _cmd_view(args) -> int:
         raise UserError("no display found (DISPLAY is not set): use --window headless, or run under Xvfb")
     if window is None and not _has_display():
         print("dynlight: no display found; rendering headless instead (contact sheet and frame-time table)")
-        return _headless_main_job(args)
+        return _headless_main_job(args, size if args.size else None)
     window = window or "glfw"
     from viewer.app import ViewOptions, run
 
     data = _view_data(args)
     options = ViewOptions(data=data, mode=mode, phase=args.phase, implementation=impl or "fast",
-                          blur=not args.no_blur, sigmoid=not args.no_sigmoid, paused=args.paused,
-                          speed=args.speed, frames=args.frames or (120 if window == "headless" else 0),
+                          blur=not args.no_blur, sigmoid=_sigmoid(args), light_only=args.light_only,
+                          paused=args.paused, speed=args.speed,
+                          frames=args.frames or (120 if window == "headless" else 0),
                           log_frames=args.log_frames, hud=not args.no_hud)
     window_args = ["--window", window, "--size", f"{size[0]}x{size[1]}"]
     if window == "headless":
@@ -279,20 +295,54 @@ def _cmd_view(args) -> int:
     return 0
 
 
-def _headless_main_job(args) -> int:
-    from viewer.headless import contact_sheet, create_context, format_frame_table, frame_table
+def _headless_main_job(args, size=None) -> int:
+    """The main job where no display exists: a contact sheet (--out) and a frame-time table, with
+    every flag of the window applied: --mode (that mode's row alone; default every mode), --phase
+    (that column alone; default four phases; the timed frames start there), --frames (timed frames
+    per mode), --log-frames (one row per timed frame), --size (of the timed frames), --speed and
+    --paused (the sun during them), --no-blur, --sigmoid/--no-sigmoid, --light-only (every frame);
+    no HUD is drawn (as with --no-hud)."""
+    from viewer.headless import CONTACT_PHASES, contact_sheet, create_context, format_frame_table, frame_table
     from viewer.contact import save_png
+    from viewer.render.modes import FrameState
     from viewer.render.renderer import Renderer
 
+    phase_given = args.phase is not None
     data = _view_data(args)
+    modes = [args.mode] if args.mode else None
+    phases = [args.phase] if phase_given else CONTACT_PHASES
+    state = FrameState(phase=args.phase, blur=not args.no_blur, sigmoid=_sigmoid(args), light_only=args.light_only)
     ctx = create_context()
     renderer = Renderer(ctx, data)
-    sheet = contact_sheet(renderer, progress=not args.quiet)
-    save_png(sheet, args.out)
-    print(f"view: wrote the contact sheet of every mode to {args.out}")
-    size = (960, 540)
-    print(format_frame_table(frame_table(renderer, size=size), ctx.info["GL_RENDERER"], size))
-    renderer.release()
+    log = None
+    try:
+        sheet = contact_sheet(renderer, modes=modes, phases=phases, progress=not args.quiet, state=state)
+        size = size or (960, 540)
+        on_frame = None
+        if args.log_frames:
+            from viewer.app import FrameLog
+
+            log = FrameLog(args.log_frames)
+
+            def on_frame(label, s, times, wall_ms):
+                log.row(on_frame.count, label, s.phase, times, wall_ms, False, s.sigmoid)
+                on_frame.count += 1
+
+            on_frame.count = 0
+        rows = frame_table(renderer, modes=modes, size=size, frames=args.frames, state=state,
+                           speed=0.0 if args.paused else args.speed, on_frame=on_frame)
+        save_png(sheet, args.out)
+        print(f"view: wrote the contact sheet of {'mode ' + args.mode if args.mode else 'every mode'} to {args.out}")
+        print(format_frame_table(rows, ctx.info["GL_RENDERER"], size))
+        if log is not None:
+            log.close()
+            print(f"view: wrote {args.log_frames} ({on_frame.count} frames)")
+    except BaseException:
+        if log is not None:
+            log.abort()
+        raise
+    finally:
+        renderer.release()
     return 0
 
 
@@ -339,7 +389,7 @@ def _cmd_shot(args) -> int:
             camera.target = tuple(view[3:])
     ctx = create_context()
     renderer = Renderer(ctx, data)
-    state = FrameState(phase=args.phase, blur=not args.no_blur, sigmoid=not args.no_sigmoid,
+    state = FrameState(phase=args.phase, blur=not args.no_blur, sigmoid=_sigmoid(args),
                        light_only=args.light_only)
     if phases:
         strip = phase_strip(renderer, mode, state, phases, size, camera)

@@ -13,18 +13,18 @@ import numpy as np
 from viewer.errors import UserError
 from viewer.render.camera import OrbitCamera, camera_for_scene
 from viewer.render.gl import release_framebuffer
-from viewer.render.modes import MODES, FrameState
+from viewer.render.modes import MODES, FrameState, contact_modes, shot_modes
 
-# Names a user may give: the SPEC's mode names, plus the gpu-idct implementations spelled out.
-SHOT_MODES = ("nearest", "lerp", "cpu-idct", "gpu-idct", "gpu-idct/fast", "gpu-idct/thesis", "shadowmap",
-              "split", "difference")
+# SHOT_MODES (the names a user may give: the SPEC's mode names, plus each mode's implementations
+# spelled out) and CONTACT_MODES (the contact sheet's rows) are derived from the mode registry on
+# each access (viewer/render/modes/__init__.py); see __getattr__ at the end of this module.
 
 
 def parse_mode(name: str) -> tuple[str, str | None]:
     """'gpu-idct/thesis' -> ('gpu-idct', 'thesis'); 'lerp' -> ('lerp', None)."""
     base, _, impl = name.partition("/")
-    if base not in MODES or (impl and (base != "gpu-idct" or impl not in ("fast", "thesis"))):
-        raise UserError(f"unknown mode {name!r}: use one of {', '.join(SHOT_MODES)}")
+    if base not in MODES or (impl and impl not in MODES[base].implementations) or name.endswith("/"):
+        raise UserError(f"unknown mode {name!r}: use one of {', '.join(shot_modes())}")
     return base, impl or None
 
 
@@ -86,7 +86,6 @@ def render_image(renderer, mode: str, state: FrameState, size, camera: OrbitCame
     return image, times
 
 
-CONTACT_MODES = ("nearest", "lerp", "cpu-idct", "gpu-idct/fast", "gpu-idct/thesis", "shadowmap", "difference")
 CONTACT_PHASES = (0.15, 0.35, 0.65, 0.85)
 
 
@@ -99,12 +98,18 @@ def tile_label(renderer, mode: str, state: FrameState) -> str:
     return f"{name}   phase {state.phase:.2f} ({int(h):02d}:{int(h % 1 * 60):02d})"
 
 
-def contact_sheet(renderer, tile=(480, 270), modes=CONTACT_MODES, phases=CONTACT_PHASES, progress=True):
-    """A labelled PIL image: one row per mode, one column per phase."""
+def contact_sheet(renderer, tile=(480, 270), modes=None, phases=CONTACT_PHASES, progress=True,
+                  state: FrameState | None = None):
+    """A labelled PIL image: one row per mode (default: contact_modes()), one column per phase.
+    ``state``: the toggles of every tile (blur, sigmoid, light only, ...; its phase is replaced)."""
+    from dataclasses import replace
+
     from PIL import Image, ImageDraw
 
     from viewer.progress import progress_bar
 
+    modes = contact_modes() if modes is None else tuple(modes)
+    template = state or FrameState()
     label_h = 18
     sheet = Image.new("RGB", (tile[0] * len(phases), (tile[1] + label_h) * len(modes)), (20, 20, 20))
     draw = ImageDraw.Draw(sheet)
@@ -112,7 +117,7 @@ def contact_sheet(renderer, tile=(480, 270), modes=CONTACT_MODES, phases=CONTACT
     with progress_bar(len(modes) * len(phases), "contact sheet", progress, unit="tile") as bar:
         for row, mode in enumerate(modes):
             for col, phase in enumerate(phases):
-                state = FrameState(phase=phase)
+                state = replace(template, phase=phase)
                 image, _ = render_image(renderer, mode, state, tile, target=target)
                 x, y = col * tile[0], row * (tile[1] + label_h)
                 sheet.paste(Image.fromarray(image), (x, y + label_h))
@@ -140,30 +145,39 @@ def phase_strip(renderer, mode: str, state: FrameState, phases, size, camera, la
     return strip
 
 
-def frame_table(renderer, modes=CONTACT_MODES, size=(960, 540), frames=8, fps=60.0, cycle_s=64.0):
-    """Median per-frame wall and GPU ms of each mode, the sun moving at the default speed.
+def frame_table(renderer, modes=None, size=(960, 540), frames=None, fps=60.0, cycle_s=64.0,
+                state: FrameState | None = None, speed: float = 1.0, on_frame=None):
+    """Median per-frame wall and GPU ms of each mode (default: contact_modes()), the sun moving
+    at ``speed`` x the default speed from ``state.phase`` (default 0.3) with ``state``'s toggles.
 
-    Returns rows (mode, wall_ms_median, gpu_ms_median, frames).
+    ``frames`` timed frames per mode after one warm-up frame (default: 8, 2 for the thesis's
+    slow shader). ``on_frame(label, state, times, wall_ms)`` is called after each timed frame
+    (the frame log). Returns rows (mode, wall_ms_median, gpu_ms_median, frames).
     """
     import time
+    from dataclasses import replace
 
+    modes = contact_modes() if modes is None else tuple(modes)
+    template = state or FrameState(phase=0.3)
     target = Offscreen(renderer.ctx, size)
     rows = []
     for mode in modes:
-        count = 2 if mode.endswith("thesis") else frames  # the thesis's shader is slow by design
+        count = frames or (2 if mode.endswith("thesis") else 8)  # the thesis's shader is slow by design
         base, impl = parse_mode(mode)
-        state = FrameState(phase=0.3, implementation=impl or "fast")
+        state = replace(template, implementation=impl or template.implementation)
         view_proj = camera_for_scene(renderer.data.scene).view_proj(size[0] / size[1])
         renderer.frame(base, state, view_proj, target.fbo)  # warm-up: uploads, compiles
         walls, gpus = [], []
         with renderer.timer.pass_wall_clock(False):  # frames timed whole, no drains between passes
             for _ in range(count):
-                state.phase = (state.phase + 1.0 / fps / cycle_s) % 1.0
+                state.phase = (state.phase + speed / fps / cycle_s) % 1.0
                 start = time.perf_counter()
                 times = renderer.frame(base, state, view_proj, target.fbo)
                 renderer.ctx.finish()
                 walls.append((time.perf_counter() - start) * 1e3)
                 gpus.append(sum(times.gpu_ms.values()))
+                if on_frame is not None:
+                    on_frame(renderer.mode(base).label(state), state, times, walls[-1])
         rows.append((mode, statistics.median(walls), statistics.median(gpus), count))
     target.release()
     return rows
@@ -183,3 +197,12 @@ def save_image(image: np.ndarray, path: Path) -> None:
     from viewer.contact import save_png
 
     save_png(Image.fromarray(image), path)
+
+
+def __getattr__(name):
+    # derived from the mode registry on each access, so a mode registered later is in them
+    if name == "SHOT_MODES":
+        return shot_modes()
+    if name == "CONTACT_MODES":
+        return contact_modes()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

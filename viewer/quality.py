@@ -22,7 +22,8 @@ A PSNR is ``null`` in the JSON ("exact" in tables) where the error is exactly ze
 ``nearest`` and ``lerp`` at the baked phases.
 
 Variants with ``+sigmoid`` pass both the method and the truth through the contrast curve of
-eq. 4.2 (it is part of the display, not an approximation); ``+blur`` variants use the 5x5 box
+eq. 4.2 (it is part of the display, not an approximation), in the thesis's exact form
+(SIGMOID_CURVE; the viewer's default is the monotone one); ``+blur`` variants use the 5x5 box
 prefilter and are compared with the unblurred truth.
 """
 
@@ -46,6 +47,8 @@ from viewer.sun import hour
 
 PHASE_CHUNK = 64  # truth phases reconstructed at once
 SSIM_PHASES = 32
+
+SIGMOID_CURVE = "thesis"  # of the +sigmoid rows (docs/quality.md was measured with it)
 
 
 @dataclass
@@ -156,8 +159,8 @@ def evaluate(method: Method, truth: np.ndarray, geometry: dict, samples: int, fa
         if method.sigmoid:
             for row in range(len(j)):
                 t = hour(phases[j[row]])
-                got[row] = sigmoid(got[row] / 255.0, t) * 255.0
-                ref[row] = sigmoid(ref[row] / 255.0, t) * 255.0
+                got[row] = sigmoid(got[row] / 255.0, t, SIGMOID_CURVE) * 255.0
+                ref[row] = sigmoid(ref[row] / 255.0, t, SIGMOID_CURVE) * 255.0
         mse[j] = ((got - ref) ** 2).mean(axis=(1, 2))
     between = np.arange(total) % factor != 0
     wrap = np.arange(total) > (samples - 1) * factor  # strictly after the last sample
@@ -168,7 +171,8 @@ def evaluate(method: Method, truth: np.ndarray, geometry: dict, samples: int, fa
         ref = truth[j].reshape(h * w, 3)[covered].astype(np.float32)
         if method.sigmoid:
             t = hour(phases[j])
-            got, ref = sigmoid(got / 255.0, t) * 255.0, sigmoid(ref / 255.0, t) * 255.0
+            got = sigmoid(got / 255.0, t, SIGMOID_CURVE) * 255.0
+            ref = sigmoid(ref / 255.0, t, SIGMOID_CURVE) * 255.0
         a = np.zeros(h * w, np.float32)
         b = np.zeros(h * w, np.float32)
         a[covered], b[covered] = got.mean(axis=1), ref.mean(axis=1)
@@ -293,7 +297,7 @@ def format_markdown(report: dict, plot_path: Path | None, report_path: Path) -> 
         "truth lightmap) and judged at all truth phases. Metrics are over covered texels; `between` counts only "
         "phases between baked samples, `wrap` only the last interval (sunset back to sunrise), SSIM is the mean "
         "over 32 phases halfway between samples. `+sigmoid` rows compare method and truth both passed through "
-        "eq. 4.2; `+blur` rows use the 5x5 box prefilter against the unblurred truth. Memory is for the "
+        f"eq. 4.2 (its {SIGMOID_CURVE} curve); `+blur` rows use the 5x5 box prefilter against the unblurred truth. Memory is for the "
         "default 1024 x 1024 atlas.",
         "",
         "| method | layers | MiB @1024 | PSNR dB | between dB | between, no wrap dB | wrap dB | SSIM | worst dB (phase) |",

@@ -89,8 +89,9 @@ class Renderer:
         self.mesh.render(prog)
 
     def set_sigmoid(self, prog, state: FrameState) -> None:
-        set_uniform(prog, "u_sigmoid", bool(state.sigmoid))
-        set_uniform(prog, "u_sigmoid_a", float(contrast_a(hour(state.phase % 1.0))))
+        on = state.sigmoid != "off"  # state.sigmoid names the curve (FrameState)
+        set_uniform(prog, "u_sigmoid", on)
+        set_uniform(prog, "u_sigmoid_a", float(contrast_a(hour(state.phase % 1.0), state.sigmoid)) if on else 0.0)
 
     # one frame -------------------------------------------------------------------------
     def frame(self, mode, state: FrameState, view_proj: np.ndarray, fbo):

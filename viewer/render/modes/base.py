@@ -3,6 +3,12 @@
 A mode is prepared once with the renderer's shared resources, updated once per frame with the
 frame's state (CPU work, uploads, off-screen passes) and rendered into the bound framebuffer.
 The app, the screenshot command and the benchmark drive every mode through this interface.
+
+Each mode also declares, as class attributes, where it appears: its number key (``hotkey``),
+the names a user may give it (``implementations``), whether it draws other modes
+(``composite``), whether ``dynlight bench`` times it (``benchmarked``) and whether it has a row
+in the contact sheet (``contact_sheet``). The lists of viewer/render/modes/__init__.py are
+derived from these, so a new mode is one file.
 """
 
 from __future__ import annotations
@@ -12,29 +18,50 @@ import abc
 from dataclasses import dataclass
 
 from viewer import constants
+from viewer.codec.sigmoid import CURVES, DEFAULT_CURVE
 
 MODES: dict[str, type] = {}
 
 
 def register(cls):
+    if not cls.name or cls.name in MODES:
+        raise ValueError(f"render mode name {cls.name!r} is empty or taken")
+    taken = {m.hotkey: n for n, m in MODES.items() if m.hotkey is not None}
+    if cls.hotkey is not None and (not 1 <= cls.hotkey <= 9 or cls.hotkey in taken):
+        raise ValueError(f"render mode {cls.name!r}: hotkey {cls.hotkey} is outside 1..9 or taken "
+                         f"({taken.get(cls.hotkey)})")
     MODES[cls.name] = cls
     return cls
+
+
+SIGMOID_CURVES = CURVES + ("off",)  # FrameState.sigmoid: a curve of viewer/codec/sigmoid.py, or none
 
 
 @dataclass
 class FrameState:
     phase: float = 0.25  # in [0, 1)
     blur: bool = True  # gpu-idct / cpu-idct: the 5x5 box
-    sigmoid: bool = True  # gpu-idct / cpu-idct: eq. 4.2
+    sigmoid: str = DEFAULT_CURVE  # gpu-idct / cpu-idct: the curve of eq. 4.2, one of SIGMOID_CURVES
     implementation: str = "fast"  # gpu-idct: "fast" or "thesis"
     light_only: bool = False  # show the light alone (albedo 1)
     exposure: float = constants.EXPOSURE
     compare: tuple = ("lerp", "gpu-idct")  # modes of the split / difference views
 
+    def __post_init__(self):
+        # True / False (the on/off switch this field used to be) mean the default curve / off
+        if self.sigmoid is True or self.sigmoid is False:
+            self.sigmoid = DEFAULT_CURVE if self.sigmoid else "off"
+        if self.sigmoid not in SIGMOID_CURVES:
+            raise ValueError(f"sigmoid must be one of {', '.join(SIGMOID_CURVES)}, got {self.sigmoid!r}")
 
 
 class RenderMode(abc.ABC):
     name = ""
+    hotkey: int | None = None  # the viewer's number key (1..9); MODE_ORDER is sorted by it
+    implementations: tuple[str, ...] = ()  # variants a user names as "mode/impl"; the first is the default
+    composite = False  # draws other modes (split, difference): never one side of a comparison
+    benchmarked = True  # a row (one per implementation) of `dynlight bench`
+    contact_sheet = True  # a row (one per implementation) of the contact sheet and the frame-time table
 
     def __init__(self, renderer):
         self.r = renderer

@@ -14,6 +14,10 @@ from viewer.render.modes.base import RenderMode, register
 @register
 class SplitMode(RenderMode):
     name = "split"
+    hotkey = 6
+    composite = True
+    benchmarked = False
+    contact_sheet = False  # the difference row shows the same two modes
     difference = False
 
     def labels(self, state):
@@ -83,6 +87,8 @@ class SplitMode(RenderMode):
 @register
 class DifferenceMode(SplitMode):
     name = "difference"
+    hotkey = 7
+    contact_sheet = True
     difference = True
 
     def label(self, state):

@@ -85,7 +85,7 @@ class KeyframedMode(RenderMode):
                     self.rebuild_rows(slot, phase, row0, row1, state)
 
     def render(self, view_proj, state):
-        p = self.scene_progs[bool(state.sigmoid)]
+        p = self.scene_progs[state.sigmoid != "off"]  # the curve's a(t) is a uniform (set_sigmoid)
         self.slot_texture(self.plan.slot0).use(0)
         self.slot_texture(self.plan.slot1).use(1)
         set_uniform(p, "u_lightmap0", 0)
@@ -101,6 +101,7 @@ class KeyframedMode(RenderMode):
 @register
 class CpuIdctMode(KeyframedMode):
     name = "cpu-idct"
+    hotkey = 3
 
     def update(self, state):
         with single_threaded_blas():

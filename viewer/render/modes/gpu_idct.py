@@ -27,6 +27,8 @@ IMPLEMENTATIONS = ("fast", "thesis")
 @register
 class GpuIdctMode(KeyframedMode):
     name = "gpu-idct"
+    hotkey = 4
+    implementations = IMPLEMENTATIONS
 
     def label(self, state):
         return f"{self.name}/{state.implementation}"

@@ -18,6 +18,7 @@ def sample_pair(phase: float, n: int) -> tuple[int, int, float]:
 @register
 class LerpMode(RenderMode):
     name = "lerp"
+    hotkey = 2
     nearest = False
 
     def prepare(self):
@@ -44,4 +45,5 @@ class NearestMode(LerpMode):
     """Mode `nearest`: the baked sample nearest to the phase, no interpolation."""
 
     name = "nearest"
+    hotkey = 1
     nearest = True

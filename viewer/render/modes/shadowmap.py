@@ -24,6 +24,7 @@ from viewer.sun import sky_scale, toward_sun
 @register
 class ShadowMapMode(RenderMode):
     name = "shadowmap"
+    hotkey = 5
 
     def prepare(self):
         size = constants.SHADOW_TEX_SZ

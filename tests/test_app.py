@@ -77,19 +77,46 @@ def test_speed_keys(app, capsys):
 
 def test_toggles(app, capsys):
     s = app.state
-    blur, sigmoid = s.blur, s.sigmoid
+    blur = s.blur
     press(app, Keys.B)
-    press(app, Keys.G)
     press(app, Keys.I)
     press(app, Keys.L)
-    assert (s.blur, s.sigmoid, s.implementation, s.light_only) == (not blur, not sigmoid, "thesis", True)
+    assert (s.blur, s.implementation, s.light_only) == (not blur, "thesis", True)
     out = capsys.readouterr().out
-    assert "blur: off" in out and "sigmoid: off" in out and "implementation: gpu-idct/thesis" in out
+    assert "blur: off" in out and "implementation: gpu-idct/thesis" in out and "light only: on" in out
     press(app, Keys.NUMBER_4)
     frame(app)
     assert app.label() == "gpu-idct/thesis"
     press(app, Keys.C)
     assert s.compare == ("lerp", "shadowmap")  # the next mode after gpu-idct
+
+
+def test_g_cycles_the_sigmoid_curves_and_the_hud_and_the_log_name_each(app, tmp_path, capsys):
+    s = app.state
+    assert s.sigmoid == "monotone"  # the default
+    seen = []
+    for _ in range(4):
+        frame(app)
+        seen.append((s.sigmoid, app.status_lines()[2]))
+        press(app, Keys.G)
+    assert [curve for curve, _ in seen] == ["monotone", "thesis", "off", "monotone"]
+    assert "sigmoid monotone (a = " in seen[0][1] and "sigmoid thesis (a = " in seen[1][1]
+    assert "sigmoid off" in seen[2][1] and "(a = " not in seen[2][1]
+    out = capsys.readouterr().out
+    assert "sigmoid: thesis" in out and "sigmoid: off" in out and "sigmoid: monotone" in out
+    app.on_close()
+    rows = list(csv.DictReader(open(tmp_path / "frames.csv")))
+    assert [r["sigmoid"] for r in rows] == ["monotone", "thesis", "off", "monotone"]
+
+
+def test_noon_status_line_shows_the_curves_a(app):
+    s = app.state
+    s.phase = 0.5  # noon: the thesis's a = -4.8, the monotone curve's -2
+    app.paused = True
+    frame(app)
+    assert "sigmoid monotone (a = -2.00)" in app.status_lines()[2]
+    press(app, Keys.G)
+    assert "sigmoid thesis (a = -4.82)" in app.status_lines()[2]
 
 
 def test_screenshot_help_and_quit(app, tmp_path, capsys):
@@ -129,3 +156,94 @@ def test_frame_log_has_a_row_per_frame(app, tmp_path):
     assert [r["pass_wall"] for r in rows] == ["1", "0", "0", "0", "0"]
     assert all(float(r["gpu_scene_ms"]) >= 0 for r in rows)
     assert float(rows[1]["phase"]) > float(rows[0]["phase"])
+
+
+def test_every_key_of_the_table_has_its_action(app, capsys):
+    from viewer.app import key_table
+
+    keys = key_table()
+    codes = [c for k in keys for c in k.codes]
+    assert len(codes) == len(set(codes)), "a key code in two rows"
+    for k in keys:
+        assert (k.action is None) == (not k.codes)
+        if k.action is not None:
+            assert callable(getattr(app, k.action)), k.action
+    # the handler does what the table says: each non-quitting row's first code changes something or logs
+    for k in keys:
+        if k.action in (None, "quit", "move_camera", "request_screenshot"):
+            continue
+        press(app, k.codes[0])
+        frame(app)
+    out = capsys.readouterr().out
+    for text in ("mode: nearest", "sun: paused", "phase: ", "speed: x2", "blur: off", "sigmoid: thesis",
+                 "implementation: gpu-idct/thesis", "light only: on", "compare: ", "help: on"):
+        assert text in out, text
+
+
+def test_the_readme_hotkey_table_is_the_key_table():
+    from pathlib import Path
+
+    from viewer.app import markdown_key_table
+
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    table = markdown_key_table()
+    lines = readme.splitlines()
+    start = lines.index("| key | action |")
+    found = []
+    for line in lines[start:]:
+        if not line.startswith("|"):
+            break
+        found.append(line)
+    assert "\n".join(found) == table, "README's hotkey table differs from viewer.app.key_table():\n" + table
+
+
+def test_on_screen_help_is_the_key_table(app):
+    from viewer.app import key_table
+
+    assert len(app.help_lines) == len(key_table())
+    assert app.help_lines[0].startswith("1 .. 7") and "7 difference" in app.help_lines[0]
+    assert any(line.startswith("G") and "monotone -> thesis -> off" in line for line in app.help_lines)
+    assert not any("`" in line for line in app.help_lines)
+
+
+def test_a_mode_registered_later_gets_a_number_key(app, monkeypatch, capsys):
+    from viewer.render.modes import MODES
+    from viewer.render.modes.base import register
+    from viewer.render.modes.lerp import LerpMode
+
+    monkeypatch.setattr("viewer.render.modes.base.MODES", MODES)  # (the same dict, restored below)
+
+    class ExtraMode(LerpMode):
+        name = "extra"
+        hotkey = 8
+
+    register(ExtraMode)
+    try:
+        from viewer.app import help_lines, key_table
+
+        assert glfw.KEY_8 in key_table()[0].codes and help_lines()[0].startswith("1 .. 8")
+        app.keys = key_table()
+        press(app, Keys.NUMBER_8)
+        frame(app)
+        assert app.mode_name == "extra" and "mode: extra" in capsys.readouterr().out
+    finally:
+        del MODES["extra"]
+
+
+def test_a_failing_prepare_leaves_no_frame_log_and_is_one_line(view_data, tmp_path, monkeypatch):
+    import viewer.app as app_module
+    from viewer.errors import UserError
+    from viewer.render.modes.shadowmap import ShadowMapMode
+
+    def broken(self):
+        raise RuntimeError("shader compile failed\nsecond line of the driver's log")
+
+    monkeypatch.setattr(ShadowMapMode, "prepare", broken)
+    logdir = tmp_path / "logs"
+    logdir.mkdir()
+    options = ViewOptions(data=view_data, mode="shadowmap", frames=3, log_frames=logdir / "frames.csv")
+    with pytest.raises(UserError) as caught:
+        app_module.run(options, ["--window", "headless", "--backend", "egl", "--size", "64x36"])
+    message = str(caught.value)
+    assert "\n" not in message and "shadowmap" in message and "shader compile failed" in message
+    assert list(logdir.iterdir()) == []  # no temp file, no log

@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 from PIL import Image
 
 from tests.conftest import run_cli
@@ -139,3 +140,83 @@ def test_an_interrupted_view_leaves_no_frame_log(tmp_path, monkeypatch, view_dat
     except KeyboardInterrupt:
         pass
     assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+NO_DISPLAY = {"DISPLAY": "", "WAYLAND_DISPLAY": ""}
+TINY = ["--resolution", "32", "--samples", "4", "--sky-rays", "4", "--quiet"]
+
+
+def _log_rows(path):
+    import csv
+
+    return list(csv.DictReader(open(path)))
+
+
+def test_the_no_display_fallback_honours_every_view_flag(tmp_path):
+    env = {**NO_DISPLAY, "DYNLIGHT_CACHE_DIR": str(tmp_path / "cache")}
+    sheet, log = tmp_path / "sheet.png", tmp_path / "frames.csv"
+    proc = run_cli("view", "--mode", "cpu-idct", "--phase", "0.5", "--frames", "3", "--log-frames", log,
+                   "--size", "64x36", "--speed", "2", "--no-blur", "--sigmoid", "thesis", "--light-only", "--no-hud",
+                   "--out", sheet, *TINY, env=env, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "no display found; rendering headless" in proc.stdout
+    # --mode and --phase: that mode's row alone, at that phase alone
+    tile = np.asarray(Image.open(sheet))
+    assert tile.shape == (270 + 18, 480, 3)
+    # --frames, --size, --log-frames, --speed: three timed frames at 64x36, each a row of the log
+    table = [line.split() for line in proc.stdout.splitlines() if line.startswith("cpu-idct ")]
+    assert len(table) == 1 and table[0][-1] == "3" and "at 64x36" in proc.stdout
+    rows = _log_rows(log)
+    assert [r["frame"] for r in rows] == ["0", "1", "2"] and {r["mode"] for r in rows} == {"cpu-idct"}
+    assert [float(r["phase"]) for r in rows] == pytest.approx([0.5 + (i + 1) * 2 / 60 / 64 for i in range(3)], abs=1e-6)
+    assert {r["sigmoid"] for r in rows} == {"thesis"} and all(float(r["wall_ms"]) > 0 for r in rows)
+    # --no-blur, --sigmoid thesis, --light-only: the tile is the shot with the same flags
+    shot = tmp_path / "shot.png"
+    proc = run_cli("shot", "--mode", "cpu-idct", "--phase", "0.5", "--size", "480x270", "--no-blur", "--sigmoid",
+                   "thesis", "--light-only", "--out", shot, *TINY, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert np.abs(tile[18:].astype(int) - np.asarray(Image.open(shot)).astype(int)).max() <= 1
+    # the defaults (blur, monotone sigmoid, albedo), --paused: another picture, a still sun
+    sheet2, log2 = tmp_path / "sheet2.png", tmp_path / "frames2.csv"
+    proc = run_cli("view", "--mode", "cpu-idct", "--phase", "0.5", "--paused", "--frames", "2", "--log-frames",
+                   log2, "--out", sheet2, *TINY, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert np.abs(np.asarray(Image.open(sheet2))[18:].astype(int) - tile[18:].astype(int)).mean() > 5
+    rows = _log_rows(log2)
+    assert [r["phase"] for r in rows] == ["0.500000"] * 2 and {r["sigmoid"] for r in rows} == {"monotone"}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cache", "frames.csv", "frames2.csv", "sheet.png",
+                                                          "sheet2.png", "shot.png"]  # no temp file left
+
+
+def test_view_passes_light_only_and_the_sigmoid_to_the_window(monkeypatch, small_bake_path, tmp_path, capsys):
+    import viewer.app
+    from viewer import cli
+
+    got = []
+    monkeypatch.setattr(viewer.app, "run", lambda options, window_args: got.append(options))
+    monkeypatch.setenv("DYNLIGHT_CACHE_DIR", str(tmp_path / "cache"))
+    common = ["view", "--window", "headless", "--bake-file", str(small_bake_path), "--quiet"]
+    assert cli.main([*common, "--light-only", "--sigmoid", "thesis"]) == 0
+    assert cli.main([*common, "--no-sigmoid"]) == 0
+    assert cli.main(common) == 0
+    assert [(o.light_only, o.sigmoid) for o in got] == [(True, "thesis"), (False, "off"), (False, "monotone")]
+
+
+def test_shot_sigmoid_curves(tmp_path):
+    env = {"DYNLIGHT_CACHE_DIR": str(tmp_path / "cache")}
+    images = {}
+    for name, flags in (("monotone", []), ("thesis", ["--sigmoid", "thesis"]), ("off", ["--sigmoid", "off"]),
+                        ("no-sigmoid", ["--no-sigmoid"])):
+        out = tmp_path / f"{name}.png"
+        proc = run_cli("shot", "--mode", "gpu-idct/fast", "--phase", "0.5", "--size", "96x54", *flags, "--out", out,
+                       *TINY, env=env)
+        assert proc.returncode == 0, proc.stderr
+        images[name] = np.asarray(Image.open(out)).astype(int)
+    assert np.array_equal(images["off"], images["no-sigmoid"])  # --no-sigmoid is --sigmoid off
+    # at noon the thesis's curve crushes the dark range to black: darker than the monotone one
+    assert images["thesis"].min() <= images["monotone"].min() and \
+        np.abs(images["thesis"] - images["monotone"]).max() > 5
+    assert np.abs(images["monotone"] - images["off"]).max() > 5
+    both = run_cli("shot", "--sigmoid", "thesis", "--no-sigmoid", "--out", tmp_path / "x.png", *TINY, env=env)
+    lines = both.stderr.strip().splitlines()
+    assert both.returncode == 2 and len(lines) == 1 and "not allowed with" in lines[0]

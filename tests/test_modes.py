@@ -10,6 +10,7 @@ from viewer.headless import Offscreen, render_image
 from viewer.render.camera import top_down_camera
 from viewer.render.keyframes import KEYFRAMES_PER_SAMPLE
 from viewer.render.modes import MODE_ORDER, FrameState
+from viewer.errors import UserError
 
 SIZE = (192, 108)
 
@@ -168,3 +169,58 @@ def test_a_mode_drawn_again_after_others_sees_a_jump_not_motion(renderer, ctx):
     renderer.frame("cpu-idct", state, view_proj, target.fbo)
     assert abs(schedule.last_step - 1e-4) < 1e-9  # not counted as one frame's motion
     target.release()
+
+
+def test_the_mode_lists_derived_from_the_registry_are_todays():
+    import viewer.headless as headless
+    from viewer.render import modes
+    from viewer.render.modes import benchmarked_modes, compare_candidates, contact_modes, mode_order, shot_modes
+
+    assert mode_order() == modes.MODE_ORDER == ("nearest", "lerp", "cpu-idct", "gpu-idct", "shadowmap", "split",
+                                                "difference")
+    assert shot_modes() == headless.SHOT_MODES == ("nearest", "lerp", "cpu-idct", "gpu-idct", "gpu-idct/fast",
+                                                   "gpu-idct/thesis", "shadowmap", "split", "difference")
+    assert contact_modes() == headless.CONTACT_MODES == ("nearest", "lerp", "cpu-idct", "gpu-idct/fast",
+                                                         "gpu-idct/thesis", "shadowmap", "difference")
+    # SPEC.md's MODE keys of `dynlight bench --json` (viewer/bench.py's BENCH_MODES)
+    assert benchmarked_modes() == ("nearest", "lerp", "cpu-idct", "gpu-idct/fast", "gpu-idct/thesis", "shadowmap")
+    assert compare_candidates() == ("nearest", "lerp", "cpu-idct", "gpu-idct", "shadowmap")  # the C key's choices
+    assert headless.parse_mode("gpu-idct/thesis") == ("gpu-idct", "thesis")
+    for bad in ("lerp/fast", "gpu-idct/slow", "gpu-idct/", "sunvis"):
+        with pytest.raises(UserError):
+            headless.parse_mode(bad)
+
+
+def test_a_new_mode_declares_where_it_appears():
+    import viewer.headless as headless
+    from viewer.render import modes
+    from viewer.render.modes import MODES, benchmarked_modes, compare_candidates, contact_modes, shot_modes
+    from viewer.render.modes.base import register
+    from viewer.render.modes.lerp import LerpMode
+
+    class TwoWayMode(LerpMode):
+        name = "two-way"
+        hotkey = 8
+        implementations = ("a", "b")
+
+    class HiddenMode(LerpMode):  # no key, no bench, no contact sheet row: still a --mode name
+        name = "hidden"
+        hotkey = None
+        benchmarked = False
+        contact_sheet = False
+
+    register(TwoWayMode)
+    register(HiddenMode)
+    try:
+        assert modes.MODE_ORDER[-1] == "two-way" and "hidden" not in modes.MODE_ORDER
+        assert shot_modes()[-4:] == ("two-way", "two-way/a", "two-way/b", "hidden")
+        assert headless.SHOT_MODES == shot_modes()
+        assert contact_modes()[-2:] == ("two-way/a", "two-way/b") == headless.CONTACT_MODES[-2:]
+        assert benchmarked_modes()[-2:] == ("two-way/a", "two-way/b")
+        assert compare_candidates()[-1] == "two-way"
+        assert headless.parse_mode("two-way/b") == ("two-way", "b") and headless.parse_mode("hidden") == ("hidden", None)
+        with pytest.raises(ValueError):  # a key may be taken once
+            register(type("Clash", (LerpMode,), {"name": "clash", "hotkey": 8}))
+    finally:
+        del MODES["two-way"], MODES["hidden"]
+    assert "two-way" not in shot_modes()

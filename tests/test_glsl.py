@@ -83,8 +83,9 @@ def test_dct_weights_and_sigmoid_glsl_match_python(ctx):
     n, width = 128, 64
     for index in (0.0, 17.25, 63.5, 127.9):
         for hour in (6.0, 9.5, 12.0, 16.0):
-            got = render_probe(ctx, width, index, float(contrast_a(hour)), n)
-            assert np.allclose(got[:, 0], weights(index, n, width), atol=2e-6)
-            x = np.arange(width) / (width - 1)
-            assert np.allclose(got[:, 1], sigmoid(x, hour), atol=2e-6)
-            assert np.allclose(got[:, 2], sigmoid(x, hour), atol=2e-6)
+            for curve in ("monotone", "thesis"):
+                got = render_probe(ctx, width, index, float(contrast_a(hour, curve)), n)
+                assert np.allclose(got[:, 0], weights(index, n, width), atol=2e-6)
+                x = np.arange(width) / (width - 1)
+                assert np.allclose(got[:, 1], sigmoid(x, hour, curve), atol=2e-6)
+                assert np.allclose(got[:, 2], sigmoid(x, hour, curve), atol=2e-6)

@@ -218,7 +218,8 @@ def test_a_new_mode_declares_where_it_appears():
         assert contact_modes()[-2:] == ("two-way/a", "two-way/b") == headless.CONTACT_MODES[-2:]
         assert benchmarked_modes()[-2:] == ("two-way/a", "two-way/b")
         assert compare_candidates()[-1] == "two-way"
-        assert headless.parse_mode("two-way/b") == ("two-way", "b") and headless.parse_mode("hidden") == ("hidden", None)
+        assert headless.parse_mode("two-way/b") == ("two-way", "b")
+        assert headless.parse_mode("hidden") == ("hidden", None)
         with pytest.raises(ValueError):  # a key may be taken once
             register(type("Clash", (LerpMode,), {"name": "clash", "hotkey": 8}))
     finally:

@@ -47,7 +47,7 @@ def test_glfw_window_switches_modes_and_saves_a_screenshot(xvfb, tmp_path):
         assert window, f"no dynlight window appeared: {viewer.stderr.read() if viewer.poll() is not None else ''}"
         time.sleep(1.0)
         xdotool(xvfb, "windowfocus", "--sync", window)
-        for key in ("3", "5", "p"):
+        for key in ("3", "g", "5", "p"):
             xdotool(xvfb, "key", "--window", window, key)
             time.sleep(1.0)
         xdotool(xvfb, "key", "--window", window, "Escape")
@@ -57,6 +57,7 @@ def test_glfw_window_switches_modes_and_saves_a_screenshot(xvfb, tmp_path):
             viewer.kill()
     assert viewer.returncode == 0, err
     assert "mode: lerp" in out and "mode: cpu-idct" in out and "mode: shadowmap" in out, out
+    assert "sigmoid: thesis" in out, out  # G: monotone (the default) -> thesis
     shots = list(tmp_path.glob("dynlight-shadowmap-*.png"))
     assert len(shots) == 1, out
     from PIL import Image

@@ -72,7 +72,8 @@ def key_table() -> tuple[Key, ...]:
             (glfw.KEY_P,)),
         Key("H", "help on / off", "toggle_help", (glfw.KEY_H,)),
         Key("Esc", "quit", "quit", (glfw.KEY_ESCAPE,)),
-        Key("W / A / S / D", "move the orbit's centre", "move_camera", (glfw.KEY_W, glfw.KEY_A, glfw.KEY_S, glfw.KEY_D)),
+        Key("W / A / S / D", "move the orbit's centre", "move_camera",
+            (glfw.KEY_W, glfw.KEY_A, glfw.KEY_S, glfw.KEY_D)),
         Key("mouse", "drag to orbit, wheel to zoom", None),
     )
 

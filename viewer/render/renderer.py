@@ -91,7 +91,8 @@ class Renderer:
     def set_sigmoid(self, prog, state: FrameState) -> None:
         on = state.sigmoid != "off"  # state.sigmoid names the curve (FrameState)
         set_uniform(prog, "u_sigmoid", on)
-        set_uniform(prog, "u_sigmoid_a", float(contrast_a(hour(state.phase % 1.0), state.sigmoid)) if on else 0.0)
+        a = contrast_a(hour(state.phase % 1.0), state.sigmoid) if on else 0.0
+        set_uniform(prog, "u_sigmoid_a", float(a))
 
     # one frame -------------------------------------------------------------------------
     def frame(self, mode, state: FrameState, view_proj: np.ndarray, fbo):

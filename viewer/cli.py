@@ -143,9 +143,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="glfw (a real window) or headless (EGL, scripted); default: glfw where a display "
                         "exists, else a headless contact sheet and frame-time table")
     p.add_argument("--frames", type=_positive_int, default=None,
-                   help="stop after this many frames (headless default: 120)")
-    p.add_argument("--log-frames", type=Path, help="CSV with one row per frame: frame, mode, phase, ms per pass")
-    p.add_argument("--size", default=None, help="window size WxH (default: 1280x720)")
+                   help="stop after this many frames (--window headless default: 120; without a display: timed "
+                        "frames per mode, default 8)")
+    p.add_argument("--log-frames", type=Path,
+                   help="CSV with one row per frame: frame, mode, phase, ms per pass, sigmoid curve")
+    p.add_argument("--size", default=None,
+                   help="window size WxH (default: 1280x720; without a display: of the timed frames, default 960x540)")
     p.add_argument("--speed", type=float, default=1.0, help="sun speed, x one cycle per 64 s (default: 1)")
     p.add_argument("--paused", action="store_true", help="start with the sun paused")
     p.add_argument("--no-hud", action="store_true", help="no on-screen HUD")

@@ -51,6 +51,7 @@ def test_view_headless_frames_and_log(tmp_path):
     assert "mode: shadowmap" in proc.stdout
     lines = log.read_text().splitlines()
     assert lines[0].startswith("frame,mode,phase,gpu_upload_ms") and len(lines) == 4
+    assert lines[0].endswith(",sigmoid") and all(line.endswith(",monotone") for line in lines[1:])
 
 
 def test_shot_and_its_bad_input(tmp_path):

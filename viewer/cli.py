@@ -1,5 +1,5 @@
 """Command line: ``dynlight [view]``, ``bake``, ``encode``, ``expand``, ``shot``, ``quality``, ``bench``,
-``export-scenes``, ``bench-bake``, ``bench-scene``.
+``export-scenes``, ``cache``, ``bench-bake``, ``bench-scene``.
 
 Exit status (SPEC.md): 0 success, 2 bad input (one line on stderr), 1 other failure.
 """
@@ -113,6 +113,7 @@ def _settings(args):
                      sky_rays=args.sky_rays, yaw_deg=args.yaw_deg, lightmap_uv=args.lightmap_uv,
                      lightmap_scale=tuple(parse_lightmap_scale(t) for t in args.lightmap_scale))
     s.validate()
+    s.check_memory()  # before the scene loads: a bake (or its file) that cannot fit is refused up front
     return s
 
 
@@ -194,7 +195,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="a tiny run (320x180, few frames, 2 polygon sizes): smoke test")
 
     p = sub.add_parser("export-scenes", help="write the built-in scenes as glTF (.glb) files")
-    p.add_argument("--out-dir", type=Path, default=None, help="folder (default: the package's assets/scenes)")
+    p.add_argument("--out-dir", type=Path, default=Path("."),
+                   help="folder (default: the current directory; the repository's copies are in assets/scenes)")
+
+    p = sub.add_parser("cache", help="list or empty the bake cache ($DYNLIGHT_CACHE_DIR, else ~/.cache/dynlight)")
+    p.add_argument("action", choices=("list", "clear"),
+                   help="list: every entry with its size and last use; clear: remove them all")
 
     p = sub.add_parser("bench-bake", help="time a bake: rays/s against Embree's own occlusion throughput")
     _add_bake_options(p)
@@ -360,13 +366,20 @@ def _cmd_shot(args) -> int:
 
 
 def _cmd_encode(args) -> int:
-    from viewer.assets import read_bake, write_npz
+    from viewer.assets import npz_headers, read_bake, write_npz
+    from viewer.budget import check_memory
     from viewer.progress import progress_bar
-    from viewer.codec.codecfile import check_encode_options, encode_bake
+    from viewer.codec.codecfile import check_encode_options, encode_bake, encode_memory_bytes
 
     _check_out(args.out)
     if args.out.suffix != ".npz":
         raise UserError(f"--out must name a .npz file, got {args.out}")
+    samples = npz_headers(args.bakefile, kind="bake file").get("samples")
+    if samples is not None and len(samples.shape) == 4:  # refuse what cannot fit before reading the bake
+        n, h, w = samples.shape[:3]
+        check_encode_options(n, args.coeffs, args.quant, args.prefilter)
+        check_memory(encode_memory_bytes(n, h, w, args.coeffs, args.prefilter),
+                     f"encoding {args.bakefile} ({n} x {h}x{w}) with --coeffs {args.coeffs}", "lower --coeffs")
     meta, arrays = read_bake(args.bakefile)
     check_encode_options(arrays["samples"].shape[0], args.coeffs, args.quant, args.prefilter)
     h = arrays["samples"].shape[1]
@@ -450,12 +463,33 @@ def _cmd_bench(args) -> int:
 
 
 def _cmd_export_scenes(args) -> int:
-    from viewer.resources import asset_dir
     from viewer.scene import export_builtin_scenes
 
-    out_dir = args.out_dir or (asset_dir() / "scenes")
-    for path in export_builtin_scenes(out_dir):
+    if args.out_dir.exists() and not args.out_dir.is_dir():
+        raise UserError(f"--out-dir {args.out_dir} is not a directory")
+    for path in export_builtin_scenes(args.out_dir):
         print(f"export-scenes: wrote {path}")
+    return 0
+
+
+def _cmd_cache(args) -> int:
+    from viewer import cache
+    from viewer.budget import format_bytes
+
+    folder = cache.cache_dir()
+    cap = cache.cache_max_bytes()
+    if args.action == "clear":
+        count, size = cache.clear()
+        print(f"cache: removed {count} {'entry' if count == 1 else 'entries'} ({format_bytes(size)}) from {folder}")
+        return 0
+    cache.sweep_stale_temps(folder)
+    found = cache.entries(folder)
+    for e in reversed(found):  # most recently used first
+        when = time.strftime("%Y-%m-%d %H:%M", time.localtime(e.last_use))
+        print(f"{when}  {format_bytes(e.size):>9}  {e.path.name}")
+    total = sum(e.size for e in found)
+    print(f"cache: {len(found)} {'entry' if len(found) == 1 else 'entries'}, {format_bytes(total)} of the "
+          f"{format_bytes(cap)} cap ({cache.CACHE_MAX_ENV}) in {folder}")
     return 0
 
 
@@ -490,6 +524,7 @@ COMMANDS = {
     "quality": _cmd_quality,
     "bench": _cmd_bench,
     "export-scenes": _cmd_export_scenes,
+    "cache": _cmd_cache,
     "bench-bake": _cmd_bench_bake,
     "bench-scene": _cmd_bench_scene,
 }

@@ -53,6 +53,7 @@ class ViewData:
 
 
 def _cached_encoding(bake_path: Path, bake_meta, bake_arrays, keep, quantizer, prefilter, progress, log):
+    from viewer import cache
     from viewer.assets import write_npz
     from viewer.codec.codecfile import encode_bake, read_coeffs
     from viewer.progress import progress_bar
@@ -62,6 +63,7 @@ def _cached_encoding(bake_path: Path, bake_meta, bake_arrays, keep, quantizer, p
         try:
             meta, arrays = read_coeffs(path)
             if meta["K"] == keep and meta["quantizer"] == quantizer and meta["prefilter"] == prefilter:
+                cache.touch(path)
                 return meta, arrays
         except UserError as exc:
             print(f"dynlight: warning: {exc}; encoding again", file=sys.stderr)
@@ -70,6 +72,8 @@ def _cached_encoding(bake_path: Path, bake_meta, bake_arrays, keep, quantizer, p
     with progress_bar(h, "encode", progress, unit="row") as bar:
         meta, arrays = encode_bake(bake_meta, bake_arrays, keep, quantizer, prefilter, progress=bar.update)
     write_npz(path, arrays, meta)
+    cache.touch(path)
+    cache.enforce_cap(just_written=path, log=log)
     return meta, arrays
 
 
@@ -95,9 +99,16 @@ def load_view_data(scene_spec: str = "thesis-room", settings=None, keep: int | N
     from viewer.assets import read_bake
     from viewer.bake import BakeSettings
     from viewer.cache import load_or_bake
-    from viewer.codec.codecfile import check_encode_options
+    from viewer.budget import check_memory
+    from viewer.codec.codecfile import check_encode_options, encode_memory_bytes
     from viewer.scene import load_scene
 
+    if bake_file is None:  # refuse what cannot be encoded or fit before the scene loads and bakes
+        settings = settings or BakeSettings()
+        n, res = settings.samples, settings.resolution
+        check_encode_options(n, min(constants.COEFFS, n) if keep is None else keep, quantizer, "none")
+        check_memory(encode_memory_bytes(n, res, res, min(constants.COEFFS, n) if keep is None else keep, "blur5"),
+                     f"encoding a bake at --resolution {res} --samples {n}", "lower --resolution, --samples or --coeffs")
     scene = load_scene(scene_spec, up=up)
     if bake_file is not None:
         bake_meta, bake = read_bake(bake_file)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from viewer import __version__, constants
-from viewer.assets import write_npz
+from viewer.assets import BAKE_MAX_SAMPLES, BAKE_MAX_SIDE, write_npz
 from viewer.bake.atlas import LIGHTMAP_UV_MODES, build_atlas
 from viewer.dilate import nearest_covered
 from viewer.bake.gbuffer import rasterize
@@ -38,10 +38,10 @@ class BakeSettings:
     lightmap_scale: tuple = ()  # ((glob pattern, texel-density multiplier), ...), later ones win
 
     def validate(self) -> None:
-        if not isinstance(self.resolution, int) or self.resolution < 8 or self.resolution > 8192:
-            raise UserError(f"--resolution must be an integer in [8, 8192], got {self.resolution}")
-        if not isinstance(self.samples, int) or self.samples < 2 or self.samples > 4096:
-            raise UserError(f"--samples must be an integer in [2, 4096], got {self.samples}")
+        if not isinstance(self.resolution, int) or self.resolution < 8 or self.resolution > BAKE_MAX_SIDE:
+            raise UserError(f"--resolution must be an integer in [8, {BAKE_MAX_SIDE}], got {self.resolution}")
+        if not isinstance(self.samples, int) or self.samples < 2 or self.samples > BAKE_MAX_SAMPLES:
+            raise UserError(f"--samples must be an integer in [2, {BAKE_MAX_SAMPLES}], got {self.samples}")
         if self.shadow_rays < 1 or self.shadow_rays > 256:
             raise UserError(f"--shadow-rays must be in [1, 256], got {self.shadow_rays}")
         if self.sky_rays < 1 or self.sky_rays > 4096:
@@ -50,6 +50,22 @@ class BakeSettings:
             raise UserError("--yaw-deg must be a finite number")
         if self.lightmap_uv not in LIGHTMAP_UV_MODES:
             raise UserError(f"--lightmap-uv must be one of {', '.join(LIGHTMAP_UV_MODES)}, got {self.lightmap_uv!r}")
+
+    def memory_bytes(self) -> int:
+        """Peak memory of the bake, estimated from the settings: per atlas texel the samples
+        (3 bytes each), the jittered points of the G-buffer and the ray origins (~64 bytes per
+        shadow ray) and the per-texel images and work arrays (~320 bytes), plus the interpreter.
+        Measured (thesis-room, 8 shadow rays, peak RSS): 0.28 GB at 512^2 x 16, 0.48 GB at
+        512^2 x 256, 0.92 GB at 1024^2 x 16; this gives 0.36, 0.55 and 1.06 GB."""
+        texels = self.resolution * self.resolution
+        return 128 * 2**20 + texels * (3 * self.samples + 64 * self.shadow_rays + 320)
+
+    def check_memory(self) -> None:
+        """A one-line UserError, before any work, where the bake cannot fit the memory budget."""
+        from viewer.budget import check_memory
+
+        check_memory(self.memory_bytes(), f"a bake at --resolution {self.resolution} --samples {self.samples}",
+                     "lower --resolution or --samples")
 
     def as_meta(self) -> dict:
         return {"resolution": self.resolution, "N": self.samples, "shadow_rays": self.shadow_rays,
@@ -211,6 +227,7 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
     """Bake ``settings.samples`` lightmaps of ``scene``. Pure function of its inputs. ``calibrate``:
     also measure Embree's raw throughput on the bake's rays (stats.raw_*; bench-bake)."""
     settings.validate()
+    settings.check_memory()
     stats = BakeStats()
     res, n = settings.resolution, settings.samples
 

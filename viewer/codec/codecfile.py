@@ -7,17 +7,21 @@ bool and ``uv`` (F, 3, 2) float32.
 
 Meta: ``format``, ``version``, ``transform`` ("dct2-ortho", along time over the stored sample
 values 0..255 minus ``center`` = 128, as the thesis did), ``quantizer``, ``prefilter``, ``N``,
-``K``, ``H``, ``W``, ``center``, ``value_range`` [0, 255], and ``bake`` (the source bake's meta).
+``K``, ``H``, ``W``, ``center``, ``value_range`` [0, 255], ``clipped`` (how many coefficients the
+quantizer clipped to its type's range; 0 for every combination encoding accepts), and ``bake``
+(the source bake's meta).
 """
 
 from __future__ import annotations
+
+import sys
 
 import numpy as np
 
 from viewer.assets import read_npz
 from viewer.codec.dct import encode_samples, reconstruct
 from viewer.codec.prefilter import PREFILTERS, apply_prefilter
-from viewer.codec.quantize import QUANTIZERS
+from viewer.codec.quantize import QUANTIZERS, thesis_max_samples
 from viewer.errors import UserError
 
 COEFFS_FORMAT = "dynlight-coeffs"
@@ -35,6 +39,22 @@ def check_encode_options(n: int, keep: int, quantizer: str, prefilter: str) -> N
         raise UserError(f"--coeffs must be in [1, N] = [1, {n}], got {keep}")
     if quantizer == "thesis" and keep > 64:
         raise UserError(f"the thesis quantizer has 64 table entries; --coeffs {keep} is too many")
+    if quantizer == "thesis" and n > thesis_max_samples(keep):
+        raise UserError(f"the thesis quantizer supports N <= {thesis_max_samples(keep)} samples (its int8 DC term "
+                        f"clips above: a white texel would decode darker), got N = {n}: use --quant affine8 or "
+                        "float16, or fewer --samples")
+
+
+def encode_memory_bytes(n: int, h: int, w: int, keep: int, prefilter: str = "none") -> int:
+    """Peak memory of encoding an (N, H, W, 3) bake: the bake file read in full (samples and ~45
+    bytes per texel of other arrays), the float32 coefficients with two same-sized temporaries
+    (quantizing) and one more for a prefilter, the DCT's band of rows. Measured (peak RSS) at
+    N = 256, 512x512: 0.56 GB with K = 32, affine8; 1.45 GB with K = 128, affine8, blur5 (this
+    estimate: 0.77 and 2.1 GB)."""
+    texels = h * w
+    layers = 3 + (prefilter != "none")  # float32 (K, H, W, 3) arrays alive at once
+    band = n * 32 * w * 3 * 4 * 2  # encode_samples' rows_per_chunk = 32, float32, with scipy's copy
+    return 150 * 2**20 + texels * (3 * n + 45) + layers * keep * texels * 3 * 4 + band
 
 
 def encode_bake(bake_meta: dict, bake_arrays: dict, keep: int, quantizer: str = "affine8",
@@ -45,6 +65,10 @@ def encode_bake(bake_meta: dict, bake_arrays: dict, keep: int, quantizer: str = 
     check_encode_options(n, keep, quantizer, prefilter)
     coeffs = encode_samples(samples, keep, CENTER, progress=progress)
     coeffs = apply_prefilter(prefilter, coeffs, bake_arrays["mask"], bake_arrays.get("chart"))
+    clipped = QUANTIZERS[quantizer].clipped(coeffs)
+    if clipped:
+        print(f"dynlight: warning: the {quantizer} quantizer clipped {clipped} of {coeffs.size} coefficients "
+              "(their range exceeds its type)", file=sys.stderr)
     stored = QUANTIZERS[quantizer].encode(coeffs)
     meta = {
         "format": COEFFS_FORMAT,
@@ -58,6 +82,7 @@ def encode_bake(bake_meta: dict, bake_arrays: dict, keep: int, quantizer: str = 
         "W": int(w),
         "center": CENTER,
         "value_range": [0, 255],
+        "clipped": int(clipped),
         "bake": bake_meta,
     }
     arrays = dict(stored)
@@ -66,9 +91,8 @@ def encode_bake(bake_meta: dict, bake_arrays: dict, keep: int, quantizer: str = 
     return meta, arrays
 
 
-def read_coeffs(path) -> tuple[dict, dict]:
-    """Read and validate an encoded file; raises UserError with one line if anything is off."""
-    meta, arrays = read_npz(path, kind="encoded file")
+def _coeffs_expect(path, meta: dict, headers: dict) -> list[str]:
+    """Check an encoded file's meta and declared shapes and dtypes (before reading); the keys to read."""
     if meta.get("format") != COEFFS_FORMAT:
         raise UserError(f"encoded file {path} has format {meta.get('format')!r}, expected {COEFFS_FORMAT!r}")
     if meta.get("version") != COEFFS_VERSION:
@@ -81,8 +105,8 @@ def read_coeffs(path) -> tuple[dict, dict]:
     n, k = meta.get("N"), meta.get("K")
     if not isinstance(n, int) or not isinstance(k, int) or not 1 <= k <= n:
         raise UserError(f"encoded file {path} has K = {k!r}, N = {n!r}; need integers with 1 <= K <= N")
-    coeffs = arrays.get("coeffs")
-    if coeffs is None or coeffs.ndim != 4 or coeffs.shape[0] != k or coeffs.shape[3] != 3:
+    coeffs = headers.get("coeffs")
+    if coeffs is None or len(coeffs.shape) != 4 or coeffs.shape[0] != k or coeffs.shape[3] != 3:
         shape = None if coeffs is None else list(coeffs.shape)
         raise UserError(f"encoded file {path}: 'coeffs' has shape {shape}, expected [K={k}, H, W, 3]")
     if coeffs.dtype != quant.dtype:
@@ -92,25 +116,38 @@ def read_coeffs(path) -> tuple[dict, dict]:
     if (meta.get("H"), meta.get("W")) != (h, w):
         raise UserError(f"encoded file {path}: meta says {meta.get('H')}x{meta.get('W')}, coeffs are {h}x{w}")
     for name, (dtype, shape_of) in quant.params.items():
-        a = arrays.get(name)
+        a = headers.get(name)
         if a is None or a.dtype != dtype or a.shape != shape_of(k):
             raise UserError(f"encoded file {path}: the {quant.name} quantizer needs {name!r} "
                             f"{np.dtype(dtype)}{list(shape_of(k))}")
-        if not np.isfinite(a).all():
-            raise UserError(f"encoded file {path}: {name!r} holds non-finite values")
-    mask = arrays.get("mask")
+    mask = headers.get("mask")
     if mask is None or mask.dtype != np.bool_ or mask.shape != (h, w):
         raise UserError(f"encoded file {path}: 'mask' must be ({h}, {w}) bool")
-    uv = arrays.get("uv")
-    if uv is None or uv.dtype != np.float32 or uv.ndim != 3 or uv.shape[1:] != (3, 2):
+    uv = headers.get("uv")
+    if uv is None or uv.dtype != np.float32 or len(uv.shape) != 3 or uv.shape[1:] != (3, 2):
         raise UserError(f"encoded file {path} lacks a (F, 3, 2) float32 'uv' array")
     center = meta.get("center")
     if not isinstance(center, (int, float)) or isinstance(center, bool) or not np.isfinite(center):
         raise UserError(f"encoded file {path} has no finite numeric 'center' in its meta")
     if meta.get("prefilter") not in PREFILTERS:
         raise UserError(f"encoded file {path} names unknown prefilter {meta.get('prefilter')!r}")
-    if coeffs.dtype.kind == "f" and not np.isfinite(coeffs).all():
+    return ["coeffs", *quant.params, "mask", "uv"]
+
+
+def read_coeffs(path) -> tuple[dict, dict]:
+    """Read and validate an encoded file; raises UserError with one line if anything is off.
+
+    The meta and every member's declared shape and dtype are checked before any data is read
+    (viewer/assets.py read_npz), the values (finite) after."""
+    meta, arrays = read_npz(path, kind="encoded file", expect=lambda m, h: _coeffs_expect(path, m, h))
+    quant = QUANTIZERS[meta["quantizer"]]
+    for name in quant.params:
+        if not np.isfinite(arrays[name]).all():
+            raise UserError(f"encoded file {path}: {name!r} holds non-finite values")
+    if arrays["coeffs"].dtype.kind == "f" and not np.isfinite(arrays["coeffs"]).all():
         raise UserError(f"encoded file {path}: 'coeffs' holds non-finite values")
+    if not np.isfinite(arrays["uv"]).all():
+        raise UserError(f"encoded file {path}: 'uv' holds non-finite values")
     return meta, arrays
 
 

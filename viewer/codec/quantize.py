@@ -10,7 +10,9 @@ inside its range (tests check it).
   52, 55, 63, 62, 59, 61, 66, ... That table is not JPEG's luminance quantization table
   (16 11 10 16 24 40 51 61 / ...) but the example 8x8 *image block* of JPEG tutorials
   (ERRATA 1); we reproduce it anyway. Its steps of ~50-150 are far too coarse for the higher
-  coefficients, most of which round to 0.
+  coefficients, most of which round to 0. Its DC term clips to int8 above N = 2725 samples
+  (:func:`thesis_max_samples`; a white texel at N = 4096 would decode to 231): encoding refuses
+  larger N, and ``clipped`` counts what any quantizer would clip.
 * ``affine8``: per layer and channel, an offset (the minimum) and a scale ((max - min) / 255)
   chosen from the data; uint8. Error <= scale / 2.
 * ``float16``: IEEE half floats. Relative error <= 2^-11.
@@ -18,6 +20,7 @@ inside its range (tests check it).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Callable
 
@@ -46,6 +49,36 @@ def zigzag_order(size: int = 8) -> list[tuple[int, int]]:
 THESIS_Q = np.array([THESIS_TABLE_8X8[r, c] for r, c in zigzag_order()], dtype=np.float32)
 
 
+VALUE_LO, VALUE_HI = -128.0, 127.0  # the transform's input: stored samples 0..255 minus 128
+
+
+def thesis_clip_free(n: int, k: int) -> bool:
+    """Whether no signal of N values in [VALUE_LO, VALUE_HI] can give a first-K coefficient that
+    clips to int8 after division by the thesis table (exact worst case over the DCT-II basis)."""
+    from viewer.codec.dct import weights
+
+    basis = weights(np.arange(n), n, k)  # (N, K): coefficient k = sum over samples of basis * value
+    pos, neg = np.maximum(basis, 0.0).sum(axis=0), np.minimum(basis, 0.0).sum(axis=0)
+    q = THESIS_Q[:k].astype(np.float64)
+    hi = (VALUE_HI * pos + VALUE_LO * neg) / q  # largest coefficient / Q
+    lo = (VALUE_LO * pos + VALUE_HI * neg) / q  # smallest
+    margin = 1e-3  # for the float32 transform's rounding
+    return bool((hi < 127.5 - margin).all() and (lo > -128.5 + margin).all())
+
+
+@functools.lru_cache(maxsize=None)
+def thesis_max_samples(k: int = 1) -> int:
+    """The largest N whose first K coefficients never clip to int8 (the DC term binds: about
+    (127.5 * 52 / 127)^2 = 2725, from DC = 127 sqrt(N) for a white texel and Q[0] = 52)."""
+    lo, hi = max(k, 2), 1 << 16
+    if not thesis_clip_free(lo, k):
+        return 0
+    while hi - lo > 1:  # clip-free is monotone in N: every worst case grows like sqrt(N)
+        mid = (lo + hi) // 2
+        lo, hi = (mid, hi) if thesis_clip_free(mid, k) else (lo, mid)
+    return lo
+
+
 def _thesis_encode(coeffs):
     k = coeffs.shape[0]
     if k > len(THESIS_Q):
@@ -53,6 +86,12 @@ def _thesis_encode(coeffs):
     q = THESIS_Q[:k]
     stored = np.clip(np.rint(coeffs / q[:, None, None, None]), -128, 127).astype(np.int8)
     return {"coeffs": stored, "q_table": q.copy()}
+
+
+def _thesis_clipped(coeffs) -> int:
+    q = THESIS_Q[:coeffs.shape[0]]
+    scaled = np.rint(coeffs / q[:, None, None, None])
+    return int(np.count_nonzero((scaled < -128) | (scaled > 127)))
 
 
 def _thesis_decode(arrays):
@@ -89,6 +128,10 @@ def _half_decode(arrays):
     return arrays["coeffs"].astype(np.float32)
 
 
+def _half_clipped(coeffs) -> int:
+    return int(np.count_nonzero(np.abs(coeffs) > np.finfo(np.float16).max))
+
+
 def _half_bound(arrays):
     c = np.abs(arrays["coeffs"].astype(np.float64)).max(axis=(1, 2))
     return c * 2.0 ** -11 + 2.0 ** -24
@@ -102,13 +145,16 @@ class Quantizer:
     encode: Callable[[np.ndarray], dict]
     decode: Callable[[dict], np.ndarray]
     error_bound: Callable[[dict], np.ndarray]
+    clipped: Callable[[np.ndarray], int] = lambda coeffs: 0  # coefficients encode() would clip
+
+
 
 
 QUANTIZERS = {
     "thesis": Quantizer("thesis", np.int8, {"q_table": (np.float32, lambda k: (k,))},
-                        _thesis_encode, _thesis_decode, _thesis_bound),
+                        _thesis_encode, _thesis_decode, _thesis_bound, _thesis_clipped),
     "affine8": Quantizer("affine8", np.uint8, {"scale": (np.float32, lambda k: (k, 3)),
                                                "offset": (np.float32, lambda k: (k, 3))},
                          _affine_encode, _affine_decode, _affine_bound),
-    "float16": Quantizer("float16", np.float16, {}, _half_encode, _half_decode, _half_bound),
+    "float16": Quantizer("float16", np.float16, {}, _half_encode, _half_decode, _half_bound, _half_clipped),
 }

@@ -360,3 +360,35 @@ def test_the_budget_follows_dynlight_memory_gb(tmp_path):
     proc = run_cli("encode", tmp_path / "big.npz", "--coeffs", "4096", "--out", tmp_path / "c.npz",
                    env={"DYNLIGHT_MEMORY_GB": "0.5"})
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "--coeffs 4096" in proc.stderr, proc.stderr
+
+
+def test_a_member_declaring_more_than_deflate_can_expand_is_refused(tmp_path):
+    meta, arrays = synthetic_bake()
+    path = tmp_path / "liar.npz"
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:  # no zip64: 4-byte sizes
+        for key, value in {"meta": np.asarray(json.dumps(meta)), **arrays}.items():
+            with zf.open(f"{key}.npy", "w") as fh:
+                np.lib.format.write_array(fh, np.asarray(value), allow_pickle=False)
+    blob = bytearray(path.read_bytes())
+    entry = blob.index(b"PK\x01\x02")  # the first central directory entry
+    name_len = int.from_bytes(blob[entry + 28:entry + 30], "little")
+    assert bytes(blob[entry + 46:entry + 46 + name_len]) == b"meta.npy"
+    blob[entry + 24:entry + 28] = (3 << 30).to_bytes(4, "little")  # uncompressed size: 3 GiB
+    path.write_bytes(bytes(blob))
+    with pytest.raises(UserError, match="more than deflate can expand"):
+        read_bake(path)
+
+
+def test_the_cache_keeps_a_bake_that_does_not_fit_now(tmp_path, monkeypatch):
+    from viewer import cache
+    from viewer.bake import BakeSettings
+    from viewer.budget import MemoryBudgetError
+    from viewer.scene import load_scene
+
+    monkeypatch.setenv("DYNLIGHT_CACHE_DIR", str(tmp_path))
+    scene, settings = load_scene("thesis-room"), BakeSettings(resolution=16, samples=2)
+    path, _, _ = cache.load_or_bake(scene, settings, progress=False, log=lambda *a: None)
+    monkeypatch.setenv("DYNLIGHT_MEMORY_GB", "1e-6")  # reading it does not fit: an error, not a "corrupt" file
+    with pytest.raises(MemoryBudgetError):
+        cache.load_or_bake(scene, settings, progress=False, log=lambda *a: None)
+    assert path.exists()

@@ -256,7 +256,8 @@ def read_npz(path: Path, kind: str = "file", expect=None) -> tuple[dict, dict[st
         meta = _read_meta(zf, headers, path, kind)
         keys = [k for k in headers if k != "meta"] if expect is None else list(expect(meta, headers))
         total = sum(headers[k].nbytes for k in keys)
-        check_memory(total, f"reading {kind} {path}", "its headers declare more than fits")
+        check_memory(total, f"reading {kind} {path}", "its members declare more than fits (a smaller file, "
+                     "more memory, or not what it claims)")
         arrays = {}
         for key in keys:
             with zf.open(headers[key].info) as fh:
@@ -325,7 +326,7 @@ def _bake_expect(path: Path, meta: dict, headers: dict) -> list[str]:
 
 def _check_unit(path: Path, key: str, vectors: np.ndarray, where=None) -> None:
     """Unit length (within UNIT_TOLERANCE) at ``where`` (all if None); elsewhere unit or zero."""
-    length = np.sqrt(np.einsum("...i,...i->...", vectors, vectors, dtype=np.float64))
+    length = np.sqrt(np.einsum("...i,...i->...", vectors, vectors, dtype=np.float32))
     unit = np.abs(length - 1.0) <= UNIT_TOLERANCE
     ok = unit if where is None else np.where(where, unit, unit | (length == 0.0))
     if not ok.all():

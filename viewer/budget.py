@@ -17,6 +17,10 @@ MEMORY_ENV = "DYNLIGHT_MEMORY_GB"
 GIB = 1 << 30
 
 
+class MemoryBudgetError(UserError):
+    """The work would not fit the memory budget (the input itself may be fine)."""
+
+
 def memory_budget() -> int | None:
     """Bytes this process may use, or None where unknown."""
     env = os.environ.get(MEMORY_ENV)
@@ -53,5 +57,5 @@ def check_memory(need: int, what: str, advice: str) -> None:
     budget = memory_budget()
     if budget is not None and need > budget:
         source = f"set by {MEMORY_ENV}" if os.environ.get(MEMORY_ENV) else f"available ({MEMORY_ENV} overrides)"
-        raise UserError(f"{what} needs about {format_bytes(need)} of memory, more than the "
+        raise MemoryBudgetError(f"{what} needs about {format_bytes(need)} of memory, more than the "
                         f"{format_bytes(budget)} {source}: {advice}")

@@ -32,6 +32,7 @@ from pathlib import Path
 
 from viewer import constants
 from viewer.assets import read_bake
+from viewer.budget import MemoryBudgetError
 from viewer.errors import UserError
 
 
@@ -182,6 +183,8 @@ def load_or_bake(scene, settings, progress: bool = True, log=print):
             log(f"bake: using cached {path}")
             touch(path)
             return path, meta, arrays
+        except MemoryBudgetError:
+            raise  # the file may be fine: keep it
         except UserError as exc:
             print(f"dynlight: warning: {exc}; baking again", file=sys.stderr)
             path.unlink(missing_ok=True)

@@ -55,6 +55,7 @@ class ViewData:
 def _cached_encoding(bake_path: Path, bake_meta, bake_arrays, keep, quantizer, prefilter, progress, log):
     from viewer import cache
     from viewer.assets import write_npz
+    from viewer.budget import MemoryBudgetError
     from viewer.codec.codecfile import encode_bake, read_coeffs
     from viewer.progress import progress_bar
 
@@ -65,6 +66,8 @@ def _cached_encoding(bake_path: Path, bake_meta, bake_arrays, keep, quantizer, p
             if meta["K"] == keep and meta["quantizer"] == quantizer and meta["prefilter"] == prefilter:
                 cache.touch(path)
                 return meta, arrays
+        except MemoryBudgetError:
+            raise
         except UserError as exc:
             print(f"dynlight: warning: {exc}; encoding again", file=sys.stderr)
     log(f"encode: K = {keep}, {quantizer}, prefilter {prefilter} (first use; cached)")

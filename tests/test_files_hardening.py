@@ -67,9 +67,11 @@ def write_with(path, meta, arrays, replace: dict) -> None:
 
 
 def run_python(code: str, env=None, timeout=120):
-    """``code`` in a fresh interpreter; returns CompletedProcess. Prints its own peak RSS (kB) last."""
+    """``code`` in a fresh interpreter; returns CompletedProcess. Prints its own peak RSS (kB) last:
+    VmHWM, as ru_maxrss keeps the parent's peak across exec."""
     full = dict(os.environ, PYTHONPATH=str(ROOT), **(env or {}))
-    script = code + "\nimport resource; print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+    script = code + ("\nprint(next(line.split()[1] for line in open('/proc/self/status') "
+                     "if line.startswith('VmHWM:')))\n")
     return subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=full, timeout=timeout)
 
 

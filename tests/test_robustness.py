@@ -87,16 +87,62 @@ def test_interrupt_while_writing_leaves_the_old_file(tmp_path, monkeypatch):
     assert out.read_bytes() == b"previous contents"
 
 
+class StreamReader:
+    """Reads a child's pipe on a thread, so a test can wait for a line with a deadline and still
+    collect everything the child writes afterwards."""
+
+    def __init__(self, pipe):
+        import threading
+
+        self.text, self._changed = "", threading.Condition()
+        self._thread = threading.Thread(target=self._read, args=(pipe,), daemon=True)
+        self._thread.start()
+
+    def _read(self, pipe):
+        while chunk := pipe.read(1):  # tqdm ends its lines with "\r": read characters, not lines
+            with self._changed:
+                self.text += chunk
+                self._changed.notify_all()
+        with self._changed:
+            self.closed = True
+            self._changed.notify_all()
+
+    closed = False
+
+    def wait_for(self, needle: str, timeout: float) -> bool:
+        """True once ``needle`` was written, False at EOF or after ``timeout`` seconds."""
+        deadline = time.monotonic() + timeout
+        with self._changed:
+            while needle not in self.text and not self.closed:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                self._changed.wait(left)
+            return needle in self.text
+
+    def finish(self, timeout: float = 60) -> str:
+        self._thread.join(timeout)
+        return self.text
+
+
 def test_sigint_to_a_running_bake(tmp_path):
     out = tmp_path / "big.npz"
     proc = subprocess.Popen([sys.executable, "-m", "viewer", "bake", "--resolution", "512", "--samples", "128",
-                             "--quiet", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(4.0)
-    assert proc.poll() is None, "the bake finished before it could be interrupted"
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130
-    assert "Traceback" not in err
+                             "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    err = StreamReader(proc.stderr)
+    try:
+        # the sun's samples' progress bar: the sky is traced and the sun's shadow rays under way
+        assert err.wait_for("bake:", timeout=120), f"no progress line from the bake: {err.text!r}"
+        assert proc.poll() is None, "the bake finished before it could be interrupted"
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    text = err.finish()
+    assert proc.returncode == 130, text
+    assert "Traceback" not in text
     assert leftovers(tmp_path) == []
 
 

@@ -43,14 +43,31 @@ def small_bake(small_bake_path):
     return read_bake(small_bake_path)
 
 
+REQUIRE_GL = "DYNLIGHT_REQUIRE_GL"
+
+
+def gl_required() -> bool:
+    """True where ``DYNLIGHT_REQUIRE_GL`` is set (to anything but "" or "0"): .ci/run sets it, so
+    that CI cannot pass with the GL tests skipped."""
+    return os.environ.get(REQUIRE_GL, "") not in ("", "0")
+
+
+def skip_or_fail(reason: str) -> None:
+    """Skip the test for a missing GL context or display tool, or fail it where GL is required."""
+    if gl_required():
+        pytest.fail(f"{reason} ({REQUIRE_GL} is set: GL tests must run, not skip)", pytrace=False)
+    pytest.skip(reason)
+
+
 @pytest.fixture(scope="session")
 def gl_context():
     """One headless EGL context for the whole session (the moderngl test-suite pattern)."""
-    moderngl = pytest.importorskip("moderngl")
     try:
+        import moderngl
+
         ctx = moderngl.create_standalone_context(require=330, backend="egl")
     except Exception as exc:  # noqa: BLE001
-        pytest.skip(f"no headless EGL OpenGL 3.3 context: {exc}")
+        skip_or_fail(f"no headless EGL OpenGL 3.3 context: {exc}")
     yield ctx
     ctx.release()
 

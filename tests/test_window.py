@@ -11,12 +11,13 @@ import time
 import numpy as np
 import pytest
 
-pytestmark = pytest.mark.skipif(not (shutil.which("Xvfb") and shutil.which("xdotool")),
-                                reason="needs Xvfb and xdotool (apt-get install xvfb xdotool; .ci/run does)")
+from tests.conftest import skip_or_fail
 
 
 @pytest.fixture
 def xvfb():
+    if not (shutil.which("Xvfb") and shutil.which("xdotool")):
+        skip_or_fail("needs Xvfb and xdotool (apt-get install xvfb xdotool; .ci/run does)")
     proc = subprocess.Popen(["Xvfb", "-displayfd", "1", "-screen", "0", "1024x768x24", "-nolisten", "tcp"],
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     display = ":" + proc.stdout.readline().strip()

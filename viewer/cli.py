@@ -460,7 +460,7 @@ def _cmd_export_scenes(args) -> int:
 
 
 def _cmd_bench_bake(args) -> int:
-    from viewer.bench_bake import run_bake_benchmark
+    from viewer.bench.bake import run_bake_benchmark
 
     settings = _settings(args)
     _check_out(args.json, "--json")
@@ -469,7 +469,7 @@ def _cmd_bench_bake(args) -> int:
 
 
 def _cmd_bench_scene(args) -> int:
-    from viewer.bench_scene import run_scene_benchmark
+    from viewer.bench.scene import run_scene_benchmark
     from viewer.headless import parse_size
 
     settings = _settings(args)

@@ -62,6 +62,12 @@ class Renderer:
             self._coeffs[prefilter] = (texture_array_rgb(self.ctx, layers, dtype), scale, offset)
         return self._coeffs[prefilter]
 
+    def replace_mesh(self, scene, uv) -> None:
+        """Draw ``scene`` (lightmap UVs ``uv``) from now on, keeping every texture and mode: for a mesh
+        of the same surfaces in the same atlas (the benchmark's subdivided scenes)."""
+        old, self.mesh = self.mesh, SceneMesh(self.ctx, scene, uv)
+        old.release()
+
     def mode(self, name: str):
         if name not in self._modes:
             if name not in MODES:

@@ -68,7 +68,7 @@ def atlas_figures(scene, settings, resolutions=ATLAS_RESOLUTIONS) -> list[dict]:
 def lerp_frames(ctx, datas: dict, size, seconds: float, rounds: int = 3) -> dict:
     """Median wall ms of lerp frames per (scene, view), the scenes alternating ``rounds`` times, and
     of the geometry reference (the same mesh with its albedo alone, no light: what drawing the
-    polygons costs whatever lights them, viewer/bench.py)."""
+    polygons costs whatever lights them, viewer/bench/runner.py)."""
     from viewer.bench import GEOMETRY, Runner, full_screen_camera, summarize
     from viewer.render.camera import camera_for_scene
     from viewer.render.renderer import Renderer

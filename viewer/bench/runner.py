@@ -10,7 +10,8 @@
   surfaces, so the same bake and coefficients serve every size), each mode timed at each size;
 * **cpu-idct rebuild** against the memory-bandwidth floor: numpy reading the same coefficient
   bytes once, side by side in the same run;
-* **memory**: bytes each mode keeps on the GPU and on disk.
+* **memory** (memory.py): bytes each mode keeps on the GPU and on disk, and the process's resident
+  memory right after each mode's first full-screen run.
 
 Every time is measured twice: the wall clock around ``ctx.finish()`` (meaningful everywhere)
 and GPU timer queries (meaningful on real GPUs only; on llvmpipe they read a few ms whatever
@@ -32,6 +33,7 @@ from viewer.render.gl import PASS_NAMES, is_software_renderer
 from viewer.render.keyframes import KEYFRAMES_PER_SAMPLE
 from viewer.render.modes import FrameState, RenderMode
 
+# the modes timed, in the order they run (the resident-memory column follows this order)
 BENCH_MODES = ("nearest", "lerp", "cpu-idct", "gpu-idct/fast", "gpu-idct/thesis", "shadowmap")
 DYNAMIC_MODES = ("cpu-idct", "gpu-idct/fast")
 SLOW_MODES = ("gpu-idct/thesis",)

@@ -15,23 +15,32 @@ GL_TEST = "tests/test_glsl.py::test_srgb_glsl_matches_python"  # the session's E
 WINDOW_TEST = "tests/test_window.py"
 
 
-def run_pytest(test: str, require: bool, **env) -> subprocess.CompletedProcess:
+def run_pytest(test: str, require: bool, *args, **env) -> subprocess.CompletedProcess:
     full = {k: v for k, v in os.environ.items() if k != REQUIRE_GL}
     full.update(env)
     if require:
         full[REQUIRE_GL] = "1"
-    return subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-rfEs", test],
+    return subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-rfEs", *args, test],
                           cwd=ROOT, env=full, capture_output=True, text=True, timeout=300)
 
 
-# glvnd's libEGL finds no driver when pointed at no vendor file: context creation fails, as on a
-# machine without EGL
-NO_EGL = {"__EGL_VENDOR_LIBRARY_FILENAMES": os.devnull}
+NO_EGL_PLUGIN = """
+import moderngl
+
+
+def _no_context(*args, **kwargs):
+    raise Exception("EGL made unavailable by tests/test_require_gl.py")
+
+
+moderngl.create_standalone_context = _no_context
+"""
 
 
 @pytest.mark.parametrize("require", [False, True])
-def test_missing_egl_skips_or_fails(require):
-    proc = run_pytest(GL_TEST, require, **NO_EGL)
+def test_missing_egl_skips_or_fails(require, tmp_path):
+    (tmp_path / "no_egl_plugin.py").write_text(NO_EGL_PLUGIN)  # loaded by pytest before any fixture runs
+    pythonpath = os.pathsep.join(p for p in (str(tmp_path), str(ROOT), os.environ.get("PYTHONPATH")) if p)
+    proc = run_pytest(GL_TEST, require, "-p", "no_egl_plugin", PYTHONPATH=pythonpath)
     out = proc.stdout + proc.stderr
     if require:
         assert proc.returncode == 1 and "1 error" in out and "no headless EGL" in out and REQUIRE_GL in out, out

@@ -547,7 +547,7 @@ def _cmd_cache(args) -> int:
 
 
 def _cmd_bench_bake(args) -> int:
-    from viewer.bench_bake import run_bake_benchmark
+    from viewer.bench.bake import run_bake_benchmark
 
     settings = _settings(args)
     _check_out(args.json, "--json")
@@ -556,7 +556,7 @@ def _cmd_bench_bake(args) -> int:
 
 
 def _cmd_bench_scene(args) -> int:
-    from viewer.bench_scene import run_scene_benchmark
+    from viewer.bench.scene import run_scene_benchmark
     from viewer.headless import parse_size
 
     settings = _settings(args)

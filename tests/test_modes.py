@@ -182,8 +182,11 @@ def test_the_mode_lists_derived_from_the_registry_are_todays():
                                                    "gpu-idct/thesis", "shadowmap", "split", "difference")
     assert contact_modes() == headless.CONTACT_MODES == ("nearest", "lerp", "cpu-idct", "gpu-idct/fast",
                                                          "gpu-idct/thesis", "shadowmap", "difference")
-    # SPEC.md's MODE keys of `dynlight bench --json` (viewer/bench.py's BENCH_MODES)
+    # SPEC.md's MODE keys of `dynlight bench --json` (viewer/bench/runner.py's BENCH_MODES)
     assert benchmarked_modes() == ("nearest", "lerp", "cpu-idct", "gpu-idct/fast", "gpu-idct/thesis", "shadowmap")
+    from viewer.bench import BENCH_MODES
+
+    assert BENCH_MODES == benchmarked_modes()  # the benchmark times what the registry declares
     assert compare_candidates() == ("nearest", "lerp", "cpu-idct", "gpu-idct", "shadowmap")  # the C key's choices
     assert headless.parse_mode("gpu-idct/thesis") == ("gpu-idct", "thesis")
     for bad in ("lerp/fast", "gpu-idct/slow", "gpu-idct/", "sunvis"):

@@ -31,10 +31,10 @@ from viewer import __version__, constants
 from viewer.render.camera import OrbitCamera, top_down_camera
 from viewer.render.gl import PASS_NAMES, is_software_renderer
 from viewer.render.keyframes import KEYFRAMES_PER_SAMPLE
-from viewer.render.modes import FrameState, RenderMode
+from viewer.render.modes import FrameState, RenderMode, benchmarked_modes
 
 # the modes timed, in the order they run (the resident-memory column follows this order)
-BENCH_MODES = ("nearest", "lerp", "cpu-idct", "gpu-idct/fast", "gpu-idct/thesis", "shadowmap")
+BENCH_MODES = benchmarked_modes()  # the registry's modes that declare `benchmarked`, in key order
 DYNAMIC_MODES = ("cpu-idct", "gpu-idct/fast")
 SLOW_MODES = ("gpu-idct/thesis",)
 GEOMETRY = "geometry"  # polygon scaling's reference: the mesh drawn with its albedo alone (shaders/unlit.glsl)

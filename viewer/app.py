@@ -196,6 +196,11 @@ class DynlightApp(mglw.WindowConfig):
     def on_close(self):
         if self.frame_log is not None:
             self.frame_log.close()
+        # the GL objects go with the window's context, but release them while it is current
+        # (moderngl-window calls this before destroying it; run() may call it again: both are idempotent)
+        if self.hud is not None:
+            self.hud.release()
+        self.renderer.release()
 
     # --- input --------------------------------------------------------------------------------
     def on_key_event(self, key, action, modifiers):

@@ -11,7 +11,7 @@ from collections import deque
 
 import numpy as np
 
-from viewer.render.gl import load_program, set_uniform
+from viewer.render.gl import gl_pass, load_program, set_uniform
 
 GRAPH_FRAMES = 240  # frames of history in the frame-time graph
 MESSAGE_S = 2.5  # seconds a key's message stays on screen
@@ -21,7 +21,7 @@ WIDTH_PX = 460
 class Hud:
     def __init__(self, ctx):
         self.ctx = ctx
-        self.prog = load_program(ctx, "hud")
+        self.prog = load_program(ctx, "hud")  # the HUD's own: released with it (release())
         self.vao = ctx.vertex_array(self.prog, [])
         self.texture = None
         self.history = deque(maxlen=GRAPH_FRAMES)
@@ -74,17 +74,21 @@ class Hud:
         x0, y1 = -1.0 + 2.0 * 8 / fw, 1.0 - 2.0 * 8 / fh
         x1, y0 = x0 + 2.0 * w / fw, y1 - 2.0 * h / fh
         ctx = self.ctx
-        ctx.disable(ctx.DEPTH_TEST)
-        ctx.enable(ctx.BLEND)
-        ctx.blend_func = ctx.SRC_ALPHA, ctx.ONE_MINUS_SRC_ALPHA
-        self.texture.use(0)
-        set_uniform(self.prog, "u_image", 0)
-        set_uniform(self.prog, "u_rect", (x0, y0, x1, y1))
-        self.vao.render(mode=ctx.TRIANGLE_STRIP, vertices=4)
-        ctx.disable(ctx.BLEND)
-        ctx.enable(ctx.DEPTH_TEST)
+        with gl_pass(ctx, fbo, flags=ctx.BLEND):  # blended over the frame, no depth test
+            ctx.blend_func = ctx.SRC_ALPHA, ctx.ONE_MINUS_SRC_ALPHA
+            self.texture.use(0)
+            set_uniform(self.prog, "u_image", 0)
+            set_uniform(self.prog, "u_rect", (x0, y0, x1, y1))
+            self.vao.render(mode=ctx.TRIANGLE_STRIP, vertices=4)
 
-    def release(self):
+    def release(self) -> None:
+        """Release the HUD's texture, vertex array and program. Safe to call twice."""
         if self.texture is not None:
             self.texture.release()
-        self.vao.release()
+            self.texture = None
+        if self.vao is not None:
+            self.vao.release()
+            self.vao = None
+        if self.prog is not None:
+            self.prog.release()
+            self.prog = None

@@ -2,8 +2,9 @@
 
 Programs follow moderngl-window's single-file convention: one ``.glsl`` file per program with
 ``#if defined VERTEX_SHADER`` / ``FRAGMENT_SHADER`` sections, ``#include "name.glsl"`` lines
-resolved from ``shaders/include/``, and compile-time sizes passed as ``defines``. Programs are
-cached per context by (name, defines), as pyrender does.
+resolved from ``shaders/include/``, and compile-time sizes passed as ``defines``. A renderer
+owns a ProgramCache of its programs by (name, defines), as pyrender's ShaderProgramCache does, and
+releases them with it: nothing here holds a context or its objects in a module global.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import re
 import time
 from contextlib import contextmanager
 
+import moderngl
 import numpy as np
 
 from viewer.errors import UserError
@@ -19,7 +21,6 @@ from viewer.resources import shader_dir
 
 GL_VERSION_REQUIRED = 330  # OpenGL 3.3 core
 _INCLUDE = re.compile(r'^\s*#include\s+"([^"]+)"\s*$', re.MULTILINE)
-_PROGRAM_CACHE: dict[int, dict] = {}
 
 
 def check_context(ctx) -> None:
@@ -28,6 +29,40 @@ def check_context(ctx) -> None:
         raise UserError(f"OpenGL {GL_VERSION_REQUIRED // 100}.{GL_VERSION_REQUIRED % 100 // 10} core is required; "
                         f"this context is {ctx.version_code // 100}.{ctx.version_code % 100 // 10} "
                         f"({ctx.info.get('GL_RENDERER', '?')})")
+
+
+LAYER_TABLE_ROW = 1024  # texels per row of a per-layer table (layer_table): GL 3.3's smallest GL_MAX_TEXTURE_SIZE
+
+
+def gl_limit(ctx, name: str, fallback: int) -> int:
+    """An integer limit of ``ctx.info`` (GL_MAX_...), ``fallback`` where the driver does not say."""
+    value = ctx.info.get(name)
+    return int(value) if isinstance(value, (int, float)) else fallback
+
+
+def check_limits(ctx, samples: int, keep: int, lightmap_size: tuple[int, int]) -> None:
+    """One-line UserError, before anything is uploaded, if this GL cannot hold the view's data:
+    the N baked samples and the K coefficient layers as texture array layers
+    (GL_MAX_ARRAY_TEXTURE_LAYERS, at least 256 in GL 3.3) and the atlas as a texture
+    (GL_MAX_TEXTURE_SIZE, at least 1024). Per-layer values (DCT weights, dequantization) travel
+    in textures of LAYER_TABLE_ROW texels a row (layer_table), not in uniform arrays, so no
+    uniform grows with K and GL_MAX_FRAGMENT_UNIFORM_COMPONENTS does not limit it."""
+    renderer = ctx.info.get("GL_RENDERER", "this OpenGL")
+    layers = gl_limit(ctx, "GL_MAX_ARRAY_TEXTURE_LAYERS", 256)
+    if samples > layers:
+        raise UserError(f"the bake has {samples} samples but {renderer} allows at most {layers} texture array "
+                        f"layers (GL_MAX_ARRAY_TEXTURE_LAYERS): bake with --samples {layers} or fewer")
+    if keep > layers:
+        raise UserError(f"K = {keep} coefficient layers but {renderer} allows at most {layers} texture array "
+                        f"layers (GL_MAX_ARRAY_TEXTURE_LAYERS): use --coeffs {layers} or fewer")
+    size = gl_limit(ctx, "GL_MAX_TEXTURE_SIZE", 1024)
+    w, h = lightmap_size
+    if max(w, h) > size:
+        raise UserError(f"the bake's atlas is {w}x{h} texels but {renderer} allows textures up to {size}x{size} "
+                        f"(GL_MAX_TEXTURE_SIZE): bake with --resolution {size} or less")
+    if LAYER_TABLE_ROW > size:  # GL 3.3 guarantees 1024; only a broken driver says less
+        raise UserError(f"{renderer} allows textures up to {size} texels (GL_MAX_TEXTURE_SIZE); "
+                        f"dynlight needs {LAYER_TABLE_ROW} (OpenGL 3.3 guarantees 1024)")
 
 
 def _resolve_includes(source: str, seen: tuple = ()) -> str:
@@ -54,13 +89,33 @@ def shader_source(name: str, stage: str, defines: dict | None = None) -> str:
 
 
 def load_program(ctx, name: str, defines: dict | None = None):
-    """A cached moderngl Program from ``shaders/<name>.glsl`` with ``defines``."""
-    cache = _PROGRAM_CACHE.setdefault(id(ctx), {})
-    key = (name, tuple(sorted((defines or {}).items())))
-    if key not in cache:
-        cache[key] = ctx.program(vertex_shader=shader_source(name, "VERTEX_SHADER", defines),
-                                 fragment_shader=shader_source(name, "FRAGMENT_SHADER", defines))
-    return cache[key]
+    """A new moderngl Program from ``shaders/<name>.glsl`` with ``defines``; the caller owns it
+    (releases it, or gets it from a ProgramCache that does)."""
+    return ctx.program(vertex_shader=shader_source(name, "VERTEX_SHADER", defines),
+                       fragment_shader=shader_source(name, "FRAGMENT_SHADER", defines))
+
+
+class ProgramCache:
+    """The programs of one owner (a Renderer) in one context, by (name, defines), each compiled
+    once; ``clear()`` releases them all (pyrender's ShaderProgramCache is the model)."""
+
+    def __init__(self, ctx):
+        self.ctx = ctx
+        self._programs: dict[tuple, object] = {}
+
+    def get(self, name: str, defines: dict | None = None):
+        key = (name, tuple(sorted((defines or {}).items())))
+        if key not in self._programs:
+            self._programs[key] = load_program(self.ctx, name, defines)
+        return self._programs[key]
+
+    def __len__(self) -> int:
+        return len(self._programs)
+
+    def clear(self) -> None:
+        for prog in self._programs.values():
+            prog.release()
+        self._programs.clear()
 
 
 def set_uniform(prog, name: str, value) -> None:
@@ -98,11 +153,11 @@ class SceneProgram:
     the scene has base-colour textures, textured (``#define ALBEDO_TEXTURE``). Uniforms set on it
     reach every variant (``set_uniform`` and ``prog[name].write`` work as on a Program)."""
 
-    def __init__(self, ctx, name: str, defines: dict | None = None, textured: bool = False):
+    def __init__(self, programs: ProgramCache, name: str, defines: dict | None = None, textured: bool = False):
         defines = dict(defines or {})
-        self.variants = {False: load_program(ctx, name, defines)}
+        self.variants = {False: programs.get(name, defines)}
         if textured:
-            self.variants[True] = load_program(ctx, name, {**defines, "ALBEDO_TEXTURE": 1})
+            self.variants[True] = programs.get(name, {**defines, "ALBEDO_TEXTURE": 1})
 
     def variant(self, textured: bool):
         return self.variants[textured]
@@ -274,10 +329,30 @@ def texture_array_rgb(ctx, layers: np.ndarray, dtype: str = "f1", filtered: bool
     """(L, H, W, 3) array -> a sampler2DArray texture (row 0 = v = 0). dtype 'f1' uint8 or 'f2'."""
     n, h, w, c = layers.shape
     np_dtype = {"f1": np.uint8, "f2": np.float16, "f4": np.float32}[dtype]
-    tex = ctx.texture_array((w, h, n), c, np.ascontiguousarray(layers, dtype=np_dtype).tobytes(),
-                            dtype=dtype, alignment=1)
+    # the array itself (buffer protocol), not a bytes copy: a 400 MB upload needs no second 400 MB
+    tex = ctx.texture_array((w, h, n), c, np.ascontiguousarray(layers, dtype=np_dtype), dtype=dtype, alignment=1)
     tex.filter = (ctx.LINEAR, ctx.LINEAR) if filtered else (ctx.NEAREST, ctx.NEAREST)
     tex.repeat_x = tex.repeat_y = False
+    return tex
+
+
+def layer_table(ctx, values: np.ndarray, tex=None):
+    """(K, 3) per-layer values -> an RGB32F texture of LAYER_TABLE_ROW texels a row, layer k at
+    texel (k % row, k // row), read in GLSL with include/layer_table.glsl (exact float32, no
+    filtering). Replaces a uniform array of K vec3, which overflows the uniform components of a
+    GL (1024 guaranteed) long before K reaches N. ``tex``: a table of the same K to overwrite."""
+    values = np.asarray(values, dtype=np.float32).reshape(-1, 3)
+    k = len(values)
+    rows = -(-k // LAYER_TABLE_ROW)
+    width = min(k, LAYER_TABLE_ROW)
+    padded = np.zeros((rows * width, 3), np.float32)
+    padded[:k] = values
+    if tex is None:
+        tex = ctx.texture((width, rows), 3, padded, dtype="f4", alignment=1)
+        tex.filter = (ctx.NEAREST, ctx.NEAREST)
+        tex.repeat_x = tex.repeat_y = False
+    else:
+        tex.write(padded)
     return tex
 
 
@@ -286,7 +361,7 @@ def texture_2d(ctx, image: np.ndarray, dtype: str = "f1", filtered: bool = True)
     h, w = image.shape[:2]
     c = 1 if image.ndim == 2 else image.shape[2]
     np_dtype = {"f1": np.uint8, "f2": np.float16, "f4": np.float32}[dtype]
-    tex = ctx.texture((w, h), c, np.ascontiguousarray(image, dtype=np_dtype).tobytes(), dtype=dtype, alignment=1)
+    tex = ctx.texture((w, h), c, np.ascontiguousarray(image, dtype=np_dtype), dtype=dtype, alignment=1)
     tex.filter = (ctx.LINEAR, ctx.LINEAR) if filtered else (ctx.NEAREST, ctx.NEAREST)
     tex.repeat_x = tex.repeat_y = False
     return tex
@@ -347,6 +422,18 @@ class PassTimer:
         finally:
             self.wall_passes = before
 
+    def release(self) -> None:
+        """Give the timer queries back (the last frame's times stay readable). moderngl 5 cannot
+        delete a query, so they go to the context's free list (an attribute of the context, gone
+        with it), where the next PassTimer of that context takes them: timers made and released
+        again and again do not add queries."""
+        self.times.gpu_ms  # read them first
+        free = _free_queries(self.ctx)
+        for pool in self._queries.values():
+            free.extend(pool)
+        self._queries.clear()
+        self._used.clear()
+
     def begin_frame(self) -> None:
         self.times.gpu_ms  # read the previous frame's queries before they are reused
         self.times = PassTimes()
@@ -361,8 +448,17 @@ class PassTimer:
         i = self._used.get(name, 0)
         self._used[name] = i + 1
         if i == len(pool):
-            pool.append(self.ctx.query(time=True))
+            free = _free_queries(self.ctx)
+            pool.append(free.pop() if free else self.ctx.query(time=True))
         return pool[i]
+
+
+def _free_queries(ctx) -> list:
+    """Released timer queries of ``ctx``, kept on the context itself (not in a global keyed by it)."""
+    free = getattr(ctx, "_dynlight_free_queries", None)
+    if free is None:
+        free = ctx._dynlight_free_queries = []
+    return free
 
 
 class _PassScope:
@@ -388,23 +484,56 @@ class _PassScope:
         return False
 
 
-_PARKING: dict[int, object] = {}
-
-
 def release_framebuffer(fbo) -> None:
     """Release ``fbo`` without leaving a deleted framebuffer bound.
 
-    moderngl re-binds the current framebuffer after creating one; if that is a deleted object
-    (or the default framebuffer of a surfaceless EGL context) GL reports GL_INVALID_OPERATION.
-    So a bound framebuffer is swapped for a 1x1 parking one first.
+    moderngl re-binds the current framebuffer after creating one; if that is a deleted object GL
+    reports GL_INVALID_OPERATION. So a bound framebuffer is swapped for the default one (binding
+    it is valid even in a surfaceless EGL context, where only drawing into it is not).
     """
     ctx = fbo.ctx
     if ctx.fbo is fbo or getattr(ctx.fbo, "glo", None) == fbo.glo:
-        if id(ctx) not in _PARKING:
-            tex = ctx.texture((1, 1), 4)
-            _PARKING[id(ctx)] = (tex, ctx.framebuffer([tex]))
-        _PARKING[id(ctx)][1].use()
+        (ctx.screen or ctx.detect_framebuffer(0)).use()
     fbo.release()
+
+
+# --- GL state ---------------------------------------------------------------------------
+# Every frame starts from one known state (reset_frame_state) whatever ran before it (another
+# library, the HUD, a failed frame); a pass that needs another state sets all of it and puts the
+# frame's back when it ends, also when it raises (gl_pass), instead of enable/disable pairs that
+# assume what was on before. (moderngl's ctx.scope would do the flags and the framebuffer too, but
+# a Scope is a GL object of its own that captures the framebuffer bound when it was made.)
+FRAME_FLAGS = moderngl.DEPTH_TEST | moderngl.CULL_FACE
+
+
+def reset_frame_state(ctx) -> None:
+    """The state a frame starts from: depth test and back-face culling on, everything else off
+    (blending, ...), default depth and blend functions, filled counter-clockwise front faces."""
+    ctx.enable_only(FRAME_FLAGS)
+    ctx.cull_face = "back"
+    ctx.front_face = "ccw"
+    ctx.depth_func = "<"
+    ctx.blend_func = moderngl.DEFAULT_BLENDING
+    ctx.blend_equation = moderngl.FUNC_ADD
+    ctx.wireframe = False
+    ctx.polygon_offset = (0.0, 0.0)
+
+
+@contextmanager
+def gl_pass(ctx, fbo, flags: int = FRAME_FLAGS, cull_face: str = "back"):
+    """A pass into ``fbo`` with exactly ``flags`` enabled and ``cull_face`` culled; afterwards
+    (also after an error) the frame's flags and culling, and the framebuffer bound before it."""
+    previous = ctx.fbo
+    fbo.use()
+    ctx.enable_only(flags)
+    ctx.cull_face = cull_face
+    try:
+        yield fbo
+    finally:
+        ctx.enable_only(FRAME_FLAGS)
+        ctx.cull_face = "back"
+        if previous is not None and previous is not fbo:
+            previous.use()
 
 
 def is_software_renderer(ctx) -> bool:

@@ -114,7 +114,10 @@ class KeyframeSchedule:
         raise RuntimeError("no free keyframe slot")
 
     def plan(self, phase: float) -> KeyframePlan:
-        phase %= 1.0
+        """The plan of a frame at ``phase`` in [0, 1) (Renderer.frame wraps it: a phase of 1.0
+        here would be keyframe M, the end of the signal, not the cycle's start)."""
+        if not 0.0 <= phase < 1.0:
+            raise ValueError(f"phase {phase!r} is outside [0, 1): wrap it first (viewer.render.renderer.wrap_phase)")
         if self.last_phase is not None:
             step = (phase - self.last_phase) % 1.0
             # forward motion (a wrap counts too); scrubs back, jumps and pauses do not

@@ -7,14 +7,30 @@ interface: ``frame(mode, state, view_proj, fbo)`` -> per-pass timings.
 
 from __future__ import annotations
 
+import dataclasses
+import math
+
 import numpy as np
 
 from viewer import constants
 from viewer.codec.sigmoid import contrast_a
 from viewer.render.camera import gl_bytes
-from viewer.render.gl import PassTimer, SceneMesh, SceneProgram, check_context, set_uniform, texture_array_rgb
+from viewer.render.gl import (PassTimer, ProgramCache, SceneMesh, SceneProgram, check_context, check_limits,
+                              reset_frame_state, set_uniform, texture_array_rgb)
 from viewer.render.modes import MODES, FrameState
 from viewer.sun import hour
+
+
+def wrap_phase(phase) -> float:
+    """``phase`` wrapped into [0, 1), the one place the cycle wraps for every mode: 1.0 is 0.0,
+    -0.25 is 0.75. A phase just below 1 (1 - 1e-7) stays just below 1: the end of the last
+    interval, which the cyclic modes (lerp, nearest) show as almost phase 0 and the DCT modes as
+    the end of their signal. (In float64, p % 1.0 of a tiny negative p is 1.0: that is 0.0.)"""
+    p = float(phase)
+    if not math.isfinite(p):
+        raise ValueError(f"the phase must be a finite number, got {phase!r}")
+    p %= 1.0
+    return 0.0 if p >= 1.0 else p
 
 
 def dequantization(quantizer: str, stored: dict) -> tuple[np.ndarray, str, np.ndarray, np.ndarray]:
@@ -40,8 +56,10 @@ def dequantization(quantizer: str, stored: dict) -> tuple[np.ndarray, str, np.nd
 class Renderer:
     def __init__(self, ctx, data):
         check_context(ctx)
+        check_limits(ctx, samples=data.samples, keep=data.keep, lightmap_size=data.lightmap_size)
         self.ctx = ctx
         self.data = data
+        self.programs = ProgramCache(ctx)  # every program of this renderer's modes, released with it
         self.mesh = SceneMesh(ctx, data.scene, data.bake["uv"])
         self.timer = PassTimer(ctx)
         self._modes: dict[str, object] = {}
@@ -71,9 +89,13 @@ class Renderer:
             self._modes[name] = mode
         return self._modes[name]
 
+    def program(self, name: str, defines: dict | None = None):
+        """A program (shaders/<name>.glsl) from this renderer's cache: released with the renderer."""
+        return self.programs.get(name, defines)
+
     def scene_program(self, name: str, defines: dict | None = None) -> SceneProgram:
         """A scene program (shaders/<name>.glsl) in the variants this scene's draws need."""
-        return SceneProgram(self.ctx, name, defines, textured=self.mesh.textured)
+        return SceneProgram(self.programs, name, defines, textured=self.mesh.textured)
 
     # shared uniforms ---------------------------------------------------------------------
     def set_shading(self, prog, state: FrameState) -> None:
@@ -95,15 +117,17 @@ class Renderer:
     # one frame -------------------------------------------------------------------------
     def frame(self, mode, state: FrameState, view_proj: np.ndarray, fbo):
         """Render one frame of ``mode`` (a name in MODES, or a prepared RenderMode such as the
-        benchmark's geometry reference) into ``fbo``; returns the frame's PassTimes."""
+        benchmark's geometry reference) into ``fbo`` (in its viewport); returns the frame's PassTimes.
+
+        The phase is wrapped into [0, 1) here, once, for every mode (wrap_phase); the frame starts
+        from the same GL state whatever ran before it (gl.reset_frame_state)."""
         if isinstance(mode, str):
             mode = self.mode(mode)
+        state = dataclasses.replace(state, phase=wrap_phase(state.phase))
         self.frame_index += 1
         self.timer.begin_frame()
         fbo.use()
-        ctx = self.ctx
-        ctx.enable(ctx.DEPTH_TEST | ctx.CULL_FACE)
-        ctx.cull_face = "back"
+        reset_frame_state(self.ctx)
         mode.update(state)
         self.mesh.sort_for_view(view_proj)
         fbo.use()
@@ -113,12 +137,19 @@ class Renderer:
         return self.timer.times
 
     def release(self) -> None:
+        """Release every GL object this renderer made: the modes' resources, the shared textures,
+        the mesh, the programs and the timer's queries. Safe to call twice."""
         for mode in self._modes.values():
             mode.release()
         self._modes.clear()
         if self._samples is not None:
             self._samples.release()
+            self._samples = None
         for tex, _, _ in self._coeffs.values():
             tex.release()
         self._coeffs.clear()
-        self.mesh.release()
+        if self.mesh is not None:
+            self.mesh.release()
+            self.mesh = None
+        self.programs.clear()
+        self.timer.release()

@@ -7,7 +7,7 @@
 from __future__ import annotations
 
 from viewer import constants
-from viewer.render.gl import release_framebuffer, load_program, set_uniform
+from viewer.render.gl import gl_pass, release_framebuffer, set_uniform
 from viewer.render.modes.base import RenderMode, register
 
 
@@ -24,7 +24,7 @@ class SplitMode(RenderMode):
         return f"{self.name}: {a} | {b}"
 
     def prepare(self):
-        self.prog = load_program(self.ctx, "compose")
+        self.prog = self.r.program("compose")
         self.vao = self.ctx.vertex_array(self.prog, [])
         self._targets = {}
 
@@ -57,22 +57,21 @@ class SplitMode(RenderMode):
         textures = []
         for index, m in enumerate(state.compare):
             colour, _, fbo = self._target(index, size)
-            fbo.use()
-            fbo.clear(*constants.BACKGROUND_RGB, 1.0, depth=1.0)
-            self.r.mode(m).render(view_proj, state)
+            with gl_pass(self.ctx, fbo):  # the frame's state, into this side's target
+                fbo.clear(*constants.BACKGROUND_RGB, 1.0, depth=1.0)
+                self.r.mode(m).render(view_proj, state)
             textures.append(colour)
-        final.use()  # the composition is timed with the rest of the scene pass
-        self.ctx.disable(self.ctx.DEPTH_TEST)
-        textures[0].use(0)
-        textures[1].use(1)
-        set_uniform(self.prog, "u_left", 0)
-        set_uniform(self.prog, "u_right", 1)
-        set_uniform(self.prog, "u_difference", self.difference)
-        set_uniform(self.prog, "u_split", 0.5)
-        set_uniform(self.prog, "u_gain", constants.DIFF_GAIN)
-        set_uniform(self.prog, "u_line_px", 1.0)
-        self.vao.render(vertices=3)
-        self.ctx.enable(self.ctx.DEPTH_TEST)
+        # the composition (timed with the rest of the scene pass): a full-screen triangle
+        with gl_pass(self.ctx, final, flags=0):
+            textures[0].use(0)
+            textures[1].use(1)
+            set_uniform(self.prog, "u_left", 0)
+            set_uniform(self.prog, "u_right", 1)
+            set_uniform(self.prog, "u_difference", self.difference)
+            set_uniform(self.prog, "u_split", 0.5)
+            set_uniform(self.prog, "u_gain", constants.DIFF_GAIN)
+            set_uniform(self.prog, "u_line_px", 1.0)
+            self.vao.render(vertices=3)
 
     def release(self):
         for target in self._targets.values():

@@ -9,8 +9,9 @@ from viewer.render.modes.base import RenderMode, register
 
 
 def sample_pair(phase: float, n: int) -> tuple[int, int, float]:
-    """(sample before, sample after, mix) at ``phase``; after the last sample it wraps to 0."""
-    x = (phase % 1.0) * n
+    """(sample before, sample after, mix) at ``phase`` in [0, 1) (Renderer.frame wraps it); after
+    the last sample it wraps to 0."""
+    x = phase * n
     i0 = int(np.floor(x)) % n
     return i0, (i0 + 1) % n, float(x - np.floor(x))
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from viewer import constants
 from viewer.render.camera import gl_bytes, sun_view_proj
-from viewer.render.gl import release_framebuffer, load_program, set_uniform, texture_2d
+from viewer.render.gl import gl_limit, gl_pass, release_framebuffer, set_uniform, texture_2d
 from viewer.render.modes.base import RenderMode, register
 from viewer.sun import sky_scale, toward_sun
 
@@ -26,31 +26,27 @@ class ShadowMapMode(RenderMode):
     name = "shadowmap"
 
     def prepare(self):
-        size = constants.SHADOW_TEX_SZ
+        size = min(constants.SHADOW_TEX_SZ, gl_limit(self.ctx, "GL_MAX_TEXTURE_SIZE", 1024))
         self.depth = self.ctx.depth_texture((size, size))
         self.depth.compare_func = "<="
         self.depth.filter = (self.ctx.LINEAR, self.ctx.LINEAR)  # hardware 2x2 PCF
         self.depth.repeat_x = self.depth.repeat_y = False
         self.depth_fbo = self.ctx.framebuffer(depth_attachment=self.depth)
-        self.depth_prog = load_program(self.ctx, "shadow_depth")
+        self.depth_prog = self.r.program("shadow_depth")
         self.prog = self.r.scene_program("shadowmap", {"PCF_RADIUS": constants.PCF_RADIUS})
         self.sky = texture_2d(self.ctx, self.r.data.bake["sky_visibility"], dtype="f4")
         self.light_view_proj = np.eye(4)
 
     def update(self, state):
         yaw = self.r.data.bake_meta["yaw_deg"]
-        self.toward_sun = toward_sun(state.phase % 1.0, yaw)
+        self.toward_sun = toward_sun(state.phase, yaw)
         self.light_view_proj, self.depth_range_m = sun_view_proj(self.toward_sun, self.r.data.scene.bounds)
         with self.r.timer.measure("shadow"):
-            previous = self.ctx.fbo
-            self.depth_fbo.use()
-            self.depth_fbo.clear(depth=1.0)
-            self.ctx.enable(self.ctx.DEPTH_TEST | self.ctx.CULL_FACE)
-            self.ctx.cull_face = "front"
-            self.depth_prog["u_light_view_proj"].write(gl_bytes(self.light_view_proj))
-            self.r.mesh.render(self.depth_prog)
-            self.ctx.cull_face = "back"
-            previous.use()
+            # front faces culled: the map holds the far sides of the objects (see the docstring)
+            with gl_pass(self.ctx, self.depth_fbo, cull_face="front"):
+                self.depth_fbo.clear(depth=1.0)
+                self.depth_prog["u_light_view_proj"].write(gl_bytes(self.light_view_proj))
+                self.r.mesh.render(self.depth_prog)
 
     def render(self, view_proj, state):
         p = self.prog
@@ -61,7 +57,7 @@ class ShadowMapMode(RenderMode):
         p["u_light_view_proj"].write(gl_bytes(self.light_view_proj))
         set_uniform(p, "u_toward_sun", tuple(float(v) for v in self.toward_sun))
         set_uniform(p, "u_sun_rgb", tuple(constants.SUN_RGB))
-        scale = float(sky_scale(state.phase % 1.0))
+        scale = float(sky_scale(state.phase))
         set_uniform(p, "u_sky_rgb", tuple(c * scale for c in constants.SKY_RGB))
         set_uniform(p, "u_depth_bias", constants.SHADOW_DEPTH_BIAS_M / self.depth_range_m)
         self.r.draw_scene(p, view_proj, state)

@@ -7,7 +7,8 @@ encoded once, validated in full on every later load.
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -16,18 +17,100 @@ from viewer import constants
 from viewer.errors import UserError
 
 
+class Arrays(Mapping):
+    """The arrays of one validated file, any of which can be dropped from memory once a GL
+    texture holds it (``drop``) and is read again from the file if it is needed afterwards
+    (another renderer, a mode that needs it on the CPU). Arrays without a file are never dropped."""
+
+    def __init__(self, arrays: dict, reload=None):
+        self._arrays = dict(arrays)
+        self._reload = reload  # () -> the file's arrays, validated; None: nothing to read again from
+        self._dropped: dict[str, tuple] = {}  # name -> (shape, dtype) of an array not in memory
+
+    def __getitem__(self, key):
+        if key in self._arrays:
+            return self._arrays[key]
+        if key not in self._dropped:
+            raise KeyError(key)
+        array = self._reload()[key]
+        if (array.shape, array.dtype) != self._dropped[key]:
+            raise UserError(f"the file of {key!r} changed since dynlight read it: restart")
+        self._arrays[key] = array
+        del self._dropped[key]
+        return array
+
+    def __iter__(self):
+        yield from self._arrays
+        yield from self._dropped
+
+    def __len__(self) -> int:
+        return len(self._arrays) + len(self._dropped)
+
+    def resident(self, key) -> bool:
+        """Whether ``key`` is in memory now (not dropped)."""
+        return key in self._arrays
+
+    def shape(self, key) -> tuple:
+        """The shape of ``key`` without reading it again."""
+        return self._dropped[key][0] if key in self._dropped else self._arrays[key].shape
+
+    def drop(self, key) -> bool:
+        """Free the in-memory copy of ``key`` if it can be read again; returns whether it did."""
+        if self._reload is None or key not in self._arrays:
+            return False
+        array = self._arrays.pop(key)
+        self._dropped[key] = (array.shape, array.dtype)
+        return True
+
+    def replaced(self, **arrays) -> "Arrays":
+        """A copy with some arrays replaced (say the UVs of a subdivided mesh), reading nothing."""
+        out = Arrays(self._arrays, self._reload)
+        out._dropped = dict(self._dropped)
+        for key, value in arrays.items():
+            out._dropped.pop(key, None)
+            out._arrays[key] = value
+        return out
+
+
+def _shape(arrays, key) -> tuple:
+    return arrays.shape(key) if isinstance(arrays, Arrays) else arrays[key].shape
+
+
+def _drop(arrays, key) -> bool:
+    return arrays.drop(key) if isinstance(arrays, Arrays) else False
+
+
+def _rereader(path: Path, read, meta: dict):
+    """A function reading ``path`` again with ``read`` (which validates it), checking it is the
+    file that was read before."""
+    def reload() -> dict:
+        again, arrays = read(path)
+        if again != meta:
+            raise UserError(f"{path} changed since dynlight read it: restart")
+        return arrays
+    return reload
+
+
 @dataclass
 class ViewData:
+    """What the viewer shows: the scene, its bake and its encodings (prefilters none and blur5).
+
+    ``bake`` and each ``coeffs[prefilter]`` map names to arrays; loaded from files (load_view_data)
+    they are Arrays, whose big entries (the samples, the coefficient layers) the renderer drops
+    once a texture holds them (``drop_samples``, ``drop_layers``), so memory holds what the modes
+    still need: the samples are dropped as soon as the encodings exist, read again if lerp or
+    nearest is used."""
+
     scene: object
     bake_meta: dict
-    bake: dict  # arrays of the bake file
+    bake: Mapping  # arrays of the bake file
     coeff_meta: dict  # meta of the plain (no prefilter) encoding
     coeffs: dict  # prefilter name -> stored arrays of that encoding
     _decoded: dict = field(default_factory=dict)
 
     @property
     def samples(self) -> int:
-        return int(self.bake["samples"].shape[0])
+        return int(_shape(self.bake, "samples")[0])
 
     @property
     def keep(self) -> int:
@@ -39,8 +122,21 @@ class ViewData:
 
     @property
     def lightmap_size(self) -> tuple[int, int]:
-        h, w = self.bake["samples"].shape[1:3]
+        h, w = _shape(self.bake, "samples")[1:3]
         return w, h
+
+    def drop_samples(self) -> bool:
+        """Free the CPU copy of the samples if they can be read again (a texture holds them)."""
+        return _drop(self.bake, "samples")
+
+    def drop_layers(self, prefilter: str) -> bool:
+        """Free the CPU copy of an encoding's layers if they can be read again."""
+        return _drop(self.coeffs[prefilter], "coeffs")
+
+    def with_mesh(self, scene, uv) -> "ViewData":
+        """The same data for another mesh of the scene (subdivided) with its UVs; reads nothing."""
+        bake = self.bake.replaced(uv=uv) if isinstance(self.bake, Arrays) else dict(self.bake, uv=uv)
+        return replace(self, scene=scene, bake=bake)
 
     def decoded(self, prefilter: str) -> np.ndarray:
         """(K, H*W*3) float32 dequantized coefficients (CPU reconstruction), cached."""
@@ -62,7 +158,7 @@ def _cached_encoding(bake_path: Path, bake_meta, bake_arrays, keep, quantizer, p
         try:
             meta, arrays = read_coeffs(path)
             if meta["K"] == keep and meta["quantizer"] == quantizer and meta["prefilter"] == prefilter:
-                return meta, arrays
+                return path, meta, arrays
         except UserError as exc:
             print(f"dynlight: warning: {exc}; encoding again", file=sys.stderr)
     log(f"encode: K = {keep}, {quantizer}, prefilter {prefilter} (first use; cached)")
@@ -70,7 +166,7 @@ def _cached_encoding(bake_path: Path, bake_meta, bake_arrays, keep, quantizer, p
     with progress_bar(h, "encode", progress, unit="row") as bar:
         meta, arrays = encode_bake(bake_meta, bake_arrays, keep, quantizer, prefilter, progress=bar.update)
     write_npz(path, arrays, meta)
-    return meta, arrays
+    return path, meta, arrays
 
 
 def check_bake_matches(bake_meta: dict, scene, bake_file) -> None:
@@ -95,7 +191,7 @@ def load_view_data(scene_spec: str = "thesis-room", settings=None, keep: int | N
     from viewer.assets import read_bake
     from viewer.bake import BakeSettings
     from viewer.cache import load_or_bake
-    from viewer.codec.codecfile import check_encode_options
+    from viewer.codec.codecfile import check_encode_options, read_coeffs
     from viewer.scene import load_scene
 
     scene = load_scene(scene_spec, up=up)
@@ -111,11 +207,14 @@ def load_view_data(scene_spec: str = "thesis-room", settings=None, keep: int | N
     coeffs = {}
     meta = None
     for prefilter in ("none", "blur5"):
-        m, arrays = _cached_encoding(path if bake_file is None else _user_bake_key_path(path), bake_meta, bake,
-                                     keep, quantizer, prefilter, progress, log)
-        coeffs[prefilter] = arrays
+        enc_path, m, arrays = _cached_encoding(path if bake_file is None else _user_bake_key_path(path), bake_meta,
+                                               bake, keep, quantizer, prefilter, progress, log)
+        coeffs[prefilter] = Arrays(arrays, _rereader(enc_path, read_coeffs, m))
         meta = meta or m
-    return ViewData(scene=scene, bake_meta=bake_meta, bake=bake, coeff_meta=meta, coeffs=coeffs)
+    data = ViewData(scene=scene, bake_meta=bake_meta, bake=Arrays(bake, _rereader(path, read_bake, bake_meta)),
+                    coeff_meta=meta, coeffs=coeffs)
+    data.drop_samples()  # encoded: only lerp and nearest need them now (read again if they are used)
+    return data
 
 
 def _user_bake_key_path(bake_file: Path) -> Path:

@@ -5,8 +5,12 @@ the viewer costs in RAM *and* in "GPU" memory; on a real GPU it is the CPU side 
 
     python -m viewer.render.memory [--scene thesis-room] [--size 1280x720]
 
-renders the default mode, then every mode, headless, and prints the resident set after each
+renders the default mode, then every other mode, headless, and prints the resident set after each
 (it reads the scene's bake and encodings from the cache, baking them on first use as `view` does).
+Measured on thesis-room (1024x1024 texels, N = 128, K = 32) with llvmpipe, which stores RGB8
+textures as RGBX8: the default mode alone 436 MiB, every mode 1,447 MiB (the samples texture
+512 MiB, cpu-idct's float32 layers 384 MiB, two coefficient textures 128 MiB each); before the
+CPU copies were freed after upload, 915 MiB and 2,409 MiB.
 """
 
 from __future__ import annotations
@@ -43,49 +47,54 @@ def _mb(n: int | None) -> str:
 
 
 def probe(scene: str = "thesis-room", size=(1280, 720), frames: int = 3, log=print) -> dict:
-    """Resident bytes after loading, after the default mode (gpu-idct/fast) and after every mode;
-    returns {stage: (resident, peak)}."""
-    from viewer.headless import Offscreen, create_context, render_image
+    """Resident bytes after loading, after the default mode (gpu-idct/fast), after each other
+    mode in turn (then each with the blur off) and after releasing the renderer; returns
+    {stage: (resident, peak)}."""
+    import gc
+
+    from viewer.headless import Offscreen, create_context
     from viewer.pipeline import load_view_data
+    from viewer.render.camera import camera_for_scene
     from viewer.render.modes import MODES, FrameState
     from viewer.render.renderer import Renderer
 
-    out = {"start": (resident_bytes(), peak_resident_bytes())}
+    out = {}
+
+    def stage(name):
+        gc.collect()
+        out[name] = (resident_bytes(), peak_resident_bytes())
+        log(f"{name:<24} resident {_mb(out[name][0]):>12}   peak {_mb(out[name][1]):>12}")
+
+    stage("start")
     ctx = create_context()
-    out["context"] = (resident_bytes(), peak_resident_bytes())
+    stage("context")
     data = load_view_data(scene, progress=False, log=lambda *_: None)
-    out["loaded"] = (resident_bytes(), peak_resident_bytes())
+    stage("loaded")
     renderer = Renderer(ctx, data)
     target = Offscreen(ctx, size)
+    view_proj = camera_for_scene(data.scene).view_proj(size[0] / size[1])
 
-    def run(mode):
-        for i in range(frames):
-            render_image(renderer, mode, FrameState(phase=0.3 + i * 1e-3), size, target=target)
+    def run(mode, blur=True):
+        base, _, impl = mode.partition("/")
+        for i in range(1 if impl == "thesis" else frames):
+            state = FrameState(phase=0.3 + i * 1e-3, blur=blur, implementation=impl or "fast")
+            renderer.frame(base, state, view_proj, target.fbo)
+        ctx.finish()
 
     run("gpu-idct/fast")
-    out["default mode"] = (resident_bytes(), peak_resident_bytes())
-    names = [m for m in MODES if m != "gpu-idct"] + ["gpu-idct/fast", "gpu-idct/thesis"]
-    for blur in (True, False):
-        for mode in names:
-            base = "gpu-idct" if mode.startswith("gpu-idct") else mode
-            for i in range(1 if mode.endswith("thesis") else frames):
-                impl = mode.partition("/")[2] or "fast"
-                renderer.frame(base, FrameState(phase=0.3 + i * 1e-3, blur=blur, implementation=impl),
-                               _view_proj(renderer, size), target.fbo)
-            ctx.finish()
-    out["every mode"] = (resident_bytes(), peak_resident_bytes())
+    stage("default mode")
+    names = [m for m in MODES if m != "gpu-idct"] + ["gpu-idct/thesis"]
+    for mode in names:
+        run(mode)
+        stage(f"+ {mode}")
+    for mode in ["gpu-idct/fast", "cpu-idct", "gpu-idct/thesis"]:
+        run(mode, blur=False)
+        stage(f"+ {mode} (no blur)")
+    out["every mode"] = out[f"+ {mode} (no blur)"]
     target.release()
     renderer.release()
-    out["released"] = (resident_bytes(), peak_resident_bytes())
-    for stage, (rss, peak) in out.items():
-        log(f"{stage:<14} resident {_mb(rss):>12}   peak {_mb(peak):>12}")
+    stage("renderer released")
     return out
-
-
-def _view_proj(renderer, size):
-    from viewer.render.camera import camera_for_scene
-
-    return camera_for_scene(renderer.data.scene).view_proj(size[0] / size[1])
 
 
 def main(argv=None) -> int:

@@ -71,6 +71,7 @@ class Renderer:
     def samples_texture(self):
         if self._samples is None:
             self._samples = texture_array_rgb(self.ctx, self.data.bake["samples"], "f1")
+            self.data.drop_samples()  # the texture holds them (read again if another renderer needs them)
         return self._samples
 
     def coeff_texture(self, prefilter: str):
@@ -78,6 +79,8 @@ class Renderer:
         if prefilter not in self._coeffs:
             layers, dtype, scale, offset = dequantization(self.data.quantizer, self.data.coeffs[prefilter])
             self._coeffs[prefilter] = (texture_array_rgb(self.ctx, layers, dtype), scale, offset)
+            del layers
+            self.data.drop_layers(prefilter)  # the texture holds them
         return self._coeffs[prefilter]
 
     def mode(self, name: str):

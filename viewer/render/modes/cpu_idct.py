@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from viewer.codec.dct import weights
+from viewer.codec.quantize import QUANTIZERS
 from viewer.render.gl import set_uniform
 from viewer.render.keyframes import KEYFRAME_LEVELS, SLOTS, KeyframeSchedule
 from viewer.render.modes.base import RenderMode, register
@@ -35,6 +36,24 @@ def rebuild(coeffs_flat: np.ndarray, phase: float, n: int, center: float) -> np.
     out = rebuild_codes(coeffs_flat, phase, n, center)
     out *= np.float32(1.0 / 255.0)
     return out
+
+
+DECODE_CHUNK_BYTES = 1 << 24  # float32 bytes decoded at a time (dequantized_layers)
+
+
+def dequantized_layers(meta: dict, stored) -> np.ndarray:
+    """(K, H*W*3) float32 coefficients of an encoding's stored arrays (the codec's own decode),
+    decoded a band of rows at a time into one array: no full-size temporaries (the affine decode
+    of the whole array at once would hold three float32 copies of it)."""
+    quant = QUANTIZERS[meta["quantizer"]]
+    layers = stored["coeffs"]
+    k, h, w, _ = layers.shape
+    params = {name: stored[name] for name in quant.params}
+    out = np.empty((k, h, w, 3), np.float32)
+    rows = max(1, DECODE_CHUNK_BYTES // (k * w * 3 * 4))
+    for r0 in range(0, h, rows):
+        out[:, r0:r0 + rows] = quant.decode({**params, "coeffs": layers[:, r0:r0 + rows]})
+    return out.reshape(k, -1)
 
 
 def to_texels(codes: np.ndarray) -> np.ndarray:
@@ -106,9 +125,26 @@ class CpuIdctMode(KeyframedMode):
         with single_threaded_blas():
             self.keyframed_update(state, "upload")
 
+    def dequantized(self, prefilter: str) -> np.ndarray:
+        """(K, H*W*3) float32 layers of ``prefilter``, for the matrix product of the rebuilds (BLAS
+        on float32 is 8-25x faster than dequantizing bands per rebuild). One prefilter at a time:
+        the other's 4 bytes per coefficient are freed first when the blur is switched (a switch
+        costs a decode, under a second for 1024x1024 texels and K = 32)."""
+        held = getattr(self, "_dequantized", None)
+        if held is None or held[0] != prefilter:
+            self._dequantized = None
+            data = self.r.data
+            self._dequantized = (prefilter, dequantized_layers(data.coeff_meta, data.coeffs[prefilter]))
+            data.drop_layers(prefilter)  # the stored bytes can be read again if a texture needs them
+        return self._dequantized[1]
+
+    def release(self):
+        self._dequantized = None
+        super().release()
+
     def rebuild_rows(self, slot, phase, row0, row1, state):
         data = self.r.data
         w, _ = self.size
-        coeffs = data.decoded("blur5" if state.blur else "none")[:, row0 * w * 3: row1 * w * 3]
+        coeffs = self.dequantized("blur5" if state.blur else "none")[:, row0 * w * 3: row1 * w * 3]
         codes = rebuild_codes(coeffs, phase, data.samples, data.coeff_meta["center"])
         self.slots[slot].write(to_texels(codes), viewport=(0, row0, w, row1 - row0))

@@ -285,10 +285,15 @@ def test_resident_bytes_sees_an_allocation():
     before = resident_bytes()
     if before is None:
         pytest.skip("no /proc/self/statm here")
-    block = np.ones(64 * 2**20, np.uint8)
-    assert resident_bytes() - before > 60 * 2**20
-    assert peak_resident_bytes() >= resident_bytes()
-    del block
+    import mmap
+
+    block = mmap.mmap(-1, 64 * 2**20)  # fresh pages (freed heap memory may still be resident)
+    try:
+        np.frombuffer(block, np.uint8)[::4096] = 1  # touch every page
+        assert resident_bytes() - before > 60 * 2**20
+        assert peak_resident_bytes() >= resident_bytes()
+    finally:
+        block.close()
 
 
 def test_cpu_copies_are_freed_after_upload_and_read_again(small_bake_path, view_data, renderer, ctx,

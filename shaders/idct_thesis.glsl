@@ -8,12 +8,13 @@
 #include "scene_fragment.glsl"
 #include "sigmoid.glsl"
 #include "dct.glsl"
-#include "layer_table.glsl"
 
 uniform sampler2DArray u_coeffs;
 uniform float u_index;              // fractional sample index: phase * NUM_SAMPLES, below NUM_SAMPLES
-uniform sampler2D u_scale;          // tables (layer_table.glsl) of the dequantization per layer:
-uniform sampler2D u_offset;         //   coefficient = fetch * scale + offset
+// dequantization per layer (.rgb): coefficient = fetch * scale + offset; uniform blocks, not
+// default-block arrays, which overflow the uniform components once K nears N
+layout(std140) uniform Scale { vec4 u_scale[NUM_COEFFS]; };
+layout(std140) uniform Offset { vec4 u_offset[NUM_COEFFS]; };
 uniform float u_center;             // added back after the IDCT (128)
 uniform bool u_sigmoid;
 uniform float u_sigmoid_a;
@@ -32,7 +33,7 @@ void main() {
 #else
         vec3 fetch = texture(u_coeffs, vec3(v_uv, float(k))).rgb;
 #endif
-        sum += w * (fetch * layer_value(u_scale, k) + layer_value(u_offset, k));
+        sum += w * (fetch * u_scale[k].rgb + u_offset[k].rgb);
     }
     vec3 value = clamp((sum + u_center) / 255.0, 0.0, 1.0);
     if (u_sigmoid) value = contrast_curve(value, u_sigmoid_a);

@@ -92,13 +92,12 @@ def _uniform_components(prog) -> int:
 def test_no_uniform_grows_with_k(ctx):
     """GL 3.3 guarantees 1024 uniform components per stage; K vec3 weights (and the thesis path's
     2 K dequantization vec3) overflowed them long before K reached N."""
-    from viewer.render.gl import LAYER_TABLE_ROW, ProgramCache
+    from viewer.render.gl import ProgramCache
 
     cache = ProgramCache(ctx)
     try:
         for name, extra in (("idct_expand", {}), ("idct_thesis", {"NUM_SAMPLES": 4096, "BLUR5": 0, "BLUR_RADIUS": 2})):
-            used = [_uniform_components(cache.get(name, {"NUM_COEFFS": k, "LAYER_TABLE_ROW": LAYER_TABLE_ROW, **extra}))
-                    for k in (16, 2048)]
+            used = [_uniform_components(cache.get(name, {"NUM_COEFFS": k, **extra})) for k in (16, 2048)]
             assert used[0] == used[1] and used[1] < 64, (name, used)
     finally:
         cache.clear()
@@ -139,7 +138,8 @@ def test_k_as_large_as_n_renders_like_the_cpu_idct(large_k_data, gl_context, ctx
 
 
 @pytest.mark.parametrize("limit, value, flag", [("GL_MAX_ARRAY_TEXTURE_LAYERS", 8, "--samples 8"),
-                                                ("GL_MAX_TEXTURE_SIZE", 64, "--resolution 64")])
+                                                ("GL_MAX_TEXTURE_SIZE", 64, "--resolution 64"),
+                                                ("GL_MAX_UNIFORM_BLOCK_SIZE", 128, "--coeffs 8")])
 def test_over_the_gl_limits_is_one_line(view_data, ctx, monkeypatch, limit, value, flag):
     from viewer.render.renderer import Renderer
 

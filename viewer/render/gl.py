@@ -31,9 +31,6 @@ def check_context(ctx) -> None:
                         f"({ctx.info.get('GL_RENDERER', '?')})")
 
 
-LAYER_TABLE_ROW = 1024  # texels per row of a per-layer table (layer_table): GL 3.3's smallest GL_MAX_TEXTURE_SIZE
-
-
 def gl_limit(ctx, name: str, fallback: int) -> int:
     """An integer limit of ``ctx.info`` (GL_MAX_...), ``fallback`` where the driver does not say."""
     value = ctx.info.get(name)
@@ -44,9 +41,10 @@ def check_limits(ctx, samples: int, keep: int, lightmap_size: tuple[int, int]) -
     """One-line UserError, before anything is uploaded, if this GL cannot hold the view's data:
     the N baked samples and the K coefficient layers as texture array layers
     (GL_MAX_ARRAY_TEXTURE_LAYERS, at least 256 in GL 3.3) and the atlas as a texture
-    (GL_MAX_TEXTURE_SIZE, at least 1024). Per-layer values (DCT weights, dequantization) travel
-    in textures of LAYER_TABLE_ROW texels a row (layer_table), not in uniform arrays, so no
-    uniform grows with K and GL_MAX_FRAGMENT_UNIFORM_COMPONENTS does not limit it."""
+    (GL_MAX_TEXTURE_SIZE, at least 1024), and K per-layer vec4 in a uniform block
+    (GL_MAX_UNIFORM_BLOCK_SIZE, at least 16 KiB: K <= 1024; 64 KiB on most GPUs and llvmpipe:
+    K <= 4096). Per-layer values travel in uniform blocks (layer_block), not in default-block
+    uniform arrays, so GL_MAX_FRAGMENT_UNIFORM_COMPONENTS does not limit K."""
     renderer = ctx.info.get("GL_RENDERER", "this OpenGL")
     layers = gl_limit(ctx, "GL_MAX_ARRAY_TEXTURE_LAYERS", 256)
     if samples > layers:
@@ -60,9 +58,11 @@ def check_limits(ctx, samples: int, keep: int, lightmap_size: tuple[int, int]) -
     if max(w, h) > size:
         raise UserError(f"the bake's atlas is {w}x{h} texels but {renderer} allows textures up to {size}x{size} "
                         f"(GL_MAX_TEXTURE_SIZE): bake with --resolution {size} or less")
-    if LAYER_TABLE_ROW > size:  # GL 3.3 guarantees 1024; only a broken driver says less
-        raise UserError(f"{renderer} allows textures up to {size} texels (GL_MAX_TEXTURE_SIZE); "
-                        f"dynlight needs {LAYER_TABLE_ROW} (OpenGL 3.3 guarantees 1024)")
+    block = gl_limit(ctx, "GL_MAX_UNIFORM_BLOCK_SIZE", 16384)
+    if keep * STD140_VEC4 > block:
+        most = block // STD140_VEC4
+        raise UserError(f"K = {keep} per-layer values need {keep * STD140_VEC4} bytes of uniform block but {renderer} "
+                        f"allows {block} (GL_MAX_UNIFORM_BLOCK_SIZE): use --coeffs {most} or fewer")
 
 
 def _resolve_includes(source: str, seen: tuple = ()) -> str:
@@ -336,24 +336,23 @@ def texture_array_rgb(ctx, layers: np.ndarray, dtype: str = "f1", filtered: bool
     return tex
 
 
-def layer_table(ctx, values: np.ndarray, tex=None):
-    """(K, 3) per-layer values -> an RGB32F texture of LAYER_TABLE_ROW texels a row, layer k at
-    texel (k % row, k // row), read in GLSL with include/layer_table.glsl (exact float32, no
-    filtering). Replaces a uniform array of K vec3, which overflows the uniform components of a
-    GL (1024 guaranteed) long before K reaches N. ``tex``: a table of the same K to overwrite."""
+STD140_VEC4 = 16  # bytes per element of a std140 array of vec3 or vec4
+
+
+def layer_block(ctx, values: np.ndarray, buf=None):
+    """(K, 3) per-layer values -> a uniform buffer for a std140 block ``vec4 name[K]`` (each vec3
+    padded to 16 bytes); ``buf``: one of the same K to overwrite. A uniform block instead of a
+    default-block uniform array, whose K vec3 overflow the GL's uniform components (1024
+    guaranteed) long before K reaches N; a block may hold GL_MAX_UNIFORM_BLOCK_SIZE bytes
+    (check_limits) and is read as fast as plain uniforms (a texture table cost llvmpipe up to
+    twice the expansion time)."""
     values = np.asarray(values, dtype=np.float32).reshape(-1, 3)
-    k = len(values)
-    rows = -(-k // LAYER_TABLE_ROW)
-    width = min(k, LAYER_TABLE_ROW)
-    padded = np.zeros((rows * width, 3), np.float32)
-    padded[:k] = values
-    if tex is None:
-        tex = ctx.texture((width, rows), 3, padded, dtype="f4", alignment=1)
-        tex.filter = (ctx.NEAREST, ctx.NEAREST)
-        tex.repeat_x = tex.repeat_y = False
-    else:
-        tex.write(padded)
-    return tex
+    padded = np.zeros((len(values), 4), np.float32)
+    padded[:, :3] = values
+    if buf is None:
+        return ctx.buffer(padded)
+    buf.write(padded)
+    return buf
 
 
 def texture_2d(ctx, image: np.ndarray, dtype: str = "f1", filtered: bool = True):

@@ -19,7 +19,7 @@ import numpy as np
 
 from viewer import constants
 from viewer.codec.dct import weights
-from viewer.render.gl import LAYER_TABLE_ROW, gl_pass, layer_table, release_framebuffer, set_uniform
+from viewer.render.gl import gl_pass, layer_block, release_framebuffer, set_uniform
 from viewer.render.modes.base import register
 from viewer.render.modes.cpu_idct import KeyframedMode
 
@@ -45,13 +45,18 @@ class GpuIdctMode(KeyframedMode):
         data = self.r.data
         k, n = data.keep, data.samples
         self.fbos = [self.ctx.framebuffer(color_attachments=[tex]) for tex in self.slots]
-        self.expand_prog = self.r.program("idct_expand", {"NUM_COEFFS": k, "LAYER_TABLE_ROW": LAYER_TABLE_ROW})
+        self.expand_prog = self.r.program("idct_expand", {"NUM_COEFFS": k})
         self.thesis_progs = {blur: self.r.scene_program("idct_thesis", {
-            "NUM_COEFFS": k, "NUM_SAMPLES": n, "BLUR5": int(blur), "BLUR_RADIUS": constants.BLUR_RADIUS,
-            "LAYER_TABLE_ROW": LAYER_TABLE_ROW}) for blur in (False, True)}
+            "NUM_COEFFS": k, "NUM_SAMPLES": n, "BLUR5": int(blur), "BLUR_RADIUS": constants.BLUR_RADIUS})
+            for blur in (False, True)}
+        # uniform block bindings: 0 the expansion's weights, 1 and 2 the thesis's dequantization
+        set_uniform(self.expand_prog, "Weights", 0)
+        for p in self.thesis_progs.values():
+            set_uniform(p, "Scale", 1)
+            set_uniform(p, "Offset", 2)
         self.empty_vao = self.ctx.vertex_array(self.expand_prog, [])
-        self.weight_table = layer_table(self.ctx, np.zeros((k, 3), np.float32))  # rewritten per rebuild
-        self._dequant_tables = {}  # prefilter -> (scale table, offset table) of the thesis path
+        self.weight_block = layer_block(self.ctx, np.zeros((k, 3), np.float32))  # rewritten per rebuild
+        self._dequant_blocks = {}  # prefilter -> (scale, offset) uniform buffers of the thesis path
 
     def update(self, state):
         if state.implementation != "thesis":
@@ -63,27 +68,26 @@ class GpuIdctMode(KeyframedMode):
         wts = weights(phase * data.samples, data.samples, data.keep)[:, None]  # (K, 1)
         weight = (wts * scale).astype("f4")  # (K, 3): weight and dequantization scale folded
         bias = (wts * offset).sum(axis=0) + data.coeff_meta["center"]
-        layer_table(self.ctx, weight, tex=self.weight_table)
+        layer_block(self.ctx, weight, buf=self.weight_block)
         fbo = self.fbos[slot]
         with gl_pass(self.ctx, fbo, flags=0):  # a full-screen pass: no depth test, no culling
             fbo.scissor = (0, row0, self.size[0], row1 - row0)
             try:
                 tex.use(0)
-                self.weight_table.use(1)
+                self.weight_block.bind_to_uniform_block(0)
                 p = self.expand_prog
                 set_uniform(p, "u_coeffs", 0)
-                set_uniform(p, "u_weight", 1)
                 set_uniform(p, "u_bias", tuple(float(b) for b in bias))
                 self.empty_vao.render(vertices=3)
             finally:
                 fbo.scissor = None
 
-    def dequant_tables(self, prefilter):
-        """(scale, offset) layer tables of the thesis path's dequantization, made on first use."""
-        if prefilter not in self._dequant_tables:
+    def dequant_blocks(self, prefilter):
+        """(scale, offset) uniform buffers of the thesis path's dequantization, made on first use."""
+        if prefilter not in self._dequant_blocks:
             _, scale, offset = self.r.coeff_texture(prefilter)
-            self._dequant_tables[prefilter] = (layer_table(self.ctx, scale), layer_table(self.ctx, offset))
-        return self._dequant_tables[prefilter]
+            self._dequant_blocks[prefilter] = (layer_block(self.ctx, scale), layer_block(self.ctx, offset))
+        return self._dequant_blocks[prefilter]
 
     def render(self, view_proj, state):
         if state.implementation != "thesis":
@@ -91,25 +95,23 @@ class GpuIdctMode(KeyframedMode):
             return
         data = self.r.data
         tex, _, _ = self.r.coeff_texture("none")  # the thesis blurs at run time
-        scale, offset = self.dequant_tables("none")
+        scale, offset = self.dequant_blocks("none")
         p = self.thesis_progs[state.blur]
         tex.use(0)
-        scale.use(1)
-        offset.use(2)
+        scale.bind_to_uniform_block(1)
+        offset.bind_to_uniform_block(2)
         set_uniform(p, "u_coeffs", 0)
-        set_uniform(p, "u_scale", 1)
-        set_uniform(p, "u_offset", 2)
         set_uniform(p, "u_index", sample_index(state.phase, data.samples))
         set_uniform(p, "u_center", float(data.coeff_meta["center"]))
         self.r.draw_scene(p, view_proj, state, sigmoid=True)
 
     def release(self):
         self.empty_vao.release()
-        self.weight_table.release()
-        for tables in self._dequant_tables.values():
-            for tex in tables:
-                tex.release()
-        self._dequant_tables.clear()
+        self.weight_block.release()
+        for blocks in self._dequant_blocks.values():
+            for buf in blocks:
+                buf.release()
+        self._dequant_blocks.clear()
         for fbo in self.fbos:
             release_framebuffer(fbo)
         super().release()

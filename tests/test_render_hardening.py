@@ -192,27 +192,42 @@ def _alive(objects) -> list:
             and type(o.mglo).__name__ != "InvalidObject"]
 
 
-def test_renderers_made_and_released_leave_nothing(view_data, ctx, monkeypatch):
-    from viewer.render.memory import resident_bytes
+def _every_mode_once(view_data, ctx):
     from viewer.render.renderer import Renderer
 
+    r = Renderer(ctx, view_data)
+    for mode in ALL_MODES:
+        shot(r, mode, ctx, phase=0.3)
+    shot(r, "gpu-idct/fast", ctx, phase=0.3, blur=False)
+    return r
+
+
+def test_renderers_made_and_released_leave_no_gl_objects(view_data, ctx, monkeypatch):
     made = _track(ctx, monkeypatch)
-    queries, rss = [], []
+    queries = []
     for _ in range(20):
-        r = Renderer(ctx, view_data)
-        for mode in ALL_MODES:
-            shot(r, mode, ctx, phase=0.3)
-        shot(r, "gpu-idct/fast", ctx, phase=0.3, blur=False)
+        r = _every_mode_once(view_data, ctx)
         assert _alive(made), "the tracking sees the renderer's objects"
         r.release()
         alive = _alive(made)
         assert not alive, f"{len(alive)} GL objects left: {sorted({type(o).__name__ for o in alive})}"
         queries.append(sum(1 for o in made if type(o).__name__ == "Query"))
-        rss.append(resident_bytes())
     assert queries[-1] == queries[0], f"timer queries made: {queries[0]} in the first round, {queries[-1]} in all"
-    if rss[0] is not None:
-        growth = rss[-1] - rss[2]
-        assert growth < 8 * 2**20, f"resident memory grew by {growth / 2**20:.1f} MiB over 17 rounds"
+
+
+def test_renderers_made_and_released_leave_no_memory(view_data, ctx, monkeypatch):
+    from viewer import constants
+    from viewer.render.memory import resident_bytes
+
+    if resident_bytes() is None:
+        pytest.skip("no /proc/self/statm here")
+    monkeypatch.setattr(constants, "SHADOW_TEX_SZ", 256)  # 16 MiB maps come and go in the heap: noise
+    rss = []
+    for _ in range(20):
+        _every_mode_once(view_data, ctx).release()
+        rss.append(resident_bytes())
+    growth = np.median(rss[-5:]) - np.median(rss[3:8])  # after the first rounds' caches and pools
+    assert growth < 4 * 2**20, f"resident memory grew by {growth / 2**20:.1f} MiB: {[r >> 20 for r in rss]}"
 
 
 def test_the_app_releases_the_renderer_and_the_hud_on_close(view_data, tmp_path):
@@ -305,6 +320,8 @@ def test_cpu_copies_are_freed_after_upload_and_read_again(small_bake_path, view_
     data = load_view_data("thesis-room", keep=view_data.keep, bake_file=small_bake_path, progress=False,
                           log=lambda *_: None)
     assert not data.bake.resident("samples"), "encoded: the samples are not needed in memory"
+    assert not data.bake.resident("position") and not data.bake.resident("normal"), "no mode reads them"
+    assert data.bake.resident("uv")
     assert (data.samples, data.lightmap_size) == (view_data.samples, view_data.lightmap_size)
     r = Renderer(ctx, data)
     try:

@@ -72,6 +72,9 @@ class Arrays(Mapping):
         return out
 
 
+VIEW_KEYS = {"samples", "uv", "sky_visibility", "mask", "phase", "toward_sun"}  # what the viewer reads of a bake
+
+
 def _shape(arrays, key) -> tuple:
     return arrays.shape(key) if isinstance(arrays, Arrays) else arrays[key].shape
 
@@ -214,6 +217,8 @@ def load_view_data(scene_spec: str = "thesis-room", settings=None, keep: int | N
     data = ViewData(scene=scene, bake_meta=bake_meta, bake=Arrays(bake, _rereader(path, read_bake, bake_meta)),
                     coeff_meta=meta, coeffs=coeffs)
     data.drop_samples()  # encoded: only lerp and nearest need them now (read again if they are used)
+    for key in set(data.bake) - VIEW_KEYS:  # the bake's other per-texel arrays: no mode uses them
+        data.bake.drop(key)
     return data
 
 

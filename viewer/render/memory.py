@@ -7,10 +7,11 @@ the viewer costs in RAM *and* in "GPU" memory; on a real GPU it is the CPU side 
 
 renders the default mode, then every other mode, headless, and prints the resident set after each
 (it reads the scene's bake and encodings from the cache, baking them on first use as `view` does).
-Measured on thesis-room (1024x1024 texels, N = 128, K = 32) with llvmpipe, which stores RGB8
-textures as RGBX8: the default mode alone 436 MiB, every mode 1,447 MiB (the samples texture
-512 MiB, cpu-idct's float32 layers 384 MiB, two coefficient textures 128 MiB each); before the
-CPU copies were freed after upload, 915 MiB and 2,409 MiB.
+Measured on thesis-room (1024x1024 texels, N = 128, K = 32) at 1280x720 with llvmpipe, which
+stores RGB8 textures as RGBX8: the default mode alone 397 MiB, every mode (and the blur off)
+1,408 MiB: the samples texture 512 MiB, cpu-idct's float32 layers 384 MiB, two coefficient
+textures 128 MiB each, the context 60 MiB. Before the CPU copies were freed after upload: 915 MiB
+and 2,409 MiB. (The GLFW window under Xvfb, the same keys: 409 and 1,423 MiB, was 929 and 2,430.)
 """
 
 from __future__ import annotations

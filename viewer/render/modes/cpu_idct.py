@@ -38,7 +38,8 @@ def rebuild(coeffs_flat: np.ndarray, phase: float, n: int, center: float) -> np.
     return out
 
 
-DECODE_CHUNK_BYTES = 1 << 24  # float32 bytes decoded at a time (dequantized_layers)
+DECODE_CHUNK_BYTES = 1 << 22  # float32 bytes decoded at a time (dequantized_layers): small, so the
+#                               temporaries come and go without growing the heap
 
 
 def dequantized_layers(meta: dict, stored) -> np.ndarray:

@@ -334,3 +334,25 @@ def test_cpu_copies_are_freed_after_upload_and_read_again(small_bake_path, view_
         assert not data.bake.resident("samples") and not data.coeffs["blur5"].resident("coeffs")
     finally:
         r.release()
+
+
+def test_dropped_arrays_come_back_in_one_read():
+    from viewer.pipeline import Arrays
+
+    stored = {"a": np.arange(4), "b": np.ones((2, 3)), "c": np.zeros(1)}
+    reads = []
+
+    def reload():
+        reads.append(1)
+        return {k: v.copy() for k, v in stored.items()}
+
+    arrays = Arrays(stored, reload)
+    assert arrays.drop("a") and arrays.drop("b") and not arrays.drop("missing")
+    assert not arrays.resident("a") and arrays.shape("b") == (2, 3) and sorted(arrays) == ["a", "b", "c"]
+    copy = dict(arrays)  # every key, as a dict: one read of the file, not one per dropped key
+    assert len(reads) == 1 and np.array_equal(copy["a"], stored["a"]) and arrays.resident("b")
+    assert not Arrays(stored).drop("a"), "arrays without a file to read them again from stay"
+    arrays.drop("b")
+    stored["b"] = np.ones(5)  # the file changed meanwhile
+    with pytest.raises(UserError):
+        arrays["b"]

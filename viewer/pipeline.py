@@ -32,12 +32,15 @@ class Arrays(Mapping):
             return self._arrays[key]
         if key not in self._dropped:
             raise KeyError(key)
-        array = self._reload()[key]
-        if (array.shape, array.dtype) != self._dropped[key]:
-            raise UserError(f"the file of {key!r} changed since dynlight read it: restart")
-        self._arrays[key] = array
-        del self._dropped[key]
-        return array
+        # one read of the file brings back every dropped array (dict(arrays) reads them all in a
+        # row); whoever needs less drops the rest again
+        fresh = self._reload()
+        for name, (shape, dtype) in self._dropped.items():
+            if name not in fresh or (fresh[name].shape, fresh[name].dtype) != (shape, dtype):
+                raise UserError(f"the file of {name!r} changed since dynlight read it: restart")
+            self._arrays[name] = fresh[name]
+        self._dropped.clear()
+        return self._arrays[key]
 
     def __iter__(self):
         yield from self._arrays
@@ -129,7 +132,11 @@ class ViewData:
         return w, h
 
     def drop_samples(self) -> bool:
-        """Free the CPU copy of the samples if they can be read again (a texture holds them)."""
+        """Free the CPU copy of the samples if they can be read again (encoded, or a texture holds
+        them), and the bake's arrays no mode reads (positions, normals, ...); returns whether the
+        samples went."""
+        for key in set(self.bake) - VIEW_KEYS:
+            _drop(self.bake, key)
         return _drop(self.bake, "samples")
 
     def drop_layers(self, prefilter: str) -> bool:
@@ -217,8 +224,6 @@ def load_view_data(scene_spec: str = "thesis-room", settings=None, keep: int | N
     data = ViewData(scene=scene, bake_meta=bake_meta, bake=Arrays(bake, _rereader(path, read_bake, bake_meta)),
                     coeff_meta=meta, coeffs=coeffs)
     data.drop_samples()  # encoded: only lerp and nearest need them now (read again if they are used)
-    for key in set(data.bake) - VIEW_KEYS:  # the bake's other per-texel arrays: no mode uses them
-        data.bake.drop(key)
     return data
 
 

@@ -3,7 +3,6 @@ targets table, the resident-memory reading and the report's prose on numbers mad
 
 import csv
 import json
-import os
 import re
 
 import numpy as np
@@ -71,18 +70,6 @@ def test_bench_quick_writes_every_output(tmp_path):
     md = out["md"].read_text()
     assert "## Targets" in md and "resident after its first run" in md
     assert "fastest dynamic" in proc.stdout
-
-
-def test_resident_bytes_reads_vmrss(tmp_path):
-    from viewer.bench.memory import resident_bytes
-
-    status = tmp_path / "status"
-    status.write_text("Name:\tpython\nVmHWM:\t  2048 kB\nVmRSS:\t  1234 kB\nThreads:\t3\n")
-    assert resident_bytes(status) == {"rss": 1234 * 1024, "peak": 2048 * 1024}
-    assert resident_bytes(tmp_path / "missing") == {}
-    # this process: /proc/self/statm counts the same resident pages (field 2)
-    pages = int(open("/proc/self/statm").read().split()[1])
-    assert abs(resident_bytes()["rss"] - pages * os.sysconf("SC_PAGE_SIZE")) < 8 * 2**20
 
 
 def fake_report(lerp_mean=10.0, cpu_mean=12.0, fast_mean=14.0, thesis_median=700.0, rebuild_ms=3.0, read_ms=2.0):

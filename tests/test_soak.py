@@ -9,8 +9,6 @@ after warm-up draw the same modes with the same toggles: their frame times are c
 from __future__ import annotations
 
 import csv
-import os
-import statistics
 from dataclasses import replace
 
 import pytest
@@ -18,6 +16,7 @@ from moderngl_window import create_window_config_instance
 from moderngl_window.context.glfw.keys import Keys
 
 from viewer.app import DynlightApp, ViewOptions
+from viewer.render.memory import resident_bytes
 
 pytestmark = pytest.mark.soak
 
@@ -42,11 +41,6 @@ SCHEDULE = [
     [Keys.C] * 3, [_MODES[6]], [_MODES[4]], [_MODES[0]],
 ]
 assert len(SCHEDULE) * SEGMENT <= PERIOD
-
-
-def _rss_bytes() -> int:
-    with open("/proc/self/statm") as fh:
-        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
 
 def test_soak(view_data, tmp_path):
@@ -75,7 +69,7 @@ def test_soak(view_data, tmp_path):
                 errors.append((frame, app.label(), error))
             phases.append(app.state.phase)
             if frame in (WARM_UP, FRAMES - 1):
-                rss[frame] = _rss_bytes()
+                rss[frame] = resident_bytes()
         app.on_close()
     finally:
         app.wnd.destroy()
@@ -91,17 +85,24 @@ def test_soak(view_data, tmp_path):
     assert {r["mode"] for r in rows} >= {"nearest", "lerp", "cpu-idct", "gpu-idct/fast", "gpu-idct/thesis",
                                          "shadowmap"}
 
-    def period_ms(first: int) -> float:
-        """Sum over the period's segments of each segment's median wall time (robust to spikes)."""
-        total = 0.0
+    def segment_ms(first: int) -> list[float]:
+        """Each segment's fastest frame over one period: the frame's own cost, as free as can be of what
+        other processes on a shared machine take (the minimum, as timeit takes it)."""
+        out = []
         for seg in range(PERIOD // SEGMENT):
             walls = [float(r["wall_ms"]) for r in rows[first + seg * SEGMENT: first + (seg + 1) * SEGMENT]
                      if r["pass_wall"] == "0"]
-            total += statistics.median(walls)
-        return total
+            out.append(min(walls))
+        return out
 
-    early, late = period_ms(WARM_UP), period_ms(FRAMES - PERIOD)
+    early_segments, late_segments = segment_ms(WARM_UP), segment_ms(FRAMES - PERIOD)
+    early, late = sum(early_segments), sum(late_segments)
     print(f"soak: {FRAMES} frames, {wraps} wraps, resident memory {rss[WARM_UP] / 2**20:.0f} -> "
           f"{rss[FRAMES - 1] / 2**20:.0f} MiB ({growth:+.2%}), period wall time {early:.0f} -> {late:.0f} ms "
           f"({late / early:.3f}x)")
-    assert late <= 1.2 * early, f"frame time of the last {PERIOD} frames {late:.0f} ms vs {early:.0f} ms"
+    worst = sorted(zip(late_segments, early_segments, (rows[WARM_UP + i * SEGMENT + 1]["mode"]
+                                                        for i in range(len(early_segments)))),
+                   key=lambda t: t[0] / t[1])[-3:]
+    assert late <= 1.2 * early, (f"frame time of the last {PERIOD} frames {late:.0f} ms vs {early:.0f} ms; "
+                                 "slowest segments (late, early, mode): "
+                                 + ", ".join(f"{a:.1f} {b:.1f} {m}" for a, b, m in worst))

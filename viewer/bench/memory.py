@@ -4,28 +4,24 @@ resident memory after each mode's first use (measured), and the bytes on disk.""
 from __future__ import annotations
 
 import os
+
+import numpy as np
 from pathlib import Path
 
 from viewer import constants
+from viewer.codec.quantize import QUANTIZERS
 from viewer.render.keyframes import KEYFRAME_FORMAT, SLOTS
 
 RESIDENT_BEFORE = "before any mode"  # the key of the resident size before the first mode ran
 
 
-def resident_bytes(status: str = "/proc/self/status") -> dict:
-    """{"rss": VmRSS, "peak": VmHWM} of this process in bytes (Linux); empty where /proc has none."""
-    out = {}
-    try:
-        with open(status) as fh:
-            for line in fh:
-                key, _, value = line.partition(":")
-                if key in ("VmRSS", "VmHWM"):
-                    number, unit = value.split()
-                    assert unit == "kB", line
-                    out["rss" if key == "VmRSS" else "peak"] = int(number) * 1024
-    except OSError:
-        pass
-    return out
+def resident_bytes() -> dict:
+    """{"rss": resident bytes now, "peak": the highest so far} of this process (viewer.render.memory);
+    a key is missing where the platform does not tell."""
+    from viewer.render.memory import peak_resident_bytes
+    from viewer.render.memory import resident_bytes as now
+
+    return {k: v for k, v in (("rss", now()), ("peak", peak_resident_bytes())) if v is not None}
 
 
 def memory_report(data, renderer, resident: dict, bake_path=None) -> dict:
@@ -33,7 +29,9 @@ def memory_report(data, renderer, resident: dict, bake_path=None) -> dict:
     w, h = data.lightmap_size
     n, k = data.samples, data.keep
     texel = w * h
-    coeff_bytes = int(data.coeffs["none"]["coeffs"].nbytes)
+    stored = data.coeffs["none"]  # shapes only: the layers may be on the GPU alone by now
+    shape = stored.shape("coeffs") if hasattr(stored, "shape") else stored["coeffs"].shape
+    coeff_bytes = int(np.prod(shape)) * np.dtype(QUANTIZERS[data.quantizer].dtype).itemsize
     slot_count = SLOTS
     gpu = {
         "nearest": {"samples": n * texel * 3},
@@ -47,7 +45,8 @@ def memory_report(data, renderer, resident: dict, bake_path=None) -> dict:
     for mode in gpu:
         gpu[mode]["mesh"] = renderer.mesh.buffer.size
         gpu[mode]["total"] = sum(v for key, v in gpu[mode].items() if key != "total")
-    cpu = {"cpu-idct": {"dequantized coefficients (float32, RAM)": int(data.decoded("blur5").nbytes)}}
+    # cpu-idct keeps the float32 layers of the prefilter in use, K x H x W x 3 (render/modes/cpu_idct.py)
+    cpu = {"cpu-idct": {"dequantized coefficients (float32, RAM)": k * texel * 3 * 4}}
     disk = {"raw samples (N x H x W x 3 uint8)": n * texel * 3,
             f"coefficients K={k} ({data.quantizer})": coeff_bytes}
     if bake_path and Path(bake_path).exists():

@@ -68,7 +68,7 @@ def test_soak(view_data, tmp_path):
             if error != "GL_NO_ERROR":
                 errors.append((frame, app.label(), error))
             phases.append(app.state.phase)
-            if frame in (WARM_UP, FRAMES - 1):
+            if frame % PERIOD == 0 or frame == FRAMES - 1:
                 rss[frame] = resident_bytes()
         app.on_close()
     finally:
@@ -99,7 +99,7 @@ def test_soak(view_data, tmp_path):
     early, late = sum(early_segments), sum(late_segments)
     print(f"soak: {FRAMES} frames, {wraps} wraps, resident memory {rss[WARM_UP] / 2**20:.0f} -> "
           f"{rss[FRAMES - 1] / 2**20:.0f} MiB ({growth:+.2%}), period wall time {early:.0f} -> {late:.0f} ms "
-          f"({late / early:.3f}x)")
+          f"({late / early:.3f}x); resident MiB by period: {[round(v / 2**20) for v in rss.values()]}")
     worst = sorted(zip(late_segments, early_segments, (rows[WARM_UP + i * SEGMENT + 1]["mode"]
                                                         for i in range(len(early_segments)))),
                    key=lambda t: t[0] / t[1])[-3:]

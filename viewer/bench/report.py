@@ -215,7 +215,7 @@ def format_markdown(report: dict, command: str, plots: list[Path], md_path: Path
                   "the work); every conclusion below uses the wall clock around `ctx.finish()`.", ""]
     s = report["settings"]
     lines += [f"Settings: {report['size'][0]}x{report['size'][1]}, K = {s['K']} of N = {s['N']} ({s['quantizer']}), "
-              f"lightmap {s['lightmap'][0]}x{s['lightmap'][1]}, blur and sigmoid on, sun moving at the default speed "
+              f"lightmap {s['lightmap'][0]}x{s['lightmap'][1]}, blur on, sigmoid {s['sigmoid']}, sun moving at the default speed "
               f"({s['sun_speed']}); amortized rebuilds with {s['keyframes_per_sample']} keyframe(s) per sample interval. "
               f"The full-screen view covers {report['fullscreen_coverage']:.0%} of the pixels.", "",
               "## Full screen, sun moving", "",

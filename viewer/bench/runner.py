@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from viewer import __version__, constants
+from viewer.codec.sigmoid import DEFAULT_CURVE as SIGMOID_DEFAULT
 from viewer.render.camera import OrbitCamera, top_down_camera
 from viewer.render.gl import PASS_NAMES, is_software_renderer
 from viewer.render.keyframes import KEYFRAMES_PER_SAMPLE
@@ -129,7 +130,7 @@ class Runner:
             base.prepare()
         else:
             base, impl = parse_mode(mode)
-        state = FrameState(phase=phase, implementation=impl or "fast", blur=True, sigmoid=True)
+        state = FrameState(phase=phase, implementation=impl or "fast", blur=True, sigmoid=SIGMOID_DEFAULT)
         view_proj = camera.view_proj(self.size[0] / self.size[1])
         fbo = self.target.fbo
         for _ in range(warmup):
@@ -302,7 +303,7 @@ def run_bench(data, config: BenchConfig, ctx, bake_path=None, progress=True, log
         "size": list(config.size),
         "clock": "wall_ms: time.perf_counter around the frame and ctx.finish(); gpu_ms: GL timer queries",
         "settings": {"K": data.keep, "N": data.samples, "quantizer": data.quantizer,
-                     "lightmap": list(data.lightmap_size), "blur": True, "sigmoid": True,
+                     "lightmap": list(data.lightmap_size), "blur": True, "sigmoid": SIGMOID_DEFAULT,
                      "cycle_s": config.cycle_s, "sun_speed": f"one cycle per {config.cycle_s:g} s (wall clock)",
                      "keyframes_per_sample": KEYFRAMES_PER_SAMPLE},
         "fullscreen_coverage": coverage,

@@ -167,6 +167,8 @@ def albedo_draws_vs_array(ctx, size=(1920, 1080), counts=TEXTURE_COUNTS, texture
         target.release()
         for tex in textures + [array, lightmap]:
             tex.release()
+        for prog in progs.values():
+            prog.release()
     return out
 
 

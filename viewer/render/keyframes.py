@@ -38,7 +38,7 @@ MAX_STEP_KEYFRAMES = 8  # a step longer than this many keyframe spacings is a ju
 # the mix, in the order of the per-fragment IDCT. 8 bits per texel add 0.2-0.35 codes of mean error
 # (max 4, near noon, where the curve's slope 2.2 amplifies a code step) against an exact rebuild,
 # a third of the codec's own mean error; llvmpipe filters RGBA8 in fixed point, about 3 ms a fetch
-# cheaper at 1920x1080 than RGB10_A2 or half floats (bench notes in docs/benchmarks.md).
+# cheaper at 1920x1080 than RGB10_A2 or half floats (measured when the format was chosen).
 KEYFRAME_FORMAT = "RGBA8"
 KEYFRAME_LEVELS = 255  # stored texel = round(clip(value / 255, 0, 1) * 255)
 

@@ -143,6 +143,12 @@ class FrameLog:
             os.unlink(self.tmp)
 
 
+def _next(choices, current):
+    """The choice after ``current`` in ``choices``, cyclically (the first where ``current`` is none)."""
+    choices = list(choices)
+    return choices[(choices.index(current) + 1) % len(choices)] if current in choices else choices[0]
+
+
 class DynlightApp(mglw.WindowConfig):
     __doc__ = __doc__
     gl_version = (3, 3)
@@ -318,13 +324,12 @@ class DynlightApp(mglw.WindowConfig):
 
     def cycle_sigmoid(self, key):
         s = self.state
-        s.sigmoid = SIGMOID_CURVES[(SIGMOID_CURVES.index(s.sigmoid) + 1) % len(SIGMOID_CURVES)]
+        s.sigmoid = _next(SIGMOID_CURVES, s.sigmoid)
         self.log(f"sigmoid: {s.sigmoid}")
 
     def cycle_implementation(self, key):
-        s, impls = self.state, MODES["gpu-idct"].implementations
-        s.implementation = impls[(impls.index(s.implementation) + 1) % len(impls)] \
-            if s.implementation in impls else impls[0]
+        s = self.state
+        s.implementation = _next(MODES["gpu-idct"].implementations, s.implementation)
         self.log(f"implementation: gpu-idct/{s.implementation}")
 
     def toggle_light_only(self, key):
@@ -333,10 +338,7 @@ class DynlightApp(mglw.WindowConfig):
 
     def cycle_compare(self, key):
         s = self.state
-        candidates = [m for m in compare_candidates() if m != s.compare[0]]
-        right = candidates[(candidates.index(s.compare[1]) + 1) % len(candidates)] \
-            if s.compare[1] in candidates else candidates[0]
-        s.compare = (s.compare[0], right)
+        s.compare = (s.compare[0], _next([m for m in compare_candidates() if m != s.compare[0]], s.compare[1]))
         self.log(f"compare: {s.compare[0]} | {s.compare[1]}")
 
     def request_screenshot(self, key):

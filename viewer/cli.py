@@ -76,7 +76,27 @@ def _add_bake_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lightmap-scale", action="append", default=[], metavar="PATTERN=S",
                    help="texel density multiplier S for objects whose node or mesh name matches the glob PATTERN "
                         "(repeatable; later ones win; overrides a node's extras.lightmap_scale)")
+    p.add_argument("--bounces", type=_int, default=constants.BOUNCES,
+                   help=f"diffuse bounces of the sun's, the sky's and emitted light, 0..{constants.BOUNCES_MAX} "
+                        f"(0: direct light only) (default: {constants.BOUNCES})")
+    p.add_argument("--sky-strength", type=_float, default=constants.SKY_STRENGTH,
+                   help=f"multiplier of the sky term, finite and >= 0 (0: the sun alone) "
+                        f"(default: {constants.SKY_STRENGTH:g})")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def _int(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+
+
+def _float(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
 
 
 def _add_view_options(p: argparse.ArgumentParser) -> None:
@@ -126,7 +146,8 @@ def _settings(args):
 
     s = BakeSettings(resolution=args.resolution, samples=args.samples, shadow_rays=args.shadow_rays,
                      sky_rays=args.sky_rays, yaw_deg=args.yaw_deg, lightmap_uv=args.lightmap_uv,
-                     lightmap_scale=tuple(parse_lightmap_scale(t) for t in args.lightmap_scale))
+                     lightmap_scale=tuple(parse_lightmap_scale(t) for t in args.lightmap_scale),
+                     bounces=args.bounces, sky_strength=args.sky_strength)
     s.validate()
     s.check_memory()  # before the scene loads: a bake (or its file) that cannot fit is refused up front
     return s

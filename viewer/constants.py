@@ -20,6 +20,16 @@ RAY_OFFSET_REL = 1e-4  # origin offset along the normal, as a fraction of the sc
 #                        (1.5 mm for thesis-room); against self-shadowing ("shadow acne")
 JITTER_SEED = 20160101  # fixed seed: the same arguments give identical bytes
 
+# --- Bounce light (viewer/bake/bounce.py) ------------------------------------------------
+BOUNCES = 3  # diffuse bounces baked by default (0: direct light only, today's bake byte for byte)
+BOUNCES_MAX = 64
+SKY_STRENGTH = 1.0  # multiplier of the sky term (0: the sun alone)
+GATHER_RAYS = 64  # cosine-weighted closest-hit rays per texel, traced once per bake
+GATHER_SEED = 20161111  # Cranley-Patterson shifts of the gather set (fixed: identical bytes)
+BOUNCE_COEFFS = 32  # K_B, DCT coefficient layers of the direct light the bounces run on
+BOUNCE_BLUR = 5  # texels, the chart-aware box that denoises the indirect light
+BACKFACE_INVALID = 0.25  # a texel with more of its gather rays on back faces is inside geometry
+
 # --- Lighting model (linear light; 1.0 is the brightest storable value) -----------------
 # L(texel, p) = SUN_RGB * max(N . toward_sun(p), 0) * visibility
 #             + SKY_RGB * sky_visibility * sky_scale(p)
@@ -32,7 +42,7 @@ SKY_NIGHT_FRACTION = 0.35  # sky_scale at the horizon (sunrise, sunset) relative
 SAMPLE_ENCODING = "srgb8"  # uint8 = round(255 * sRGB_OETF(clip(L, 0, 1))), IEC 61966-2-1 curve
 
 # --- Files ------------------------------------------------------------------------------
-BAKE_ALGORITHM = 4  # bump whenever the bake's output changes for the same inputs (cache key)
+BAKE_ALGORITHM = 5  # bump whenever the bake's output changes for the same inputs (cache key)
 BAKE_FORMAT = "dynlight-bake"
 BAKE_VERSION = 1
 CACHE_ENV = "DYNLIGHT_CACHE_DIR"  # overrides the cache directory

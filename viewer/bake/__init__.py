@@ -36,6 +36,8 @@ class BakeSettings:
     yaw_deg: float = constants.SUN_YAW_DEG
     lightmap_uv: str = "auto"  # auto, file or generate (viewer/bake/atlas.py)
     lightmap_scale: tuple = ()  # ((glob pattern, texel-density multiplier), ...), later ones win
+    bounces: int = constants.BOUNCES  # diffuse bounces of the sun's, the sky's and emitted light
+    sky_strength: float = constants.SKY_STRENGTH  # multiplier of the sky term
 
     def validate(self) -> None:
         if not isinstance(self.resolution, int) or self.resolution < 8 or self.resolution > BAKE_MAX_SIDE:
@@ -48,6 +50,15 @@ class BakeSettings:
             raise UserError(f"--sky-rays must be in [1, 4096], got {self.sky_rays}")
         if not np.isfinite(self.yaw_deg):
             raise UserError("--yaw-deg must be a finite number")
+        if isinstance(self.bounces, bool) or not isinstance(self.bounces, (int, np.integer)) \
+                or not 0 <= self.bounces <= constants.BOUNCES_MAX:
+            raise UserError(f"--bounces must be an integer in [0, {constants.BOUNCES_MAX}], got {self.bounces}")
+        try:
+            strength = float(self.sky_strength)
+        except (TypeError, ValueError):
+            raise UserError(f"--sky-strength must be a finite number >= 0, got {self.sky_strength!r}") from None
+        if not np.isfinite(strength) or strength < 0:
+            raise UserError(f"--sky-strength must be a finite number >= 0, got {self.sky_strength}")
         if self.lightmap_uv not in LIGHTMAP_UV_MODES:
             raise UserError(f"--lightmap-uv must be one of {', '.join(LIGHTMAP_UV_MODES)}, got {self.lightmap_uv!r}")
 
@@ -58,7 +69,11 @@ class BakeSettings:
         Measured (thesis-room, 8 shadow rays, peak RSS): 0.28 GB at 512^2 x 16, 0.48 GB at
         512^2 x 256, 0.92 GB at 1024^2 x 16; this gives 0.36, 0.55 and 1.06 GB."""
         texels = self.resolution * self.resolution
-        return 128 * 2**20 + texels * (3 * self.samples + 64 * self.shadow_rays + 320)
+        gi = 0
+        if self.bounces > 0:  # the direct light of every sample (4 bytes), the gather's hits and the
+            #                   operator (~12 bytes per ray), the coefficient layers (~4 copies)
+            gi = 4 * self.samples + 12 * constants.GATHER_RAYS + 4 * 3 * 4 * min(constants.BOUNCE_COEFFS, self.samples)
+        return 128 * 2**20 + texels * (3 * self.samples + 64 * self.shadow_rays + 320 + gi)
 
     def check_memory(self) -> None:
         """A one-line UserError, before any work, where the bake cannot fit the memory budget."""
@@ -70,7 +85,8 @@ class BakeSettings:
     def as_meta(self) -> dict:
         return {"resolution": self.resolution, "N": self.samples, "shadow_rays": self.shadow_rays,
                 "sky_rays": self.sky_rays, "yaw_deg": float(self.yaw_deg), "lightmap_uv": self.lightmap_uv,
-                "lightmap_scale": [[p, float(v)] for p, v in self.lightmap_scale]}
+                "lightmap_scale": [[p, float(v)] for p, v in self.lightmap_scale],
+                "bounces": int(self.bounces), "sky_strength": float(self.sky_strength)}
 
 
 @dataclass
@@ -98,6 +114,11 @@ class BakeStats:
     raw_sun_s: float = 0.0  # ... and their wall time
     raw_sky_rays: int = 0
     raw_sky_s: float = 0.0
+    gather_s: float = 0.0  # the bounce light's gather rays (tracing and the operator)
+    gather_rays: int = 0
+    gather_embree_s: float = 0.0  # of gather_s, inside Embree's closest-hit queries
+    bounce_s: float = 0.0  # the bounces on the coefficient layers, the denoise and the fill
+    encode_s: float = 0.0  # with bounce light: the samples encoded after the bounces
 
     def as_dict(self) -> dict:
         d = dict(self.__dict__)
@@ -169,11 +190,12 @@ def _calibrate(tracer, stats: BakeStats, suns, normal_sorted, group_starts, ends
 
 
 def _trace(tracer, settings: BakeSettings, normal_sorted, frame, group_starts, order, g, nearest, phases, suns,
-           stats: BakeStats, progress, calibrate: bool = False):
+           stats: BakeStats, progress, calibrate: bool = False, keep_direct: bool = False):
     """The sky term (once) and every sample's sun light, encoded and dilated. ``order``: texels
     (g.texels order) in the tracer's (normal group) order; ``nearest`` (H*W,) each atlas texel's
     nearest covered texel. Returns (samples (N, H*W, 3) uint8, sky (T,) in g.texels order,
-    sky seconds, sun seconds)."""
+    sky seconds, sun seconds). ``keep_direct``: instead of samples, return the direct sun scalar
+    max(N.s, 0) V_sun of every sample, (N, T) float32 in group order (for the bounce light)."""
     res, n = settings.resolution, settings.samples
     origins = tracer.origins
     t0 = time.perf_counter()
@@ -191,7 +213,10 @@ def _trace(tracer, settings: BakeSettings, normal_sorted, frame, group_starts, o
     lut_size = np.float32(ENCODE_LUT_SIZE * (1.0 - 1e-6))
     sun_index = np.asarray(constants.SUN_RGB, dtype=np.float32) * lut_size
     sky_index = sky[source][:, None] * (np.asarray(constants.SKY_RGB, dtype=np.float32) * lut_size)
-    samples = np.empty((n, res * res, 3), dtype=np.uint8)
+    if keep_direct:
+        samples = np.empty((n, len(order)), dtype=np.float32)
+    else:
+        samples = np.empty((n, res * res, 3), dtype=np.uint8)
     index = np.empty((res * res, 3), dtype=np.float32)
     ends = np.append(group_starts[1:], len(order))
 
@@ -210,6 +235,10 @@ def _trace(tracer, settings: BakeSettings, normal_sorted, frame, group_starts, o
             ndotl = normal_sorted @ suns[i].astype(np.float32)
             np.maximum(ndotl, 0.0, out=ndotl)
             direct *= ndotl
+            if keep_direct:
+                samples[i] = direct
+                bar.update(1)
+                continue
             # linear light, pre-scaled to the sRGB table's index
             np.multiply(direct[source][:, None], sun_index, out=index)
             index += sky_index * np.float32(sky_scale(phases[i]))
@@ -274,12 +303,24 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
     phases = sample_phases(n)
     suns = toward_sun(phases, settings.yaw_deg)
     frame = sky_frames(normal_sorted)
+    from viewer.bake.bounce import emissive_faces
+
+    emits = bool(np.any(emissive_faces(scene) > 0))
+    gather = settings.bounces > 0 or emits  # bounce light or emission: gather rays are traced
+    plain = not gather and float(settings.sky_strength) == 1.0  # today's bake, byte for byte
     with TracePool(triangles, origins, frame, workers=workers) as tracer:
         del origins  # the pool holds them (in shared memory when it has helpers)
         if tracer.note:
             print(f"dynlight: warning: {tracer.note}", file=sys.stderr)
         samples, sky, stats.sky_s, stats.sun_s = _trace(tracer, settings, normal_sorted, frame, group_starts, order,
-                                                      g, nearest, phases, suns, stats, progress, calibrate)
+                                                      g, nearest, phases, suns, stats, progress, calibrate,
+                                                      keep_direct=not plain)
+    texel_chart = np.full(res * res, -1, dtype=np.int32)
+    texel_chart[g.texels] = atlas.chart[g.face.reshape(-1)[g.texels]]
+    indirect_meta = None
+    if not plain:
+        samples, indirect_meta = _light(scene, settings, atlas, g, samples, sky, albedo, order, nearest, phases,
+                                        texel_chart, offset, gather, stats, progress)
 
     meta = {
         "format": constants.BAKE_FORMAT,
@@ -294,7 +335,9 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
         "H": res,
         "W": res,
         "lighting": {
-            "model": "sun_rgb*max(N.s,0)*V_sun + sky_rgb*V_sky*sky_scale(p)",
+            "model": ("sun_rgb*max(N.s,0)*V_sun + sky_rgb*V_sky*sky_scale(p)" if plain else
+                      "E0 = sun_rgb*max(N.s,0)*V_sun + sky_strength*sky_rgb*V_sky*sky_scale(p) + G_emit; "
+                      "E = E0 + sum_{b=1..bounces} T^b (albedo*E0)"),
             "sun_rgb": list(constants.SUN_RGB),
             "sky_rgb": list(constants.SKY_RGB),
             "sky_night_fraction": constants.SKY_NIGHT_FRACTION,
@@ -304,13 +347,13 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
         "atlas": {**atlas.meta(), "coverage": stats.coverage, "notes": atlas.notes},
         "dynlight": __version__,
     }
+    if indirect_meta is not None:
+        meta["indirect"] = indirect_meta
     sky_image = np.zeros(res * res, dtype=np.float32)
     sky_image[g.texels] = sky
     # per-texel albedo and chart, dilated like the samples (from the nearest covered texel)
     full = np.zeros((res * res, 3), dtype=np.float32)
     full[g.texels] = albedo
-    texel_chart = np.full(res * res, -1, dtype=np.int32)
-    texel_chart[g.texels] = atlas.chart[g.face.reshape(-1)[g.texels]]
     arrays = {
         "samples": samples.reshape(n, res, res, 3),
         "phase": phases.astype(np.float32),
@@ -324,6 +367,78 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
         "uv": atlas.uv,
     }
     return BakeResult(meta=meta, arrays=arrays, stats=stats)
+
+
+def _light(scene, settings, atlas, g, direct, sky, albedo, order, nearest, phases, texel_chart, offset, gather,
+           stats, progress):
+    """The samples with bounce light (or a sky strength other than 1): gather, bounces on the DCT
+    coefficient layers, denoise, then each sample = E0 + indirect, sRGB-encoded and dilated.
+    direct (N, T) the sun scalar in group order; sky (T,) and albedo (T, 3) in g.texels order."""
+    from viewer.bake import bounce
+    from viewer.codec import dct
+    from viewer.sun import sky_scale
+
+    res, n = settings.resolution, settings.samples
+    t = len(g.texels)
+    rank = np.empty(len(order), dtype=np.int64)
+    rank[order] = np.arange(len(order))
+    strength = float(settings.sky_strength)
+    emission = np.zeros((t, 3), dtype=np.float32)
+    indirect = None
+    info = {"gather_rays": 0, "bounce_coeffs": 0, "seed": constants.GATHER_SEED, "denoise_box": 0,
+            "invalid_share": 0.0, "backface_invalid": constants.BACKFACE_INVALID, "energy_fractions": []}
+    if gather:
+        t0 = time.perf_counter()
+        chart = texel_chart[g.texels]
+        with progress_bar(constants.GATHER_RAYS, "gather", progress, unit="ray") as bar:
+            gat = bounce.trace_gather(scene, scene.triangles, atlas.uv, g, chart, res, constants.GATHER_RAYS,
+                                      constants.GATHER_SEED, offset, progress=bar.update)
+        stats.gather_s = time.perf_counter() - t0
+        stats.gather_rays, stats.gather_embree_s = gat.rays, gat.embree_s
+        emission = gat.emission
+        info.update(gather_rays=constants.GATHER_RAYS, invalid_share=float(gat.invalid.mean()))
+        if settings.bounces > 0:
+            t0 = time.perf_counter()
+            keep = min(constants.BOUNCE_COEFFS, n)
+            c0 = bounce.direct_coefficients(direct[:, rank], sky, emission, phases, strength, keep)
+            with progress_bar(settings.bounces, "bounces", progress, unit="bounce") as bar:
+                indirect, energy = bounce.bounce_coefficients(gat, c0, albedo, settings.bounces, progress=bar.update)
+            total = float(c0[:, :, 0].sum(dtype=np.float64)) + sum(energy)
+            info.update(bounce_coeffs=keep, denoise_box=constants.BOUNCE_BLUR,
+                        energy_fractions=[e / total if total > 0 else 0.0 for e in energy],
+                        direct_fraction=float(c0[:, :, 0].sum(dtype=np.float64)) / total if total > 0 else 1.0)
+            del c0
+            indirect = bounce.denoise(indirect, g, texel_chart, constants.BOUNCE_BLUR)
+            indirect = indirect[order]  # group order, as the encoding reads it
+            stats.bounce_s = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    source = rank[np.searchsorted(g.texels, nearest)]  # atlas texel -> covered texel, in group order
+    lut_size = np.float32(ENCODE_LUT_SIZE * (1.0 - 1e-6))
+    sun_index = np.asarray(constants.SUN_RGB, dtype=np.float32) * lut_size
+    sky_group = sky[order]
+    sky_index = sky_group[source][:, None] * (np.float32(strength) * np.asarray(constants.SKY_RGB, dtype=np.float32)
+                                              * lut_size)
+    const_index = (emission[order] * lut_size)[source]
+    samples = np.empty((n, res * res, 3), dtype=np.uint8)
+    block = 8
+    with progress_bar(n, "encode", progress, unit="sample") as bar:
+        for i0 in range(0, n, block):
+            idx = np.arange(i0, min(i0 + block, n))
+            if indirect is not None:
+                w = dct.weights(idx, n, indirect.shape[2]).astype(np.float32)  # (b, K)
+                ind = (indirect.reshape(-1, indirect.shape[2]) @ w.T).reshape(t, 3, len(idx))
+            for j, i in enumerate(idx):
+                index = direct[i][source][:, None] * sun_index
+                index += sky_index * np.float32(sky_scale(phases[i]))
+                index += const_index
+                if indirect is not None:
+                    index += ind[:, :, j][source] * lut_size
+                np.clip(index, 0, ENCODE_LUT_SIZE - 1, out=index)
+                encode_index_u8(index.astype(np.int32), out=samples[i])
+                bar.update(1)
+    stats.encode_s = time.perf_counter() - t0
+    return samples, info
 
 
 def write_bake(path: Path, result: BakeResult) -> None:

@@ -203,6 +203,9 @@ def _trace(tracer, settings: BakeSettings, normal_sorted, frame, group_starts, o
         sky = sky_visibility(tracer, origins, normal_sorted, settings.sky_rays, progress=bar.update, frame=frame)
     sky_s = time.perf_counter() - t0
     stats.sky_rays, stats.sky_embree_s = tracer.rays, tracer.embree_s
+    if tracer.gathering:  # the sky rays were closest-hit rays: they were the bounce light's gather too
+        stats.gather_rays, stats.gather_embree_s = tracer.rays, tracer.embree_s
+        tracer.gathering = False
     tracer.rays, tracer.embree_s = 0, 0.0
 
     # Every atlas texel -> its nearest covered texel (dilation), as an index in group order.
@@ -303,24 +306,38 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
     phases = sample_phases(n)
     suns = toward_sun(phases, settings.yaw_deg)
     frame = sky_frames(normal_sorted)
-    from viewer.bake.bounce import emissive_faces
+    from viewer.bake import bounce
 
-    emits = bool(np.any(emissive_faces(scene) > 0))
-    gather = settings.bounces > 0 or emits  # bounce light or emission: gather rays are traced
+    texel_chart = np.full(res * res, -1, dtype=np.int32)
+    texel_chart[g.texels] = atlas.chart[g.face.reshape(-1)[g.texels]]
+    emits = bool(np.any(bounce.emissive_faces(scene) > 0))
+    gather = settings.bounces > 0 or emits  # bounce light or emission: the sky rays find what they hit
     plain = not gather and float(settings.sky_strength) == 1.0  # today's bake, byte for byte
-    with TracePool(triangles, origins, frame, workers=workers) as tracer:
+    tables = None
+    if gather:
+        rank = np.empty(len(order), dtype=np.int64)
+        rank[order] = np.arange(len(order))
+        row_of_texel = rank[np.searchsorted(g.texels, nearest)]  # atlas texel -> nearest covered row
+        tables = bounce.gather_tables(scene, atlas.uv, res, row_of_texel, settings.sky_rays)
+    operator = None
+    with TracePool(triangles, origins, frame, workers=workers, gather=tables) as tracer:
         del origins  # the pool holds them (in shared memory when it has helpers)
         if tracer.note:
             print(f"dynlight: warning: {tracer.note}", file=sys.stderr)
         samples, sky, stats.sky_s, stats.sun_s = _trace(tracer, settings, normal_sorted, frame, group_starts, order,
                                                       g, nearest, phases, suns, stats, progress, calibrate,
                                                       keep_direct=not plain)
-    texel_chart = np.full(res * res, -1, dtype=np.int32)
-    texel_chart[g.texels] = atlas.chart[g.face.reshape(-1)[g.texels]]
+        if gather:
+            t0 = time.perf_counter()
+            traced = tracer.gather_result()
+            operator = bounce.build_operator(traced, settings.sky_rays, g.texels[order], texel_chart[g.texels][order],
+                                             res)
+            del traced
+            stats.gather_s = time.perf_counter() - t0
     indirect_meta = None
     if not plain:
-        samples, indirect_meta = _light(scene, settings, atlas, g, samples, sky, albedo, order, nearest, phases,
-                                        texel_chart, offset, gather, stats, progress)
+        samples, indirect_meta = _light(settings, g, samples, sky, albedo, order, nearest, phases, texel_chart,
+                                        operator, stats, progress)
 
     meta = {
         "format": constants.BAKE_FORMAT,
@@ -369,11 +386,11 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
     return BakeResult(meta=meta, arrays=arrays, stats=stats)
 
 
-def _light(scene, settings, atlas, g, direct, sky, albedo, order, nearest, phases, texel_chart, offset, gather,
-           stats, progress):
-    """The samples with bounce light (or a sky strength other than 1): gather, bounces on the DCT
-    coefficient layers, denoise, then each sample = E0 + indirect, sRGB-encoded and dilated.
-    direct (N, T) the sun scalar in group order; sky (T,) and albedo (T, 3) in g.texels order."""
+def _light(settings, g, direct, sky, albedo, order, nearest, phases, texel_chart, operator, stats, progress):
+    """The samples with bounce light, emission or a sky strength other than 1: the bounces on the
+    DCT coefficient layers, denoised within charts, then each sample = E0 + indirect, sRGB-encoded
+    and dilated. direct (N, T) the sun scalar in group order; sky (T,) and albedo (T, 3) in
+    g.texels order; operator: bounce.Gather in group order (None: no gather)."""
     from viewer.bake import bounce
     from viewer.codec import dct
     from viewer.sun import sky_scale
@@ -383,59 +400,61 @@ def _light(scene, settings, atlas, g, direct, sky, albedo, order, nearest, phase
     rank = np.empty(len(order), dtype=np.int64)
     rank[order] = np.arange(len(order))
     strength = float(settings.sky_strength)
-    emission = np.zeros((t, 3), dtype=np.float32)
+    sky = sky[order]  # everything below in group order
+    emission = np.zeros((t, 3), dtype=np.float32) if operator is None else operator.emission
     indirect = None
-    info = {"gather_rays": 0, "bounce_coeffs": 0, "seed": constants.GATHER_SEED, "denoise_box": 0,
+    info = {"gather_rays": 0, "gather": "the sky rays, traced as closest-hit rays from the jittered points",
+            "bounce_coeffs": 0, "seed": constants.JITTER_SEED + 1, "denoise_box": 0,
             "invalid_share": 0.0, "backface_invalid": constants.BACKFACE_INVALID, "energy_fractions": []}
-    if gather:
-        t0 = time.perf_counter()
-        chart = texel_chart[g.texels]
-        with progress_bar(constants.GATHER_RAYS, "gather", progress, unit="ray") as bar:
-            gat = bounce.trace_gather(scene, scene.triangles, atlas.uv, g, chart, res, constants.GATHER_RAYS,
-                                      constants.GATHER_SEED, offset, progress=bar.update)
-        stats.gather_s = time.perf_counter() - t0
-        stats.gather_rays, stats.gather_embree_s = gat.rays, gat.embree_s
-        emission = gat.emission
-        info.update(gather_rays=constants.GATHER_RAYS, invalid_share=float(gat.invalid.mean()))
+    if operator is not None:
+        info.update(gather_rays=settings.sky_rays, invalid_share=float(operator.invalid.mean()),
+                    emission=bool(np.any(emission > 0)))
         if settings.bounces > 0:
             t0 = time.perf_counter()
             keep = min(constants.BOUNCE_COEFFS, n)
-            c0 = bounce.direct_coefficients(direct[:, rank], sky, emission, phases, strength, keep)
+            c0 = bounce.direct_coefficients(direct, sky, emission, phases, strength, keep)
             with progress_bar(settings.bounces, "bounces", progress, unit="bounce") as bar:
-                indirect, energy = bounce.bounce_coefficients(gat, c0, albedo, settings.bounces, progress=bar.update)
-            total = float(c0[:, :, 0].sum(dtype=np.float64)) + sum(energy)
+                indirect, energy = bounce.bounce_coefficients(operator, c0, albedo[order], settings.bounces,
+                                                              progress=bar.update)
+            direct_energy = float(c0[:, :, 0].sum(dtype=np.float64))
+            total = direct_energy + sum(energy)
             info.update(bounce_coeffs=keep, denoise_box=constants.BOUNCE_BLUR,
                         energy_fractions=[e / total if total > 0 else 0.0 for e in energy],
-                        direct_fraction=float(c0[:, :, 0].sum(dtype=np.float64)) / total if total > 0 else 1.0)
+                        direct_fraction=direct_energy / total if total > 0 else 1.0)
             del c0
-            indirect = bounce.denoise(indirect, g, texel_chart, constants.BOUNCE_BLUR)
-            indirect = indirect[order]  # group order, as the encoding reads it
+            indirect = bounce.denoise(indirect, g.texels[order], texel_chart.reshape(res, res), constants.BOUNCE_BLUR)
             stats.bounce_s = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     source = rank[np.searchsorted(g.texels, nearest)]  # atlas texel -> covered texel, in group order
     lut_size = np.float32(ENCODE_LUT_SIZE * (1.0 - 1e-6))
     sun_index = np.asarray(constants.SUN_RGB, dtype=np.float32) * lut_size
-    sky_group = sky[order]
-    sky_index = sky_group[source][:, None] * (np.float32(strength) * np.asarray(constants.SKY_RGB, dtype=np.float32)
-                                              * lut_size)
-    const_index = (emission[order] * lut_size)[source]
+    # the rest of E0 and the indirect light are a few layers per texel and colour times weights per
+    # sample: one matrix product per block of samples
+    layers = [(sky[:, None] * (np.float32(strength) * np.asarray(constants.SKY_RGB, dtype=np.float32)))[:, :, None]]
+    if np.any(emission > 0):
+        layers.append(emission[:, :, None])
+    if indirect is not None:
+        layers.append(indirect)
+    layers = (np.concatenate(layers, axis=2) * lut_size).astype(np.float32).reshape(t * 3, -1)
     samples = np.empty((n, res * res, 3), dtype=np.uint8)
+    encoded = np.empty((t, 3), dtype=np.uint8)
     block = 8
     with progress_bar(n, "encode", progress, unit="sample") as bar:
         for i0 in range(0, n, block):
             idx = np.arange(i0, min(i0 + block, n))
+            w = [sky_scale(phases[idx]).astype(np.float32)[:, None]]
+            if np.any(emission > 0):
+                w.append(np.ones((len(idx), 1), dtype=np.float32))
             if indirect is not None:
-                w = dct.weights(idx, n, indirect.shape[2]).astype(np.float32)  # (b, K)
-                ind = (indirect.reshape(-1, indirect.shape[2]) @ w.T).reshape(t, 3, len(idx))
+                w.append(dct.weights(idx, n, indirect.shape[2]).astype(np.float32))
+            rest = (np.concatenate(w, axis=1) @ layers.T).reshape(len(idx), t, 3)  # (b, T, 3)
             for j, i in enumerate(idx):
-                index = direct[i][source][:, None] * sun_index
-                index += sky_index * np.float32(sky_scale(phases[i]))
-                index += const_index
-                if indirect is not None:
-                    index += ind[:, :, j][source] * lut_size
+                index = rest[j]
+                index += direct[i][:, None] * sun_index
                 np.clip(index, 0, ENCODE_LUT_SIZE - 1, out=index)
-                encode_index_u8(index.astype(np.int32), out=samples[i])
+                encode_index_u8(index.astype(np.int32), out=encoded)
+                np.take(encoded, source, axis=0, out=samples[i])
                 bar.update(1)
     stats.encode_s = time.perf_counter() - t0
     return samples, info

@@ -29,13 +29,11 @@ import numpy as np
 import scipy.sparse
 
 from viewer import constants
-from viewer.bake.gbuffer import halton
-from viewer.bake.raytrace import _orthonormal_basis
 
 
 @dataclass
 class Gather:
-    """The traced gather: the operator and what came with it, in g.texels order."""
+    """The traced gather: the operator and what came with it, in the tracer's row order."""
 
     operator: scipy.sparse.csr_matrix  # (T, T) float32, T[x, y] = hits of x's rays in y / M
     emission: np.ndarray  # (T, 3) float32 G_emit (zeros when the scene has no emission)
@@ -46,18 +44,6 @@ class Gather:
     embree_s: float = 0.0
     seconds: float = 0.0
     notes: list = field(default_factory=list)
-
-
-def gather_directions(rays: int) -> np.ndarray:
-    """(rays, 2) the low-discrepancy set in the unit square (Halton 2, 3) the directions come from."""
-    return halton(rays)
-
-
-def _malley(u: np.ndarray) -> np.ndarray:
-    """(..., 2) in [0, 1)^2 -> (..., 3) cosine-weighted unit directions about +z (Malley's method)."""
-    r = np.sqrt(u[..., 0])
-    phi = 2.0 * np.pi * u[..., 1]
-    return np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(np.maximum(0.0, 1.0 - u[..., 0]))], axis=-1)
 
 
 def emissive_faces(scene) -> np.ndarray:
@@ -90,69 +76,30 @@ def fill_from_chart(valid: np.ndarray, xy: np.ndarray, chart: np.ndarray) -> np.
     return fill
 
 
-def trace_gather(scene, triangles, atlas_uv, g, chart, resolution: int, rays: int, seed: int,
-                 offset: float, progress=None) -> Gather:
-    """Trace ``rays`` cosine-weighted closest-hit rays from every covered texel's centre point and
-    build the operator. ``chart`` (T,) the chart of each texel (g.texels order)."""
-    from embreex.mesh_construction import TriangleMesh
-    from embreex.rtcore_scene import EmbreeScene
+def gather_tables(scene, atlas_uv: np.ndarray, resolution: int, row_of_texel: np.ndarray, rays: int) -> dict:
+    """What the tracing processes need to turn a hit into a texel row (raytrace.gather_free_count):
+    per face the affine map barycentrics (u, v) -> atlas texel coordinates, the row of every atlas
+    texel's nearest covered texel, and per face its emission (None where nothing emits)."""
+    uvt = atlas_uv.astype(np.float64) * float(resolution)  # (F, 3, 2)
+    e1, e2 = uvt[:, 1] - uvt[:, 0], uvt[:, 2] - uvt[:, 0]
+    face_uv = np.stack([uvt[:, 0, 0], e1[:, 0], e2[:, 0], uvt[:, 0, 1], e1[:, 1], e2[:, 1]], axis=1)
+    emit = emissive_faces(scene)
+    return {"face_uv": face_uv.astype(np.float32), "row_of_texel": row_of_texel.astype(np.int32),
+            "face_emit": emit if np.any(emit > 0) else None, "rays": int(rays)}
 
+
+def build_operator(result: dict, rays: int, texels: np.ndarray, chart: np.ndarray, resolution: int) -> Gather:
+    """The gather's operator from the traced hits (TracePool.gather_result), in the tracer's row
+    order. texels (T,) flat atlas index of each row; chart (T,) its chart."""
     t0 = time.perf_counter()
-    res = int(resolution)
-    t = len(g.texels)
-    flat_face = g.face.reshape(-1)[g.texels]
-    face_n = scene.face_normals.astype(np.float32)
-    geo_n = face_n[flat_face]
-    normal = g.normal.reshape(-1, 3)[g.texels].astype(np.float64)
-    origins = (g.position.reshape(-1, 3)[g.texels] + geo_n * np.float32(offset)).astype(np.float32)
-    tx, ty = _orthonormal_basis(normal)
-    rng = np.random.default_rng(seed)
-    shift = rng.random((t, 2))  # Cranley-Patterson rotation per texel
-    base = gather_directions(rays)
-    emit_face = emissive_faces(scene)
-    emits = bool(np.any(emit_face > 0))
-    # lightmap texel of each hit: barycentrics -> atlas uv -> texel -> nearest covered texel
-    from viewer.dilate import nearest_covered
-
-    nearest = nearest_covered(g.mask)
-    to_row = np.full(res * res, -1, dtype=np.int64)
-    to_row[g.texels] = np.arange(t)
-    uv = atlas_uv.astype(np.float32)
-
-    escene = EmbreeScene()
-    _mesh = TriangleMesh(escene, np.ascontiguousarray(triangles, dtype=np.float32))  # noqa: F841
-    hits = np.empty((t, rays), dtype=np.int32)
-    back = np.zeros(t, dtype=np.int32)
-    emission = np.zeros((t, 3), dtype=np.float64)
-    embree_s = 0.0
-    for k in range(rays):
-        local = _malley(np.mod(base[k][None, :] + shift, 1.0))  # (T, 3) in each texel's frame
-        d = (tx * local[:, :1] + ty * local[:, 1:2] + normal * local[:, 2:3]).astype(np.float32)
-        s = time.perf_counter()
-        out = escene.run(origins, d, output=1)
-        embree_s += time.perf_counter() - s
-        prim = out["primID"]
-        hit = prim >= 0
-        p = np.where(hit, prim, 0)
-        facing_away = np.einsum("ij,ij->i", d, face_n[p]) > 0.0
-        is_back = hit & facing_away
-        front = hit & ~facing_away
-        back += is_back
-        u, v = out["u"], out["v"]
-        corner = uv[p]  # (T, 3, 2)
-        huv = corner[:, 0] * (1.0 - u - v)[:, None] + corner[:, 1] * u[:, None] + corner[:, 2] * v[:, None]
-        x = np.clip((huv[:, 0] * res).astype(np.int64), 0, res - 1)
-        y = np.clip((huv[:, 1] * res).astype(np.int64), 0, res - 1)
-        row = to_row[nearest[y * res + x]]
-        hits[:, k] = np.where(front, row, -1)
-        if emits:
-            emission += np.where(front[:, None], emit_face[p], 0.0)
-        if progress is not None:
-            progress(1)
+    hits, back = result["hits"], result["back"]
+    t = hits.shape[1]
     backface = back.astype(np.float32) / np.float32(rays)
     invalid = backface > constants.BACKFACE_INVALID
-    xy = np.column_stack([g.texels % res, g.texels // res])
+    res = int(resolution)
+    xy = np.column_stack([texels % res, texels // res])
     fill = fill_from_chart(~invalid, xy, chart)
+    hits = hits.T  # (T, M), rows in order
     keep = hits >= 0
     keep[invalid] = False  # rows of texels inside geometry are dropped (their light comes from `fill`)
     cols = hits[keep]
@@ -162,10 +109,12 @@ def trace_gather(scene, triangles, atlas_uv, g, chart, resolution: int, rays: in
         indptr = indptr.astype(np.int32)
     data = np.full(len(cols), 1.0 / rays, dtype=np.float32)
     op = scipy.sparse.csr_matrix((data, cols, indptr), shape=(t, t))
-    emission = (emission / rays).astype(np.float32)
-    emission = emission[fill]
+    if "emit" in result:
+        emission = (result["emit"] / np.float32(rays)).astype(np.float32)[fill]
+    else:
+        emission = np.zeros((t, 3), dtype=np.float32)
     return Gather(operator=op, emission=emission, backface=backface, invalid=invalid, fill=fill,
-                  rays=t * rays, embree_s=embree_s, seconds=time.perf_counter() - t0)
+                  rays=t * rays, seconds=time.perf_counter() - t0)
 
 
 def bounce_coefficients(gather: Gather, c0: np.ndarray, albedo: np.ndarray, bounces: int, progress=None):
@@ -179,7 +128,9 @@ def bounce_coefficients(gather: Gather, c0: np.ndarray, albedo: np.ndarray, boun
     energy = []
     for _ in range(bounces):
         x = (gather.operator @ (rho * x).reshape(t, c * k)).reshape(t, c, k).astype(np.float32, copy=False)
-        x = x[gather.fill]
+        if gather.invalid.any():  # texels inside geometry take the light of a valid texel of their chart
+            bad = np.flatnonzero(gather.invalid)
+            x[bad] = x[gather.fill[bad]]
         total += x
         energy.append(float(x[:, :, 0].sum(dtype=np.float64)))
         if progress is not None:
@@ -187,31 +138,32 @@ def bounce_coefficients(gather: Gather, c0: np.ndarray, albedo: np.ndarray, boun
     return total, energy
 
 
-def denoise(indirect: np.ndarray, g, chart_image: np.ndarray, size: int) -> np.ndarray:
-    """Chart-aware size x size box of the indirect coefficient layers (T, 3, K), in g.texels order.
-    ``chart_image`` (H*W,) int32 chart of each covered texel, -1 elsewhere (never averaged in)."""
+def denoise(indirect: np.ndarray, texels: np.ndarray, chart_image: np.ndarray, size: int) -> np.ndarray:
+    """Chart-aware size x size box of the indirect coefficient layers (T, 3, K); texels (T,) the
+    flat atlas index of each row. ``chart_image`` (H, W) int32 chart of each covered texel, -1
+    elsewhere (never averaged in)."""
     from viewer.codec.prefilter import chart_box_blur
 
     if size <= 1:
         return indirect
     t, c, k = indirect.shape
-    h, w = g.mask.shape
+    h, w = chart_image.shape
     out = np.empty_like(indirect)
-    chart = chart_image.reshape(h, w)
+    chart = chart_image
     step = 8
     for k0 in range(0, k, step):
         kk = min(step, k - k0)
         layers = np.zeros((kk, h * w, c), dtype=np.float32)
-        layers[:, g.texels] = indirect[:, :, k0:k0 + kk].transpose(2, 0, 1)
+        layers[:, texels] = indirect[:, :, k0:k0 + kk].transpose(2, 0, 1)
         blurred = chart_box_blur(layers.reshape(kk, h, w, c), chart, size).reshape(kk, h * w, c)
-        out[:, :, k0:k0 + kk] = blurred[:, g.texels].transpose(1, 2, 0)
+        out[:, :, k0:k0 + kk] = blurred[:, texels].transpose(1, 2, 0)
     return out
 
 
 def direct_coefficients(direct: np.ndarray, sky: np.ndarray, emission: np.ndarray, phases: np.ndarray,
                         sky_strength: float, keep: int) -> np.ndarray:
     """C0 (T, 3, K): the first ``keep`` DCT coefficients along time of E0 = SUN_RGB d + S SKY_RGB
-    V_sky sky_scale(p) + G_emit. direct (N, T) the sun scalar in g.texels order; sky (T,)."""
+    V_sky sky_scale(p) + G_emit. direct (N, T) the sun scalar; sky (T,); emission (T, 3)."""
     from viewer.codec import dct
     from viewer.sun import sky_scale
 

@@ -83,6 +83,13 @@ def _sky_rows(tracer, origins, frame, a, b, local, first, out):
     out[a:b] = sky_free_count(tracer, origins[a:b], frame[3 * a:3 * b], local, first)
 
 
+def _gather_rows(tracer, origins, frame, a, b, local, first, out, gather):
+    """_sky_rows with closest-hit rays that also record the bounce light's gather (raytrace.gather_free_count)."""
+    from viewer.bake.raytrace import gather_free_count
+
+    out[a:b] = gather_free_count(tracer, origins[a:b], frame[3 * a:3 * b], local, first, gather, a)
+
+
 @contextlib.contextmanager
 def _sigint_ignored():
     """SIGINT ignored while helpers start: Ctrl-C reaches the whole process group, and the bake's
@@ -119,6 +126,12 @@ def _worker(conn, specs):
             if task[0] == "sun":
                 _, rows, direction, slot = task
                 _sun_rows(tracer, origins, rows, direction, out[slot])
+            elif task[0] == "gather":
+                _, a, b, local, first, slot = task
+                gather = {key[7:]: s.array for key, s in shared.items() if key.startswith("gather_")}
+                gather["resolution"] = int(round(len(gather["row_of_texel"]) ** 0.5))
+                gather.setdefault("face_emit", None)
+                _gather_rows(tracer, origins, shared["frame"].array, a, b, local, first, out[slot], gather)
             else:
                 _, a, b, local, first, slot = task
                 _sky_rows(tracer, origins, shared["frame"].array, a, b, local, first, out[slot])
@@ -165,7 +178,7 @@ class TracePool:
     SLOTS = 2
 
     def __init__(self, triangles: np.ndarray, origins: np.ndarray, frame: np.ndarray | None = None,
-                 workers: int | None = None):
+                 workers: int | None = None, gather: dict | None = None):
         from viewer.bake.raytrace import OcclusionTracer
 
         self.workers = cores() if workers is None else workers
@@ -176,8 +189,23 @@ class TracePool:
         self._shared, self._conns, self._procs = {}, [], []
         self.out = np.zeros((self.SLOTS, len(origins)), dtype=np.float32)
         self._pending: dict[int, bool] = {}
+        # the bounce light's gather (sky rays traced as closest-hit rays, raytrace.gather_free_count):
+        # inputs face_uv, row_of_texel, face_emit (or None), rays; outputs hits, back, emit
+        self.gather = None
+        self.gathering = False
+        if gather is not None:
+            t = len(origins)
+            self.gather = {"face_uv": np.ascontiguousarray(gather["face_uv"], dtype=np.float32),
+                           "row_of_texel": np.ascontiguousarray(gather["row_of_texel"], dtype=np.int32),
+                           "hits": np.full((int(gather["rays"]), t), -1, dtype=np.int32),
+                           "back": np.zeros(t, dtype=np.int32)}
+            if gather.get("face_emit") is not None:
+                self.gather["face_emit"] = np.ascontiguousarray(gather["face_emit"], dtype=np.float32)
+                self.gather["emit"] = np.zeros((t, 3), dtype=np.float32)
+            self.gathering = True
         need = origins.nbytes + np.asarray(triangles, dtype=np.float32).nbytes + self.out.nbytes \
-            + (0 if frame is None else frame.nbytes)
+            + (0 if frame is None else frame.nbytes) \
+            + (0 if self.gather is None else sum(a.nbytes for a in self.gather.values()))
         free = shared_memory_free()
         if self.workers > 0 and free is not None and need > 0.8 * free:
             self.note = (f"/dev/shm has {free / 2**20:.0f} MiB free, the helper processes would share "
@@ -195,6 +223,10 @@ class TracePool:
             }
             if frame is not None:
                 self._shared["frame"] = _Shared(frame.shape, np.float32, data=frame)
+            if self.gather is not None:
+                for key, value in self.gather.items():
+                    self._shared["gather_" + key] = _Shared(value.shape, value.dtype, data=value)
+                    self.gather[key] = self._shared["gather_" + key].array
             self.origins = self._shared["origins"].array
             self.out = self._shared["out"].array
             specs = {k: s.spec for k, s in self._shared.items()}
@@ -260,16 +292,26 @@ class TracePool:
         """(T,) float32: how many of the rays ``local`` (rays, 3) see the sky from each texel
         (raytrace.sky_free_count, split over the processes by texel rows)."""
         t = len(self.origins)
+        kind = "gather" if self.gathering else "sky"
         if not self._conns:
             self.tracer.rays, self.tracer.embree_s = 0, 0.0
-            _sky_rows(self.tracer, self.origins, frame, 0, t, local, first, self.out[0])
+            if kind == "gather":
+                gather = dict(self.gather, resolution=int(round(len(self.gather["row_of_texel"]) ** 0.5)))
+                gather.setdefault("face_emit", None)
+                _gather_rows(self.tracer, self.origins, frame, 0, t, local, first, self.out[0], gather)
+            else:
+                _sky_rows(self.tracer, self.origins, frame, 0, t, local, first, self.out[0])
             self._count(self.tracer.rays, self.tracer.embree_s, 1)
             return self.out[0].copy()
         bounds = np.linspace(0, t, len(self._conns) + 1).astype(int)
         for conn, a, b in zip(self._conns, bounds[:-1], bounds[1:]):
-            conn.send(("sky", int(a), int(b), local, first, 0))
+            conn.send((kind, int(a), int(b), local, first, 0))
         self._gather()
         return self.out[0].copy()
+
+    def gather_result(self) -> dict:
+        """Copies of the gather's outputs (hits (M, T), back (T,), emit (T, 3) where there is emission)."""
+        return {k: np.array(self.gather[k]) for k in ("hits", "back", "emit") if k in self.gather}
 
     def close(self) -> None:
         for conn in self._conns:

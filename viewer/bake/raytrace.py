@@ -48,6 +48,15 @@ class OcclusionTracer:
         self.rays += len(origins)
         return hit == 0  # embreex: 0 occluded, -1 free
 
+    def closest(self, origins: np.ndarray, directions: np.ndarray) -> dict:
+        """Closest-hit query: dict of primID (n,) int32 (-1: miss), u, v (n,) float32 barycentrics
+        (P = (1-u-v) v0 + u v1 + v v2), Ng (n, 3) float32 geometric normal (the winding's)."""
+        start = time.perf_counter()
+        out = self._scene.run(origins, directions, output=1)
+        self.embree_s += time.perf_counter() - start
+        self.rays += len(origins)
+        return out
+
 
 def _orthonormal_basis(n: np.ndarray):
     """Tangent frames for unit normals (n, 3) (Duff et al. 2017, branchless)."""
@@ -108,6 +117,43 @@ def sky_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.nda
         d = (frame @ local[k]).reshape(t, 3)
         o = np.ascontiguousarray(origins[:, (first + k) % m])
         free += ~tracer.occluded(o, d)
+    return free.astype(np.float32)
+
+
+def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.ndarray, first: int, gather: dict,
+                      a: int = 0) -> np.ndarray:
+    """sky_free_count with closest-hit rays that also record the bounce light's gather: for ray
+    k of the set (global index first + k), gather["hits"][first + k, a + i] = the row (tracer order)
+    of the covered texel the ray from texel a + i first hits on a front face, -1 for a miss or a back
+    face; gather["back"][a + i] += back-face hits; gather["emit"][a + i] += the hit face's emission.
+    ``gather`` also holds the hit -> texel tables: "face_uv" (F, 6) float32 texel x = c0 + c1 u + c2 v,
+    y = c3 + c4 u + c5 v; "row_of_texel" (H*W,) int32; "face_emit" (F, 3) float32 or None."""
+    t, m = origins.shape[:2]
+    free = np.zeros(t, dtype=np.int32)
+    face_uv, row_of_texel, emit_face = gather["face_uv"], gather["row_of_texel"], gather.get("face_emit")
+    res = int(gather["resolution"])
+    hits, back = gather["hits"], gather["back"]
+    for k in range(len(local)):
+        d = (frame @ local[k]).reshape(t, 3)
+        o = np.ascontiguousarray(origins[:, (first + k) % m])
+        out = tracer.closest(o, d)
+        prim = out["primID"]
+        hit = prim >= 0
+        free += ~hit
+        is_back = hit & (np.einsum("ij,ij->i", d, out["Ng"]) > 0.0)
+        front = hit & ~is_back
+        p = np.maximum(prim, 0)
+        u, v = out["u"], out["v"]
+        c = face_uv[p]
+        x = (c[:, 0] + c[:, 1] * u + c[:, 2] * v).astype(np.int32)
+        y = (c[:, 3] + c[:, 4] * u + c[:, 5] * v).astype(np.int32)
+        np.clip(x, 0, res - 1, out=x)
+        np.clip(y, 0, res - 1, out=y)
+        row = row_of_texel[y * res + x]
+        hits[first + k, a:a + t] = np.where(front, row, -1)
+        back[a:a + t] += is_back
+        if emit_face is not None:
+            gather["emit"][a:a + t] += emit_face[p] * front[:, None]
     return free.astype(np.float32)
 
 

@@ -24,10 +24,10 @@ JITTER_SEED = 20160101  # fixed seed: the same arguments give identical bytes
 BOUNCES = 3  # diffuse bounces baked by default (0: direct light only, today's bake byte for byte)
 BOUNCES_MAX = 64
 SKY_STRENGTH = 1.0  # multiplier of the sky term (0: the sun alone)
-GATHER_RAYS = 64  # cosine-weighted closest-hit rays per texel, traced once per bake
-GATHER_SEED = 20161111  # Cranley-Patterson shifts of the gather set (fixed: identical bytes)
 BOUNCE_COEFFS = 32  # K_B, DCT coefficient layers of the direct light the bounces run on
-BOUNCE_BLUR = 5  # texels, the chart-aware box that denoises the indirect light
+BOUNCE_BLUR = 5  # texels, the chart-aware box that denoises the indirect light, applied
+BOUNCE_BLUR_PASSES = 2  # times (a 9-texel tent). Measured on thesis-room at 512^2, RMS difference of two
+#                         seeds' bounce light: 8.8 % unfiltered, 1.9 % one box, 1.2 % a 9-texel box
 BACKFACE_INVALID = 0.25  # a texel with more of its gather rays on back faces is inside geometry
 
 # --- Lighting model (linear light; 1.0 is the brightest storable value) -----------------

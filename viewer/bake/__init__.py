@@ -72,7 +72,7 @@ class BakeSettings:
         gi = 0
         if self.bounces > 0:  # the direct light of every sample (4 bytes), the gather's hits and the
             #                   operator (~12 bytes per ray), the coefficient layers (~4 copies)
-            gi = 4 * self.samples + 12 * constants.GATHER_RAYS + 4 * 3 * 4 * min(constants.BOUNCE_COEFFS, self.samples)
+            gi = 4 * self.samples + 12 * self.sky_rays + 4 * 3 * 4 * min(constants.BOUNCE_COEFFS, self.samples)
         return 128 * 2**20 + texels * (3 * self.samples + 64 * self.shadow_rays + 320 + gi)
 
     def check_memory(self) -> None:
@@ -134,6 +134,8 @@ class BakeResult:
     meta: dict
     arrays: dict[str, np.ndarray]
     stats: BakeStats
+    indirect_mean: np.ndarray | None = None  # (H, W, 3) float32 the bounce light's mean over the cycle
+    #                                          (linear, dilated; not written to the file); None: no bounces
 
 
 _NORMAL_CELLS = 16  # octahedral cells per side for grouping texels by normal (~11 deg each)
@@ -259,6 +261,9 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
     """Bake ``settings.samples`` lightmaps of ``scene``. Pure function of its inputs. ``calibrate``:
     also measure Embree's raw throughput on the bake's rays (stats.raw_*; bench-bake)."""
     settings.validate()
+    for m in scene.materials:
+        if not np.all(np.isfinite(np.asarray(m.emissive, dtype=np.float64))):
+            raise UserError(f"material {m.name!r} of scene {scene.name!r}: emissive {tuple(m.emissive)} is not finite")
     settings.check_memory()
     stats = BakeStats()
     res, n = settings.resolution, settings.samples
@@ -334,9 +339,9 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
                                              res)
             del traced
             stats.gather_s = time.perf_counter() - t0
-    indirect_meta = None
+    indirect_meta = indirect_mean = None
     if not plain:
-        samples, indirect_meta = _light(settings, g, samples, sky, albedo, order, nearest, phases, texel_chart,
+        samples, indirect_meta, indirect_mean = _light(settings, g, samples, sky, albedo, order, nearest, phases, texel_chart,
                                         operator, stats, progress)
 
     meta = {
@@ -383,7 +388,7 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
         "chart": texel_chart[nearest].reshape(res, res),
         "uv": atlas.uv,
     }
-    return BakeResult(meta=meta, arrays=arrays, stats=stats)
+    return BakeResult(meta=meta, arrays=arrays, stats=stats, indirect_mean=indirect_mean)
 
 
 def _light(settings, g, direct, sky, albedo, order, nearest, phases, texel_chart, operator, stats, progress):
@@ -457,7 +462,10 @@ def _light(settings, g, direct, sky, albedo, order, nearest, phases, texel_chart
                 np.take(encoded, source, axis=0, out=samples[i])
                 bar.update(1)
     stats.encode_s = time.perf_counter() - t0
-    return samples, info
+    mean = None
+    if indirect is not None:
+        mean = (indirect[:, :, 0] * np.float32(1.0 / np.sqrt(n)))[source].reshape(res, res, 3)
+    return samples, info, mean
 
 
 def write_bake(path: Path, result: BakeResult) -> None:

@@ -139,7 +139,8 @@ def bounce_coefficients(gather: Gather, c0: np.ndarray, albedo: np.ndarray, boun
 
 
 def denoise(indirect: np.ndarray, texels: np.ndarray, chart_image: np.ndarray, size: int) -> np.ndarray:
-    """Chart-aware size x size box of the indirect coefficient layers (T, 3, K); texels (T,) the
+    """Chart-aware size x size box (BOUNCE_BLUR_PASSES times: a tent) of the indirect coefficient
+    layers (T, 3, K); texels (T,) the
     flat atlas index of each row. ``chart_image`` (H, W) int32 chart of each covered texel, -1
     elsewhere (never averaged in)."""
     from viewer.codec.prefilter import chart_box_blur
@@ -155,7 +156,10 @@ def denoise(indirect: np.ndarray, texels: np.ndarray, chart_image: np.ndarray, s
         kk = min(step, k - k0)
         layers = np.zeros((kk, h * w, c), dtype=np.float32)
         layers[:, texels] = indirect[:, :, k0:k0 + kk].transpose(2, 0, 1)
-        blurred = chart_box_blur(layers.reshape(kk, h, w, c), chart, size).reshape(kk, h * w, c)
+        blurred = layers.reshape(kk, h, w, c)
+        for _ in range(constants.BOUNCE_BLUR_PASSES):
+            blurred = chart_box_blur(blurred, chart, size)
+        blurred = blurred.reshape(kk, h * w, c)
         out[:, :, k0:k0 + kk] = blurred[:, texels].transpose(1, 2, 0)
     return out
 

@@ -1,0 +1,194 @@
+"""Bounce light (issue 11): furnace, a closed-form form factor, energy, noise, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from viewer import constants
+from viewer.bake import BakeSettings, bake
+from viewer.color import decode_u8
+from viewer.errors import UserError
+from viewer.scene.builtin import SceneObject, _object_from_quads, box_object, floor_object, scene_from_objects
+from viewer.scene.model import Material, ObjectInfo, SceneBuilder
+
+
+def _inward(obj: SceneObject) -> SceneObject:
+    """The object with its faces turned around (a box seen from inside)."""
+    return SceneObject(obj.name, obj.positions, obj.faces[:, ::-1].copy(), -obj.normals, obj.albedo)
+
+
+def _scene(name, objects, emissive=None):
+    """A Scene of one-colour objects; ``emissive`` {object name: linear exitance RGB}."""
+    emissive = emissive or {}
+    builder = SceneBuilder(name, f"test:{name}", up="z", options={"format": "test", "name": name})
+    for obj in objects:
+        index = builder.add_object(ObjectInfo(name=obj.name, mesh=obj.name))
+        material = builder.add_material(Material(name=obj.name, base_color=(*obj.albedo, 1.0),
+                                                 emissive=tuple(emissive.get(obj.name, (0.0, 0.0, 0.0)))))
+        builder.add_triangles(index, material, obj.positions, obj.faces, obj.normals)
+    return builder.build()
+
+
+def _light(result):
+    """(N, T, 3) linear light of the covered texels."""
+    return decode_u8(result.arrays["samples"])[:, result.arrays["mask"]]
+
+
+SMALL = dict(resolution=64, samples=4, shadow_rays=1, sky_rays=64)
+
+
+def _furnace(albedo, emit, bounces):
+    box = _inward(box_object("box", (-1, -1, -1), (1, 1, 1), (albedo,) * 3, drop_bottom=False))
+    scene = _scene("furnace", [box], {"box": (emit,) * 3})
+    return bake(scene, BakeSettings(**SMALL, bounces=bounces), progress=False)
+
+
+@pytest.mark.parametrize("bounces", [0, 1, 2, 3])
+def test_furnace_matches_the_geometric_series(bounces):
+    a, e0 = 0.5, 0.2
+    result = _furnace(a, e0, bounces)
+    light = _light(result)
+    expected = e0 * (1 - a ** (bounces + 1)) / (1 - a)
+    assert abs(np.median(light) - expected) < 0.02 * expected
+    assert np.quantile(np.abs(light - expected), 0.95) < 0.04 * expected
+
+
+def test_furnace_converges_to_e0_over_one_minus_albedo():
+    a, e0 = 0.5, 0.2
+    light = _light(_furnace(a, e0, 24))
+    assert abs(np.median(light) - e0 / (1 - a)) < 0.02 * e0 / (1 - a)
+
+
+def _point_to_parallel_rectangle(half_a, half_b, height):
+    """Form factor from a point to a parallel rectangle of half-sides half_a, half_b centred above it
+    at distance height (four corner rectangles, Howell's catalogue C-11)."""
+    a, b = half_a / height, half_b / height
+    one = (a / np.sqrt(1 + a * a) * np.arctan(b / np.sqrt(1 + a * a))
+           + b / np.sqrt(1 + b * b) * np.arctan(a / np.sqrt(1 + b * b))) / (2 * np.pi)
+    return 4 * one
+
+
+def test_emission_from_a_facing_square_matches_the_closed_form_form_factor():
+    """A black, emissive square (exitance 1) 1 m above the centre of a black floor inside a black
+    box, the sun and the sky blocked: the floor's light under it is the point-to-rectangle form factor."""
+    h, half = 1.0, 0.5
+    emitter = _object_from_quads("emitter", [[(-half, half, h), (half, half, h), (half, -half, h), (-half, -half, h)]],
+                                 (0.0, 0.0, 0.0))  # faces down
+    floor = _object_from_quads("floor", [[(-2, -2, 0), (2, -2, 0), (2, 2, 0), (-2, 2, 0)]], (0.0, 0.0, 0.0))
+    room = _inward(box_object("room", (-2.01, -2.01, -0.01), (2.01, 2.01, 3), (0.0, 0.0, 0.0), drop_bottom=False))
+    scene = _scene("facing", [emitter, floor, room], {"emitter": (1.0, 1.0, 1.0)})
+    result = bake(scene, BakeSettings(resolution=128, samples=2, shadow_rays=1, sky_rays=256, bounces=1),
+                  progress=False)
+    pos = result.arrays["position"]
+    normal = result.arrays["normal"]
+    mask = result.arrays["mask"]
+    centre = mask & (np.abs(pos[..., 0]) < 0.15) & (np.abs(pos[..., 1]) < 0.15) & (normal[..., 2] > 0.9) \
+        & (np.abs(pos[..., 2]) < 0.01)
+    assert centre.sum() >= 4
+    light = decode_u8(result.arrays["samples"])[:, centre].mean()
+    expected = np.mean([_point_to_parallel_rectangle(half - x, half - y, h) * 0.25
+                        + _point_to_parallel_rectangle(half + x, half - y, h) * 0.25
+                        + _point_to_parallel_rectangle(half - x, half + y, h) * 0.25
+                        + _point_to_parallel_rectangle(half + x, half + y, h) * 0.25
+                        for x, y in pos[centre][:, :2]])
+    assert abs(light - expected) < 0.04 * expected, (light, expected)
+
+
+def _room(floor_albedo=(0.7, 0.7, 0.68)):
+    return scene_from_objects("room", [
+        floor_object(floor_albedo),
+        box_object("cube", (-1, -1, 0), (1, 1, 2), (0.80, 0.32, 0.25)),
+        box_object("west-wall", (-5.2, -5, 0), (-5, 5, 3), (0.85, 0.82, 0.75)),
+    ], source="test:room")
+
+
+ROOM = dict(resolution=96, samples=8, shadow_rays=2, sky_rays=64)
+
+
+def test_bounces_only_add_light_and_more_bounces_are_never_darker():
+    scene = _room()
+    previous = None
+    for b in range(4):
+        light = _light(bake(scene, BakeSettings(**ROOM, bounces=b), progress=False))
+        if previous is not None:
+            assert (light >= previous - 1e-6).all()
+            assert light.mean() > previous.mean()
+        previous = light
+
+
+def test_black_surfaces_add_nothing():
+    black = scene_from_objects("black", [
+        floor_object((0.0, 0.0, 0.0)),
+        box_object("cube", (-1, -1, 0), (1, 1, 2), (0.0, 0.0, 0.0)),
+    ], source="test:black")
+    direct = bake(black, BakeSettings(**ROOM, bounces=0), progress=False)
+    bounced = bake(black, BakeSettings(**ROOM, bounces=3), progress=False)
+    assert np.array_equal(direct.arrays["samples"], bounced.arrays["samples"])
+
+
+def test_bounce_light_of_two_gather_seeds_differs_by_under_two_percent(monkeypatch):
+    """The gather rays are the sky rays: their frames' seed is JITTER_SEED + 1 (raytrace.sky_frames)."""
+    scene = _room()
+    settings = dict(resolution=128, samples=8, shadow_rays=2, sky_rays=constants.SKY_RAYS)
+    bounce = []
+    for seed in (constants.JITTER_SEED, constants.JITTER_SEED + 1000):
+        monkeypatch.setattr(constants, "JITTER_SEED", seed)
+        result = bake(scene, BakeSettings(**settings, bounces=constants.BOUNCES), progress=False)
+        bounce.append(result.indirect_mean[result.arrays["mask"]])  # linear, before the 8-bit encoding
+    rms = np.sqrt(np.mean((bounce[0] - bounce[1]) ** 2))
+    assert rms < 0.02 * np.mean(bounce[0]), (rms, np.mean(bounce[0]))
+
+
+def test_sky_strength_scales_the_sky_and_zero_is_the_sun_alone():
+    scene = _room()
+    one = _light(bake(scene, BakeSettings(**ROOM, bounces=0), progress=False))
+    none = _light(bake(scene, BakeSettings(**ROOM, bounces=0, sky_strength=0.0), progress=False))
+    two = _light(bake(scene, BakeSettings(**ROOM, bounces=0, sky_strength=2.0), progress=False))
+    assert none.mean() < one.mean() < two.mean()
+
+
+def test_meta_records_the_indirect_settings():
+    result = bake(_room(), BakeSettings(**ROOM, bounces=2), progress=False)
+    meta = result.meta
+    assert meta["bounces"] == 2 and meta["sky_strength"] == 1.0
+    ind = meta["indirect"]
+    assert ind["gather_rays"] == ROOM["sky_rays"] and len(ind["energy_fractions"]) == 2
+    assert ind["energy_fractions"][0] > ind["energy_fractions"][1] > 0
+    assert result.stats.gather_rays > 0 and result.stats.bounce_s > 0
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(bounces=-1), "--bounces"), (dict(bounces=65), "--bounces"), (dict(bounces=1.5), "--bounces"),
+    (dict(sky_strength=-0.1), "--sky-strength"), (dict(sky_strength=float("nan")), "--sky-strength"),
+    (dict(sky_strength=float("inf")), "--sky-strength"),
+])
+def test_bad_settings_are_one_line_errors(kwargs, message):
+    with pytest.raises(UserError, match=message) as info:
+        BakeSettings(**kwargs).validate()
+    assert "\n" not in str(info.value)
+
+
+def test_non_finite_emission_is_a_one_line_error():
+    box = _inward(box_object("box", (-1, -1, -1), (1, 1, 1), (0.5,) * 3, drop_bottom=False))
+    scene = _scene("bad", [box], {"box": (float("nan"), 0.0, 0.0)})
+    with pytest.raises(UserError, match="emissive") as info:
+        bake(scene, BakeSettings(**SMALL, bounces=1), progress=False)
+    assert "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--bounces", "-1"], "--bounces"), (["--bounces", "x"], "--bounces"), (["--sky-strength", "nan"], "--sky-strength"),
+    (["--sky-strength", "-1"], "--sky-strength"),
+])
+def test_cli_bad_values_exit_2_and_write_nothing(tmp_path, capsys, args, message):
+    from viewer.cli import main
+
+    out = tmp_path / "x.npz"
+    try:
+        code = main(["bake", "--resolution", "16", "--samples", "2", "--quiet", "--out", str(out), *args])
+    except SystemExit as exc:  # argparse's own refusals
+        code = exc.code
+    assert code == 2 and not out.exists()
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1

@@ -159,6 +159,8 @@ def bake_key(scene, settings) -> str:
         "lighting": [constants.SUN_RGB, constants.SKY_RGB, constants.SKY_NIGHT_FRACTION,
                      constants.RAY_OFFSET_REL, constants.ATLAS_PADDING, constants.JITTER_SEED,
                      constants.SAMPLE_ENCODING],
+        "indirect": [constants.BOUNCE_COEFFS, constants.BOUNCE_BLUR, constants.BOUNCE_BLUR_PASSES,
+                     constants.BACKFACE_INVALID],
     }
     return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:20]
 

@@ -49,7 +49,15 @@ def run_bake_benchmark(scene_spec: str, settings, json_path: Path | None, progre
         "scene": scene.name,
         "settings": settings.as_meta(),
         "stages_s": {"atlas": s.atlas_s, "gbuffer": s.gbuffer_s, "sky": s.sky_s, "sun": s.sun_s,
-                     "write": write_s},
+                     "gather": s.gather_s, "bounce": s.bounce_s, "encode": s.encode_s, "write": write_s},
+        # with bounces the sky rays are closest-hit rays that are the gather too (their stage is "sky";
+        # "gather" is the operator built from their hits)
+        "gather": {"rays": s.gather_rays, "stage_s": s.sky_s + s.gather_s if s.gather_rays else 0.0,
+                   "inside_run_s": s.gather_embree_s,
+                   "rays_per_s": s.gather_rays / (s.sky_s + s.gather_s) if s.gather_rays else 0.0,
+                   "inside_run_rays_per_s": s.gather_rays / s.gather_embree_s if s.gather_embree_s else 0.0},
+        "bounces": settings.bounces,
+        "energy_fractions": result.meta.get("indirect", {}).get("energy_fractions", []),
         "load_s": load_s,
         "bake_s": bake_s,
         "bake_and_write_s": bake_s + write_s,
@@ -83,6 +91,11 @@ def run_bake_benchmark(scene_spec: str, settings, json_path: Path | None, progre
         ("embreex raw rays/s", f"{report['embree_raw_rays_per_s'] / 1e6:.1f} M/s (the bake's rays traced again back "
                                f"to back on the same processes; {report['inside_run_rays_per_s'] / 1e6:.1f} M/s by "
                                "the time inside run())"),
+        ("gather", (f"{s.gather_rays / 1e6:.1f} M closest-hit rays (the sky rays), "
+                    f"{report['gather']['rays_per_s'] / 1e6:.1f} M/s with the operator, "
+                    f"{report['gather']['inside_run_rays_per_s'] / 1e6:.1f} M/s inside run(); bounces "
+                    f"{settings.bounces} in {s.bounce_s:.1f} s, encode {s.encode_s:.1f} s")
+                   if s.gather_rays else "none (--bounces 0, no emission)"),
         ("ratio", f"{report['throughput_ratio']:.0%} (sun {report['sun_throughput_ratio']:.0%}, "
                   f"sky {report['sky_throughput_ratio']:.0%}); goal >= 70%"),
     ]

@@ -18,14 +18,16 @@ def _inward(obj: SceneObject) -> SceneObject:
     return SceneObject(obj.name, obj.positions, obj.faces[:, ::-1].copy(), -obj.normals, obj.albedo)
 
 
-def _scene(name, objects, emissive=None):
-    """A Scene of one-colour objects; ``emissive`` {object name: linear exitance RGB}."""
+def _scene(name, objects, emissive=None, double_sided=()):
+    """A Scene of one-colour objects; ``emissive`` {object name: linear exitance RGB};
+    ``double_sided`` names of objects whose material is double-sided."""
     emissive = emissive or {}
     builder = SceneBuilder(name, f"test:{name}", up="z", options={"format": "test", "name": name})
     for obj in objects:
         index = builder.add_object(ObjectInfo(name=obj.name, mesh=obj.name))
         material = builder.add_material(Material(name=obj.name, base_color=(*obj.albedo, 1.0),
-                                                 emissive=tuple(emissive.get(obj.name, (0.0, 0.0, 0.0)))))
+                                                 emissive=tuple(emissive.get(obj.name, (0.0, 0.0, 0.0))),
+                                                 double_sided=obj.name in double_sided))
         builder.add_triangles(index, material, obj.positions, obj.faces, obj.normals)
     return builder.build()
 
@@ -69,15 +71,20 @@ def _point_to_parallel_rectangle(half_a, half_b, height):
     return 4 * one
 
 
-def test_emission_from_a_facing_square_matches_the_closed_form_form_factor():
+@pytest.mark.parametrize("double_sided", [False, True])
+def test_emission_from_a_facing_square_matches_the_closed_form_form_factor(double_sided):
     """A black, emissive square (exitance 1) 1 m above the centre of a black floor inside a black
-    box, the sun and the sky blocked: the floor's light under it is the point-to-rectangle form factor."""
+    box, the sun and the sky blocked: the floor's light under it is the point-to-rectangle form factor.
+    Double-sided: the rays hit either of two coincident triangles, the back copy's back is its front."""
     h, half = 1.0, 0.5
-    emitter = _object_from_quads("emitter", [[(-half, half, h), (half, half, h), (half, -half, h), (-half, -half, h)]],
-                                 (0.0, 0.0, 0.0))  # faces down
+    corners = [(-half, half, h), (half, half, h), (half, -half, h), (-half, -half, h)]  # facing down
+    if double_sided:  # facing up: the floor sees its back copy
+        corners = corners[::-1]
+    emitter = _object_from_quads("emitter", [corners], (0.0, 0.0, 0.0))
     floor = _object_from_quads("floor", [[(-2, -2, 0), (2, -2, 0), (2, 2, 0), (-2, 2, 0)]], (0.0, 0.0, 0.0))
     room = _inward(box_object("room", (-2.01, -2.01, -0.01), (2.01, 2.01, 3), (0.0, 0.0, 0.0), drop_bottom=False))
-    scene = _scene("facing", [emitter, floor, room], {"emitter": (1.0, 1.0, 1.0)})
+    scene = _scene("facing", [emitter, floor, room], {"emitter": (1.0, 1.0, 1.0)},
+                   double_sided=("emitter",) if double_sided else ())
     result = bake(scene, BakeSettings(resolution=128, samples=2, shadow_rays=1, sky_rays=256, bounces=1),
                   progress=False)
     pos = result.arrays["position"]

@@ -85,7 +85,27 @@ def gather_tables(scene, atlas_uv: np.ndarray, resolution: int, row_of_texel: np
     face_uv = np.stack([uvt[:, 0, 0], e1[:, 0], e2[:, 0], uvt[:, 0, 1], e1[:, 1], e2[:, 1]], axis=1)
     emit = emissive_faces(scene)
     return {"face_uv": face_uv.astype(np.float32), "row_of_texel": row_of_texel.astype(np.int32),
-            "face_emit": emit if np.any(emit > 0) else None, "rays": int(rays)}
+            "face_emit": emit if np.any(emit > 0) else None, "face_twin": face_twins(scene), "rays": int(rays)}
+
+
+def face_twins(scene) -> np.ndarray | None:
+    """(F,) int32: for the triangles of double-sided materials, the back copy lying on the same
+    corners (SceneBuilder: corners (a, c, b) for (a, b, c)) and the other way round; -1 elsewhere.
+    None where the scene has no double-sided material. A gather ray that hits the back of one of
+    the pair has hit the front of the other (barycentrics u, v swapped)."""
+    double = np.asarray([m.double_sided for m in scene.materials], dtype=bool)
+    if not double.any():
+        return None
+    faces = np.flatnonzero(double[scene.face_material])
+    tri = np.ascontiguousarray(scene.triangles[faces], dtype=np.float32)  # (D, 3, 3)
+    twin = np.full(len(scene.faces), -1, dtype=np.int32)
+    key = {tri[i].tobytes(): faces[i] for i in range(len(faces))}
+    swapped = np.ascontiguousarray(tri[:, [0, 2, 1]])
+    for i in range(len(faces)):
+        j = key.get(swapped[i].tobytes())
+        if j is not None and j != faces[i]:
+            twin[faces[i]] = j
+    return twin if (twin >= 0).any() else None
 
 
 def build_operator(result: dict, rays: int, texels: np.ndarray, chart: np.ndarray, resolution: int) -> Gather:

@@ -199,6 +199,8 @@ class TracePool:
                            "row_of_texel": np.ascontiguousarray(gather["row_of_texel"], dtype=np.int32),
                            "hits": np.full((int(gather["rays"]), t), -1, dtype=np.int32),
                            "back": np.zeros(t, dtype=np.int32)}
+            if gather.get("face_twin") is not None:
+                self.gather["face_twin"] = np.ascontiguousarray(gather["face_twin"], dtype=np.int32)
             if gather.get("face_emit") is not None:
                 self.gather["face_emit"] = np.ascontiguousarray(gather["face_emit"], dtype=np.float32)
                 self.gather["emit"] = np.zeros((t, 3), dtype=np.float32)

@@ -131,6 +131,7 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
     t, m = origins.shape[:2]
     free = np.zeros(t, dtype=np.int32)
     face_uv, row_of_texel, emit_face = gather["face_uv"], gather["row_of_texel"], gather.get("face_emit")
+    twin = gather.get("face_twin")
     res = int(gather["resolution"])
     hits, back = gather["hits"], gather["back"]
     for k in range(len(local)):
@@ -141,9 +142,14 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
         hit = prim >= 0
         free += ~hit
         is_back = hit & (np.einsum("ij,ij->i", d, out["Ng"]) > 0.0)
-        front = hit & ~is_back
         p = np.maximum(prim, 0)
         u, v = out["u"], out["v"]
+        if twin is not None and is_back.any():  # the back of a double-sided triangle: the front of its twin
+            turn = is_back & (twin[p] >= 0)
+            p = np.where(turn, twin[p], p)
+            u, v = np.where(turn, v, u), np.where(turn, u, v)
+            is_back &= ~turn
+        front = hit & ~is_back
         c = face_uv[p]
         x = (c[:, 0] + c[:, 1] * u + c[:, 2] * v).astype(np.int32)
         y = (c[:, 3] + c[:, 4] * u + c[:, 5] * v).astype(np.int32)

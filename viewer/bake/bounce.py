@@ -14,6 +14,14 @@ its bounce light from the nearest valid texel of its own chart (as ands/lightmap
 do). Emission (Material.emissive, an exitance in display units) is gathered on the same rays as
 G_emit(x) = (1/M) sum_j M_e(y_j): a constant part of the direct term that bounces with the rest.
 
+The gather rays are the sky rays (SKY_RAYS per texel, a Halton set mapped to the cosine-weighted
+hemisphere, turned per texel by sky_frames, leaving from the texel's jittered, offset points),
+traced as closest-hit rays where bounce light or emission is wanted: a miss is sky (V_sky, the
+same as the occlusion rays would give), a hit is a row of T; the tracing processes turn each hit
+into its texel (raytrace.gather_free_count). One set of rays instead of two: measured on
+thesis-room at 1024^2, a separate in-process gather from the texel centres took 22.7 s, the
+merged one 4.8 s (the sky term alone, occlusion rays: 2.5 s).
+
 E = E0 + sum_{b=1..B} T^b (rho E0). T is linear in space and the DCT along time is linear, so
 the bounces run on the first K_B coefficient layers of E0 (viewer/codec/dct.py basis) instead of
 the N samples; the indirect light is then blurred within charts (it is smooth in space) and

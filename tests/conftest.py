@@ -29,10 +29,11 @@ def run_cli(*args, env=None, cwd=None, timeout=300):
 
 @pytest.fixture(scope="session")
 def small_bake_path(tmp_path_factory) -> Path:
-    """thesis-room at 128x128 texels, 16 samples, baked once through the CLI."""
+    """thesis-room at 128x128 texels, 16 samples, direct light only (--bounces 0: the tests of the
+    sun's and the sky's light read it back exactly), baked once through the CLI."""
     out = tmp_path_factory.mktemp("bake") / "thesis-room-128.npz"
     proc = run_cli("bake", "--scene", "thesis-room", "--resolution", SMALL_RESOLUTION,
-                   "--samples", SMALL_SAMPLES, "--quiet", "--out", out)
+                   "--samples", SMALL_SAMPLES, "--bounces", "0", "--quiet", "--out", out)
     assert proc.returncode == 0, proc.stderr
     return out
 

@@ -199,3 +199,15 @@ def test_cli_bad_values_exit_2_and_write_nothing(tmp_path, capsys, args, message
     assert code == 2 and not out.exists()
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
+
+
+def test_the_denoise_box_is_the_prefilters_chart_box():
+    from viewer.bake.bounce import _chart_box, _chart_taps
+    from viewer.codec.prefilter import chart_box_blur
+
+    rng = np.random.default_rng(3)
+    chart = rng.integers(-1, 3, size=(1, 1)).repeat(20, 0).repeat(24, 1)
+    chart[:7, :9], chart[12:, 5:17], chart[3:5, 20:] = 1, 2, -1
+    layers = rng.random((3, 20, 24, 3)).astype(np.float32)
+    count, taps = _chart_taps(chart, 5)
+    assert np.allclose(_chart_box(layers, count, taps, 5), chart_box_blur(layers, chart, 5), atol=1e-6)

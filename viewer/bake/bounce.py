@@ -166,19 +166,53 @@ def bounce_coefficients(gather: Gather, c0: np.ndarray, albedo: np.ndarray, boun
     return total, energy
 
 
+def _chart_taps(chart: np.ndarray, size: int):
+    """The taps of a size x size box that fall in another chart than their texel's (or outside the
+    image), found once for every layer and pass: (count (H, W) float32 taps in the texel's own chart,
+    [(flat offset, texels (n,) whose tap at that offset is in another chart), ...])."""
+    h, w = chart.shape
+    r = size // 2
+    yy, xx = np.mgrid[0:h, 0:w]
+    count = np.full((h, w), float(size * size), dtype=np.float32)
+    flat_chart = chart.reshape(-1)
+    taps = []
+    for dy in range(-r, r + 1):
+        for dx in range(-r, r + 1):
+            inside = (yy + dy >= 0) & (yy + dy < h) & (xx + dx >= 0) & (xx + dx < w)
+            count -= ~inside  # taps outside the image: zeros in the sum already
+            t = np.flatnonzero(inside.reshape(-1))
+            t = t[flat_chart[t + dy * w + dx] != flat_chart[t]]
+            if len(t):
+                count.reshape(-1)[t] -= 1
+                taps.append((dy * w + dx, t))
+    return np.maximum(count, 1.0), taps
+
+
+def _chart_box(layers: np.ndarray, count: np.ndarray, taps, size: int) -> np.ndarray:
+    """viewer.codec.prefilter.chart_box_blur with the taps of _chart_taps: (k, H, W, C) float32."""
+    from scipy import ndimage
+
+    k, h, w, c = layers.shape
+    total = ndimage.uniform_filter(layers, size=(1, size, size, 1), mode="constant", cval=0.0)
+    total *= np.float32(size * size)
+    flat, out = layers.reshape(k, h * w, c), total.reshape(k, h * w, c)
+    for offset, t in taps:
+        out[:, t] -= flat[:, t + offset]
+    total /= count[None, :, :, None]
+    return total
+
+
 def denoise(indirect: np.ndarray, texels: np.ndarray, chart_image: np.ndarray, size: int) -> np.ndarray:
     """Chart-aware size x size box (BOUNCE_BLUR_PASSES times: a tent) of the indirect coefficient
-    layers (T, 3, K); texels (T,) the
-    flat atlas index of each row. ``chart_image`` (H, W) int32 chart of each covered texel, -1
-    elsewhere (never averaged in)."""
-    from viewer.codec.prefilter import chart_box_blur
-
-    if size <= 1:
+    layers (T, 3, K); texels (T,) the flat atlas index of each row. ``chart_image`` (H, W) int32
+    chart of each covered texel, -1 elsewhere (never averaged in). Each pass is
+    viewer.codec.prefilter.chart_box_blur (tested equal), its taps found once."""
+    if size <= 1 or constants.BOUNCE_BLUR_PASSES <= 0:
         return indirect
     t, c, k = indirect.shape
     h, w = chart_image.shape
     out = np.empty_like(indirect)
-    chart = chart_image
+    count, taps = _chart_taps(chart_image, size)
     step = 8
     for k0 in range(0, k, step):
         kk = min(step, k - k0)
@@ -186,9 +220,8 @@ def denoise(indirect: np.ndarray, texels: np.ndarray, chart_image: np.ndarray, s
         layers[:, texels] = indirect[:, :, k0:k0 + kk].transpose(2, 0, 1)
         blurred = layers.reshape(kk, h, w, c)
         for _ in range(constants.BOUNCE_BLUR_PASSES):
-            blurred = chart_box_blur(blurred, chart, size)
-        blurred = blurred.reshape(kk, h * w, c)
-        out[:, :, k0:k0 + kk] = blurred[:, texels].transpose(1, 2, 0)
+            blurred = _chart_box(blurred, count, taps, size)
+        out[:, :, k0:k0 + kk] = blurred.reshape(kk, h * w, c)[:, texels].transpose(1, 2, 0)
     return out
 
 

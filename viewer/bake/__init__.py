@@ -201,7 +201,8 @@ def _trace(tracer, settings: BakeSettings, normal_sorted, frame, group_starts, o
     res, n = settings.resolution, settings.samples
     origins = tracer.origins
     t0 = time.perf_counter()
-    with progress_bar(settings.sky_rays, "sky", progress, unit="ray") as bar:
+    # with bounce light the sky rays are closest-hit rays that record the gather too
+    with progress_bar(settings.sky_rays, "sky + gather" if tracer.gathering else "sky", progress, unit="ray") as bar:
         sky = sky_visibility(tracer, origins, normal_sorted, settings.sky_rays, progress=bar.update, frame=frame)
     sky_s = time.perf_counter() - t0
     stats.sky_rays, stats.sky_embree_s = tracer.rays, tracer.embree_s

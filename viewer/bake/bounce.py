@@ -149,20 +149,45 @@ def bounce_coefficients(gather: Gather, c0: np.ndarray, albedo: np.ndarray, boun
     """X_1 = T (rho C0), X_{b+1} = T (rho X_b); returns (sum_b X_b, [X_b DC energy per bounce]).
 
     c0 (T, 3, K) float32 coefficient layers of E0; albedo (T, 3)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from viewer.bake.parallel import cores
+
     t, c, k = c0.shape
     rho = albedo.astype(np.float32)[:, :, None]
     x = c0
     total = np.zeros_like(c0)
     energy = []
-    for _ in range(bounces):
-        x = (gather.operator @ (rho * x).reshape(t, c * k)).reshape(t, c, k).astype(np.float32, copy=False)
-        if gather.invalid.any():  # texels inside geometry take the light of a valid texel of their chart
-            bad = np.flatnonzero(gather.invalid)
-            x[bad] = x[gather.fill[bad]]
-        total += x
-        energy.append(float(x[:, :, 0].sum(dtype=np.float64)))
-        if progress is not None:
-            progress(1)
+    # scipy's sparse product releases the GIL: row blocks of T on threads (measured 1.65x on 2 cores)
+    parts = max(1, min(cores(), t // 4096))
+    bounds = np.linspace(0, t, parts + 1).astype(int)
+    blocks = [gather.operator[a:b] for a, b in zip(bounds[:-1], bounds[1:])] if parts > 1 else [gather.operator]
+    pool = ThreadPoolExecutor(parts) if parts > 1 else None
+
+    def apply(source):
+        if pool is None:
+            return gather.operator @ source
+        out = np.empty((t, source.shape[1]), dtype=np.float32)
+
+        def one(i):
+            out[bounds[i]:bounds[i + 1]] = blocks[i] @ source
+
+        list(pool.map(one, range(parts)))
+        return out
+
+    try:
+        for _ in range(bounces):
+            x = apply((rho * x).reshape(t, c * k)).reshape(t, c, k).astype(np.float32, copy=False)
+            if gather.invalid.any():  # texels inside geometry take the light of a valid texel of their chart
+                bad = np.flatnonzero(gather.invalid)
+                x[bad] = x[gather.fill[bad]]
+            total += x
+            energy.append(float(x[:, :, 0].sum(dtype=np.float64)))
+            if progress is not None:
+                progress(1)
+    finally:
+        if pool is not None:
+            pool.shutdown()
     return total, energy
 
 

@@ -317,6 +317,9 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
     texel_chart = np.full(res * res, -1, dtype=np.int32)
     texel_chart[g.texels] = atlas.chart[g.face.reshape(-1)[g.texels]]
     emits = bool(np.any(bounce.emissive_faces(scene) > 0))
+    if any(m.emissive_texture is not None for m in scene.materials):
+        print("dynlight: warning: emissive textures are not sampled: their materials emit emissiveFactor "
+              "(x strength) alone", file=sys.stderr)
     gather = settings.bounces > 0 or emits  # bounce light or emission: the sky rays find what they hit
     plain = not gather and float(settings.sky_strength) == 1.0  # today's bake, byte for byte
     tables = None

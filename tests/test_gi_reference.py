@@ -1,0 +1,309 @@
+"""Bounce light (issue 11) against an independent path tracer (tests/pathtrace.py).
+
+a. the reference tracer itself on closed forms (furnace, form factors, one sun bounce);
+b. the bake's bounce light (bakes with bounces B minus bounces 0) against the reference's
+   bounce terms at the same texel points of thesis-room, lit and shadowed texels apart;
+c. a sealed room split by a wall thinner than a texel, the sun in through a roof opening on
+   one side only: no light on the other side, bounce light on the lit side.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tests.pathtrace import Reference, box_inward, quad_triangles, rectangle_form_factor
+from viewer import constants
+from viewer.color import decode_u8
+from viewer.sun import sky_scale, toward_sun
+
+SUN = np.asarray(constants.SUN_RGB)
+SKY = np.asarray(constants.SKY_RGB)
+
+
+# --- a. the reference on closed forms --------------------------------------------------------
+
+def _points_on(tri, faces, rng):
+    uv = rng.random((len(faces), 2))
+    flip = uv.sum(axis=1) > 1
+    uv[flip] = 1 - uv[flip]
+    t = tri[faces]
+    return t[:, 0] + uv[:, :1] * (t[:, 1] - t[:, 0]) + uv[:, 1:] * (t[:, 2] - t[:, 0])
+
+
+def test_reference_furnace():
+    """Closed box, albedo a (a different one per channel), exitance E0 on every face:
+    E = E0 (1 - a^(B+1)) / (1 - a) at every point, for every B. The sun and the sky are on
+    but cannot get in. Every path stays inside, so the estimate is exact (no noise)."""
+    tri = box_inward((-1.0, -2.0, 0.0), (1.5, 1.0, 2.0))
+    a, e0 = np.array([0.3, 0.6, 0.9]), 0.1
+    ref = Reference(tri, a, e0)
+    rng = np.random.default_rng(3)
+    faces = rng.integers(0, len(tri), 300)
+    paths = ref.trace(_points_on(tri, faces, rng), ref.face_normal[faces], 32, 6)
+    assert all(not e.any() for e in paths.escape), "a ray left the closed box"
+    mean, _ = paths.irradiance(0.3)
+    for b in range(7):
+        expected = e0 * (1 - a ** (b + 1)) / (1 - a)
+        np.testing.assert_allclose(mean[:, :b + 1].sum(axis=1), np.broadcast_to(expected, (300, 3)), rtol=1e-9)
+
+
+def test_reference_rectangle_form_factor():
+    """A point under an emitting rectangle (exitance 1, albedo 0), off-centre: E = F (form factor
+    of a parallel rectangle, by superposition of corner rectangles); the sky sees the rest, 1 - F."""
+    h, x0, x1, y0, y1 = 1.0, -0.3, 1.2, 0.2, 0.9
+    rect = quad_triangles([(x0, y0, h), (x0, y1, h), (x1, y1, h), (x1, y0, h)])  # facing -z
+    ref = Reference(rect, 0.0, 1.0)
+    paths = ref.trace(np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]), 200_000, 0, seed=5)
+    f = rectangle_form_factor(x0, x1, y0, y1, h)
+    mean, err = paths.irradiance(0.5, sun_strength=0.0, sky_strength=0.0)
+    assert abs(mean[0, 0, 0] - f) < 4 * err[0, 0, 0] + 1e-12
+    assert abs(mean[0, 0, 0] / f - 1) < 0.01
+    mean, err = paths.irradiance(0.5, sun_strength=0.0, sky_strength=1.0)
+    np.testing.assert_allclose(mean[0, 0], f + SKY * (1 - f), rtol=0.01)
+
+
+@pytest.mark.parametrize("phase", [0.2, 0.45])
+def test_reference_one_sun_bounce(phase):
+    """A rectangle of albedo rho facing the sun squarely (irradiance SUN + S SKY sky_scale: it sees
+    the whole sky), and a point in front of its centre at distance h facing it (a point, not
+    geometry): direct = sky * (1 - F) (no sun: it faces away), one bounce = rho F (SUN + sky),
+    nothing more with more bounces."""
+    s = toward_sun(phase)
+    t = np.cross(s, [0.0, 0.0, 1.0])
+    t /= np.linalg.norm(t)
+    b = np.cross(s, t)
+    half_a, half_b, h, rho = 0.8, 0.5, 0.7, np.array([0.2, 0.5, 0.8])
+    corners = [half_a * i * t + half_b * j * b for i, j in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+    rect = quad_triangles(corners)
+    n = np.cross(rect[0, 1] - rect[0, 0], rect[0, 2] - rect[0, 0])
+    if n @ s < 0:
+        rect = rect[:, [0, 2, 1]]
+    ref = Reference(rect, rho)
+    x = (h * s)[None]
+    paths = ref.trace(x, -s[None], 200_000, 3, seed=7)
+    mean, err = paths.irradiance(phase)
+    f = 4 * rectangle_form_factor(0, half_a, 0, half_b, h)
+    sky = SKY * float(sky_scale(phase))
+    np.testing.assert_allclose(mean[0, 0], sky * (1 - f), rtol=0.01)
+    np.testing.assert_allclose(mean[0, 1], rho * f * (SUN + sky), rtol=0.015)
+    assert np.all(np.abs(mean[0, 1] - rho * f * (SUN + sky)) < 4 * err[0, 1] + 1e-12)
+    assert not mean[0, 2:].any()
+
+
+def test_reference_sun_occlusion():
+    """The sun at a point: SUN max(n.s, 0) when nothing is in the way, 0 under a blocker."""
+    phase = 0.35
+    s = toward_sun(phase)
+    blocker = quad_triangles([(-1, -1, 1), (1, -1, 1), (1, 1, 1), (-1, 1, 1)])
+    ref = Reference(blocker, 0.0)
+    below = -s / s[2] * 1.0 + [0, 0, 1.0]  # the point whose ray toward the sun meets the blocker's centre
+    beside = below + [5.0, 0.0, 0.0]
+    paths = ref.trace(np.stack([below, beside]), np.array([[0, 0, 1.0], [0, 0, 1.0]]), 16, 0)
+    mean, _ = paths.irradiance(phase, sky_strength=0.0)
+    np.testing.assert_allclose(mean[0, 0], 0.0)
+    np.testing.assert_allclose(mean[1, 0], SUN * s[2], rtol=1e-12)
+
+
+# --- b. the bake against the reference on thesis-room ---------------------------------------
+
+BOUNCES = 3
+PHASES = (2, 5, 8, 12)  # sample indices of a 16-sample bake: p = 0.125, 0.3125, 0.5, 0.75
+REF_PATHS = 512
+REL_TOL = 0.05  # mean bounce light over a group of texels, per channel
+
+
+def _interior_texels(mask, chart, margin: int):
+    """(y, x) of covered texels whose (2 margin + 1)^2 neighbourhood is covered and of one chart."""
+    h, w = mask.shape
+    ok = mask.copy()
+    for dy in range(-margin, margin + 1):
+        for dx in range(-margin, margin + 1):
+            m = np.zeros_like(mask)
+            c = np.full(chart.shape, -2)
+            ys, yd = slice(max(dy, 0), h + min(dy, 0)), slice(max(-dy, 0), h + min(-dy, 0))
+            xs, xd = slice(max(dx, 0), w + min(dx, 0)), slice(max(-dx, 0), w + min(-dx, 0))
+            m[yd, xd] = mask[ys, xs]
+            c[yd, xd] = chart[ys, xs]
+            ok &= m & (c == chart)
+    return np.argwhere(ok)
+
+
+def _bake(scene, bounces, resolution=128, samples=16):
+    from viewer.bake import BakeSettings, bake
+
+    return bake(scene, BakeSettings(resolution=resolution, samples=samples, bounces=bounces, sky_strength=1.0),
+                progress=False)
+
+
+@pytest.fixture(scope="module")
+def thesis_room():
+    from viewer.scene.builtin import builtin_scene
+
+    scene = builtin_scene("thesis-room")
+    direct = _bake(scene, 0)
+    bounced = _bake(scene, BOUNCES)
+    arrays = direct.arrays
+    texels = _interior_texels(arrays["mask"], arrays["chart"], margin=2)
+    pick = texels[np.random.default_rng(11).choice(len(texels), size=min(400, len(texels)), replace=False)]
+    y, x = pick[:, 0], pick[:, 1]
+    ref = Reference.from_scene(scene)
+    paths = ref.trace(arrays["position"][y, x], arrays["normal"][y, x], REF_PATHS, BOUNCES, seed=13)
+    return scene, direct, bounced, (y, x), paths
+
+
+def _groups(ref_direct_sun):
+    lit = ref_direct_sun > 0
+    return {"lit": lit, "shadowed": ~lit}
+
+
+def test_reference_direct_matches_bake(thesis_room):
+    """Units first: the reference's direct term (sun + sky) and the bake without bounces agree at
+    the same texels (mean over the texels of a group; shadow-edge texels differ one by one: the bake
+    averages the sun over the texel's square, the reference takes its centre)."""
+    scene, direct, _, (y, x), paths = thesis_room
+    yaw = float(direct.meta["yaw_deg"])
+    for i in PHASES:
+        phase = float(direct.arrays["phase"][i])
+        mean, _ = paths.irradiance(phase, yaw_deg=yaw)
+        sun_only, _ = paths.irradiance(phase, yaw_deg=yaw, sky_strength=0.0)
+        baked = decode_u8(direct.arrays["samples"][i][y, x]).astype(np.float64)
+        for name, sel in _groups(sun_only[:, 0, 0]).items():
+            if sel.sum() < 20:
+                continue
+            ref_mean, bake_mean = mean[sel, 0].mean(axis=0), baked[sel].mean(axis=0)
+            rel = np.abs(bake_mean / ref_mean - 1)
+            assert rel.max() < 0.03, f"phase {phase} {name}: bake {bake_mean} reference {ref_mean}"
+
+
+def test_bake_bounce_matches_reference(thesis_room):
+    """The bounce light of the bake (B bounces minus none) against the reference's terms with 1..B
+    reflections at the same texel points, per phase and group (lit, shadowed), mean per channel within
+    REL_TOL; texels at a clipped code (255) in the bounce bake are left out (their light is cut)."""
+    scene, direct, bounced, (y, x), paths = thesis_room
+    yaw = float(direct.meta["yaw_deg"])
+    report = []
+    failures = []
+    for i in PHASES:
+        phase = float(direct.arrays["phase"][i])
+        mean, err = paths.irradiance(phase, yaw_deg=yaw)
+        sun_only, _ = paths.irradiance(phase, yaw_deg=yaw, sky_strength=0.0)
+        codes = bounced.arrays["samples"][i][y, x]
+        bake_bounce = decode_u8(codes).astype(np.float64) - decode_u8(direct.arrays["samples"][i][y, x])
+        ref_bounce = mean[:, 1:].sum(axis=1)
+        ref_err = np.sqrt((err[:, 1:] ** 2).sum(axis=1))
+        unclipped = (codes < 255).all(axis=1)
+        for name, sel in _groups(sun_only[:, 0, 0]).items():
+            sel = sel & unclipped
+            if sel.sum() < 20:
+                continue
+            r, b = ref_bounce[sel].mean(axis=0), bake_bounce[sel].mean(axis=0)
+            se = np.sqrt((ref_err[sel] ** 2).sum(axis=0)) / sel.sum()
+            rel = b / r - 1
+            report.append(f"p={phase:.4f} {name:8s} n={sel.sum():3d} bake {np.round(b, 4)} ref {np.round(r, 4)} "
+                          f"(+-{np.round(se, 4)}) rel {np.round(rel, 3)}")
+            if np.abs(rel).max() > REL_TOL:
+                failures.append(report[-1])
+    print("\n".join(report))
+    assert not failures, "bounce light differs from the reference:\n" + "\n".join(failures)
+
+
+def test_bounce_adds_light(thesis_room):
+    """Bounces only ever add light: no texel of the bounce bake is darker than without (beyond a code of rounding)."""
+    _, direct, bounced, _, _ = thesis_room
+    mask = direct.arrays["mask"]
+    a = direct.arrays["samples"][:, mask].astype(np.int16)
+    b = bounced.arrays["samples"][:, mask].astype(np.int16)
+    assert (b - a).min() >= -1
+
+
+# --- c. no leak through a wall thinner than a texel ---------------------------------------------
+
+ROOM_LO, ROOM_HI = (-4.0, -2.0, 0.0), (4.0, 2.0, 3.0)
+WALL_HALF = 0.01  # the thin wall: x in [-0.01, 0.01], floor to ceiling, wall to wall
+HOLE = (1.5, 3.0, -1.0, 1.0)  # roof opening over the lit side (x > 0): x0, x1, y0, y1
+LEAK_BOUND = 1e-3  # linear light: ~ sRGB code 3; the exact answer on the dark side is 0
+
+
+def leak_room_objects():
+    """A sealed room, every face facing inward, split at x = 0 by a 2 cm wall (two faces, its ends
+    and top closed by the room's walls and ceiling), a roof opening over x > 0 only."""
+    from viewer.scene.builtin import _object_from_quads
+
+    x0, y0, z0 = ROOM_LO
+    x1, y1, z1 = ROOM_HI
+    hx0, hx1, hy0, hy1 = HOLE
+    w = WALL_HALF
+    white = (0.7, 0.7, 0.7)
+
+    def facing(corners, inside):
+        """The quad's corners wound counter-clockwise seen from the point ``inside``."""
+        p = np.asarray(corners, dtype=np.float64)
+        n = np.cross(p[1] - p[0], p[2] - p[0])
+        return corners if np.dot(n, np.asarray(inside) - p[0]) > 0 else corners[::-1]
+
+    centre = (0.0, 0.0, 1.5)
+
+    def rect_z(ax, bx, ay, by, z):
+        return facing([(ax, ay, z), (bx, ay, z), (bx, by, z), (ax, by, z)], centre)
+
+    def rect_x(x, inside):
+        return facing([(x, y0, z0), (x, y1, z0), (x, y1, z1), (x, y0, z1)], inside)
+
+    def rect_y(y):
+        return facing([(x0, y, z0), (x1, y, z0), (x1, y, z1), (x0, y, z1)], centre)
+
+    return [
+        _object_from_quads("floor", [rect_z(x0, x1, y0, y1, z0)], white),
+        _object_from_quads("ceiling", [rect_z(x0, hx0, y0, y1, z1), rect_z(hx1, x1, y0, y1, z1),
+                                       rect_z(hx0, hx1, y0, hy0, z1), rect_z(hx0, hx1, hy1, y1, z1)], white),
+        _object_from_quads("walls", [rect_x(x0, centre), rect_x(x1, centre), rect_y(y0), rect_y(y1)], white),
+        _object_from_quads("thin-wall", [rect_x(-w, (-2.0, 0.0, 1.5)), rect_x(w, (2.0, 0.0, 1.5))], white),
+    ]
+
+
+@pytest.fixture(scope="module")
+def leak_room():
+    from viewer.scene.builtin import scene_from_objects
+
+    scene = scene_from_objects("leak-room", leak_room_objects(), source="test:leak-room")
+    return scene, _bake(scene, 0), _bake(scene, BOUNCES)
+
+
+def test_leak_room_reference_is_sealed(leak_room):
+    """The scene itself: the reference finds exactly no light on the dark side, some on the lit side."""
+    scene, direct, _ = leak_room
+    a = direct.arrays
+    texel = 1.0 / direct.stats.texels_per_metre
+    assert 2 * WALL_HALF < texel / 2, f"the wall ({2 * WALL_HALF} m) must be thinner than a texel ({texel:.3f} m)"
+    ys, xs = np.nonzero(a["mask"])
+    pos, nor = a["position"][ys, xs], a["normal"][ys, xs]
+    rng = np.random.default_rng(2)
+    dark = np.flatnonzero(pos[:, 0] < -WALL_HALF - 1.5 * texel)
+    lit = np.flatnonzero(pos[:, 0] > WALL_HALF + 1.5 * texel)
+    pick = np.concatenate([rng.choice(dark, 150, replace=False), rng.choice(lit, 150, replace=False)])
+    paths = Reference.from_scene(scene).trace(pos[pick], nor[pick], 128, BOUNCES, seed=3)
+    for i in (3, 6, 8):
+        mean, _ = paths.irradiance(float(a["phase"][i]), yaw_deg=float(direct.meta["yaw_deg"]))
+        assert not mean[:150].any()
+        assert mean[150:, 1:].sum(axis=1).mean() > 0.01
+
+
+def test_no_leak_through_thin_wall(leak_room):
+    """Dark side (x < -wall - 1.5 texels): no light at any sample, with or without bounces;
+    lit side: the bounce bake adds light (the shadowed texels of the lit side get bounce light)."""
+    scene, direct, bounced, = leak_room
+    texel = 1.0 / direct.stats.texels_per_metre
+    a, b = direct.arrays, bounced.arrays
+    mask = a["mask"]
+    x = a["position"][..., 0]
+    dark = mask & (x < -WALL_HALF - 1.5 * texel)
+    lit = mask & (x > WALL_HALF + 1.5 * texel)
+    for name, r in (("direct", a), ("bounces", b)):
+        light = decode_u8(r["samples"][:, dark])
+        worst = np.unravel_index(np.argmax(light.max(axis=-1)), light.shape[:2])
+        pos = a["position"][dark][worst[1]]
+        assert light.max() <= LEAK_BOUND, (f"{name}: light on the dark side, max {light.max():.5f} at sample "
+                                          f"{worst[0]}, position {np.round(pos, 3)}; mean {light.mean():.6f}")
+    gain = decode_u8(b["samples"][:, lit]).astype(np.float64) - decode_u8(a["samples"][:, lit])
+    assert gain[3:14].mean() > 0.01

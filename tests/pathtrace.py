@@ -130,6 +130,7 @@ class Reference:
         beta = np.ones((p * paths, 3))
         alive = np.ones(p * paths, dtype=bool)
         vertices, escape, emitted = [], [], []
+        backface = None
         for k in range(bounces + 1):
             vertices.append((pos.copy(), nor.copy(), beta * alive[:, None]))
             d = cosine_directions(nor, rng)
@@ -137,6 +138,8 @@ class Reference:
             miss = alive & (face < 0)
             escape.append(beta * miss[:, None])
             good = alive & (face >= 0) & front
+            if k == 0:  # share of each point's first rays that hit a back face: inside geometry
+                backface = (~front & (face >= 0)).reshape(p, paths).mean(axis=1)
             fc = np.maximum(face, 0)
             emitted.append(beta * (good[:, None] * self.emission[fc]))
             alive = good
@@ -144,7 +147,14 @@ class Reference:
                 beta = beta * self.albedo[fc]
                 pos = np.where(alive[:, None], hit, pos)
                 nor = np.where(alive[:, None], self.face_normal[fc], nor)
-        return Paths(self, p, paths, bounces, vertices, escape, emitted)
+        return Paths(self, p, paths, bounces, vertices, escape, emitted, backface)
+
+    def sun_visible(self, points, normals, phase: float, yaw_deg: float = constants.SUN_YAW_DEG) -> np.ndarray:
+        """(P,) bool: the sun is above the point's horizon and nothing is in the way."""
+        s = toward_sun(phase, yaw_deg)
+        nrm = np.asarray(normals, dtype=np.float64)
+        o = np.asarray(points, dtype=np.float64) + self.offset * nrm
+        return (nrm @ s > 0) & ~self.occluded(o, np.broadcast_to(s, o.shape))
 
 
 @dataclass
@@ -156,6 +166,7 @@ class Paths:
     vertices: list  # per depth k: (positions, normals, throughput beta_k (0 where the path ended))
     escape: list  # per depth k: beta_k where the ray from vertex k escaped
     emitted: list  # per depth k: beta_k * M_e of the face the ray from vertex k hit (front)
+    backface: np.ndarray  # (P,) share of each point's first rays that hit a back face
 
     def irradiance(self, phase: float, yaw_deg: float = constants.SUN_YAW_DEG, sky_strength: float = 1.0,
                    sun_strength: float = 1.0):

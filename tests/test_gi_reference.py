@@ -149,52 +149,70 @@ def thesis_room():
     y, x = pick[:, 0], pick[:, 1]
     ref = Reference.from_scene(scene)
     paths = ref.trace(arrays["position"][y, x], arrays["normal"][y, x], REF_PATHS, BOUNCES, seed=13)
-    return scene, direct, bounced, (y, x), paths
+    # Texels inside geometry (the floor under the cube, which has no bottom face): never seen, their
+    # value is whatever the bake fills in; the reference's rays from them hit back faces.
+    outside = paths.backface < 0.05
+    return scene, ref, direct, bounced, (y, x), paths, outside
 
 
-def _groups(ref_direct_sun):
-    lit = ref_direct_sun > 0
-    return {"lit": lit, "shadowed": ~lit}
+def _sun_groups(ref, arrays, y, x, phase, yaw):
+    """Per texel: sun visible at its centre point, and whether the sun's visibility is the same at the
+    centre and at the midpoints toward its four neighbours (not on a shadow edge)."""
+    pos, nor = arrays["position"], arrays["normal"]
+    centre = ref.sun_visible(pos[y, x], nor[y, x], phase, yaw)
+    same = np.ones_like(centre)
+    for dy, dx in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+        mid = 0.5 * (pos[y, x].astype(np.float64) + pos[y + dy, x + dx])
+        same &= ref.sun_visible(mid, nor[y, x], phase, yaw) == centre
+    return centre, same
 
 
 def test_reference_direct_matches_bake(thesis_room):
     """Units first: the reference's direct term (sun + sky) and the bake without bounces agree at
-    the same texels (mean over the texels of a group; shadow-edge texels differ one by one: the bake
-    averages the sun over the texel's square, the reference takes its centre)."""
-    scene, direct, _, (y, x), paths = thesis_room
+    the same texels, mean over the lit and the shadowed texels per channel within 2 %. Left out:
+    texels on a shadow edge (the bake averages the sun over the texel's square, the reference takes
+    its centre point) and texels inside geometry."""
+    scene, ref, direct, _, (y, x), paths, outside = thesis_room
     yaw = float(direct.meta["yaw_deg"])
+    report, failures = [], []
     for i in PHASES:
         phase = float(direct.arrays["phase"][i])
         mean, _ = paths.irradiance(phase, yaw_deg=yaw)
-        sun_only, _ = paths.irradiance(phase, yaw_deg=yaw, sky_strength=0.0)
+        visible, clean = _sun_groups(ref, direct.arrays, y, x, phase, yaw)
         baked = decode_u8(direct.arrays["samples"][i][y, x]).astype(np.float64)
-        for name, sel in _groups(sun_only[:, 0, 0]).items():
+        for name, sel in (("lit", visible), ("shadowed", ~visible)):
+            sel = sel & clean & outside
             if sel.sum() < 20:
                 continue
-            ref_mean, bake_mean = mean[sel, 0].mean(axis=0), baked[sel].mean(axis=0)
-            rel = np.abs(bake_mean / ref_mean - 1)
-            assert rel.max() < 0.03, f"phase {phase} {name}: bake {bake_mean} reference {ref_mean}"
+            r, b = mean[sel, 0].mean(axis=0), baked[sel].mean(axis=0)
+            rel = b / r - 1
+            report.append(f"p={phase:.4f} {name:8s} n={sel.sum():3d} bake {np.round(b, 4)} ref {np.round(r, 4)} "
+                          f"rel {np.round(rel, 4)}")
+            if np.abs(rel).max() > 0.02:
+                failures.append(report[-1])
+    print("\n".join(report))
+    assert not failures, "direct light differs from the reference:\n" + "\n".join(failures)
 
 
 def test_bake_bounce_matches_reference(thesis_room):
     """The bounce light of the bake (B bounces minus none) against the reference's terms with 1..B
-    reflections at the same texel points, per phase and group (lit, shadowed), mean per channel within
-    REL_TOL; texels at a clipped code (255) in the bounce bake are left out (their light is cut)."""
-    scene, direct, bounced, (y, x), paths = thesis_room
+    reflections at the same texel points, per phase and group (sun visible at the centre or not),
+    mean per channel within REL_TOL. Left out: texels inside geometry, texels at a clipped code (255)
+    in the bounce bake (their light is cut)."""
+    scene, ref, direct, bounced, (y, x), paths, outside = thesis_room
     yaw = float(direct.meta["yaw_deg"])
-    report = []
-    failures = []
+    report, failures = [], []
     for i in PHASES:
         phase = float(direct.arrays["phase"][i])
         mean, err = paths.irradiance(phase, yaw_deg=yaw)
-        sun_only, _ = paths.irradiance(phase, yaw_deg=yaw, sky_strength=0.0)
+        visible, _ = _sun_groups(ref, direct.arrays, y, x, phase, yaw)
         codes = bounced.arrays["samples"][i][y, x]
         bake_bounce = decode_u8(codes).astype(np.float64) - decode_u8(direct.arrays["samples"][i][y, x])
         ref_bounce = mean[:, 1:].sum(axis=1)
         ref_err = np.sqrt((err[:, 1:] ** 2).sum(axis=1))
         unclipped = (codes < 255).all(axis=1)
-        for name, sel in _groups(sun_only[:, 0, 0]).items():
-            sel = sel & unclipped
+        for name, sel in (("lit", visible), ("shadowed", ~visible)):
+            sel = sel & unclipped & outside
             if sel.sum() < 20:
                 continue
             r, b = ref_bounce[sel].mean(axis=0), bake_bounce[sel].mean(axis=0)
@@ -210,7 +228,7 @@ def test_bake_bounce_matches_reference(thesis_room):
 
 def test_bounce_adds_light(thesis_room):
     """Bounces only ever add light: no texel of the bounce bake is darker than without (beyond a code of rounding)."""
-    _, direct, bounced, _, _ = thesis_room
+    direct, bounced = thesis_room[2:4]
     mask = direct.arrays["mask"]
     a = direct.arrays["samples"][:, mask].astype(np.int16)
     b = bounced.arrays["samples"][:, mask].astype(np.int16)
@@ -276,7 +294,9 @@ def test_leak_room_reference_is_sealed(leak_room):
     a = direct.arrays
     texel = 1.0 / direct.stats.texels_per_metre
     assert 2 * WALL_HALF < texel / 2, f"the wall ({2 * WALL_HALF} m) must be thinner than a texel ({texel:.3f} m)"
-    ys, xs = np.nonzero(a["mask"])
+    # chart-interior texels: a texel on a chart's border has its point on the room's edge, where an
+    # origin offset along one face's normal lies in the other face's plane and a ray can slip out
+    ys, xs = _interior_texels(a["mask"], a["chart"], margin=1).T
     pos, nor = a["position"][ys, xs], a["normal"][ys, xs]
     rng = np.random.default_rng(2)
     dark = np.flatnonzero(pos[:, 0] < -WALL_HALF - 1.5 * texel)
@@ -290,20 +310,26 @@ def test_leak_room_reference_is_sealed(leak_room):
 
 
 def test_no_leak_through_thin_wall(leak_room):
-    """Dark side (x < -wall - 1.5 texels): no light at any sample, with or without bounces;
-    lit side: the bounce bake adds light (the shadowed texels of the lit side get bounce light)."""
+    """Dark side, texel centres more than one texel from the wall (x < -wall - 1 texel: the texel's
+    whole square is half a texel or more away, so no jittered point, straddling texel or fill from
+    an invalid texel under the wall reaches it): no light at any sample, with or without bounces;
+    lit side: the bounce bake adds light."""
     scene, direct, bounced, = leak_room
     texel = 1.0 / direct.stats.texels_per_metre
     a, b = direct.arrays, bounced.arrays
     mask = a["mask"]
     x = a["position"][..., 0]
-    dark = mask & (x < -WALL_HALF - 1.5 * texel)
-    lit = mask & (x > WALL_HALF + 1.5 * texel)
+    dark = mask & (x < -WALL_HALF - 1.0 * texel)
+    lit = mask & (x > WALL_HALF + 1.0 * texel)
     for name, r in (("direct", a), ("bounces", b)):
-        light = decode_u8(r["samples"][:, dark])
-        worst = np.unravel_index(np.argmax(light.max(axis=-1)), light.shape[:2])
-        pos = a["position"][dark][worst[1]]
-        assert light.max() <= LEAK_BOUND, (f"{name}: light on the dark side, max {light.max():.5f} at sample "
-                                          f"{worst[0]}, position {np.round(pos, 3)}; mean {light.mean():.6f}")
+        light = decode_u8(r["samples"][:, dark]).max(axis=(0, 2))  # per texel, the most over samples and channels
+        if light.max() <= LEAK_BOUND:
+            continue
+        away = (-WALL_HALF - x[dark]) / texel  # texels between the centre and the wall's dark face
+        rings = [f"{lo}-{lo + 1} texels: max {light[(away >= lo) & (away < lo + 1)].max(initial=0):.4f}"
+                 for lo in range(1, 6)]
+        worst = np.argmax(light)
+        pytest.fail(f"{name}: light on the dark side, max {light.max():.4f} at {np.round(a['position'][dark][worst], 3)} "
+                    f"({away[worst]:.2f} texels from the wall; bound {LEAK_BOUND}); by distance: " + "; ".join(rings))
     gain = decode_u8(b["samples"][:, lit]).astype(np.float64) - decode_u8(a["samples"][:, lit])
     assert gain[3:14].mean() > 0.01

@@ -195,32 +195,48 @@ def test_reference_direct_matches_bake(thesis_room):
 
 
 def test_bake_bounce_matches_reference(thesis_room):
-    """The bounce light of the bake (B bounces minus none) against the reference's terms with 1..B
-    reflections at the same texel points, per phase and group (sun visible at the centre or not),
-    mean per channel within REL_TOL. Left out: texels inside geometry, texels at a clipped code (255)
-    in the bounce bake (their light is cut)."""
+    """The bounce light of the bake against the reference's terms with 1..B reflections at the same
+    texel points, per phase and group (sun visible at the centre or not), mean per channel within
+    REL_TOL (+ 4 standard errors of the reference's mean).
+
+    The bake's bounce light at a texel = its B-bounce sample decoded minus its direct light, the
+    direct light computed exactly from the bake's own terms (SUN max(n.s, 0) V + SKY V_sky sky_scale,
+    V_sky the bake's `sky_visibility`, V = the reference's 0/1 sun visibility): not the 0-bounce
+    sample, whose 8-bit rounding is the same for every texel of a uniformly lit surface and would
+    bias a group mean by up to half a code. Left out: texels on a shadow edge (V not 0/1 in the
+    bake), inside geometry, or clipped (code 255) in the bounce bake. The bounce bake's own rounding
+    is dithered by the bounce light's variation over the texels; the difference of the two codes is
+    reported too."""
     scene, ref, direct, bounced, (y, x), paths, outside = thesis_room
     yaw = float(direct.meta["yaw_deg"])
+    normal = direct.arrays["normal"][y, x].astype(np.float64)
+    sky_vis = direct.arrays["sky_visibility"][y, x].astype(np.float64)
     report, failures = [], []
     for i in PHASES:
         phase = float(direct.arrays["phase"][i])
         mean, err = paths.irradiance(phase, yaw_deg=yaw)
-        visible, _ = _sun_groups(ref, direct.arrays, y, x, phase, yaw)
+        visible, clean = _sun_groups(ref, direct.arrays, y, x, phase, yaw)
+        s = toward_sun(phase, yaw)
+        e0 = (np.maximum(normal @ s, 0) * visible)[:, None] * SUN + (sky_vis * float(sky_scale(phase)))[:, None] * SKY
         codes = bounced.arrays["samples"][i][y, x]
-        bake_bounce = decode_u8(codes).astype(np.float64) - decode_u8(direct.arrays["samples"][i][y, x])
+        bake_bounce = decode_u8(codes).astype(np.float64) - e0
+        code_diff = decode_u8(codes).astype(np.float64) - decode_u8(direct.arrays["samples"][i][y, x])
         ref_bounce = mean[:, 1:].sum(axis=1)
         ref_err = np.sqrt((err[:, 1:] ** 2).sum(axis=1))
         unclipped = (codes < 255).all(axis=1)
         for name, sel in (("lit", visible), ("shadowed", ~visible)):
-            sel = sel & unclipped & outside
+            sel = sel & clean & unclipped & outside
             if sel.sum() < 20:
                 continue
             r, b = ref_bounce[sel].mean(axis=0), bake_bounce[sel].mean(axis=0)
             se = np.sqrt((ref_err[sel] ** 2).sum(axis=0)) / sel.sum()
             rel = b / r - 1
+            rel_codes = code_diff[sel].mean(axis=0) / r - 1
+            rms = np.sqrt(((bake_bounce[sel] - ref_bounce[sel]) ** 2).mean(axis=0)) / r
             report.append(f"p={phase:.4f} {name:8s} n={sel.sum():3d} bake {np.round(b, 4)} ref {np.round(r, 4)} "
-                          f"(+-{np.round(se, 4)}) rel {np.round(rel, 3)}")
-            if np.abs(rel).max() > REL_TOL:
+                          f"(+-{np.round(se, 4)}) rel {np.round(rel, 3)} (code difference: {np.round(rel_codes, 3)}) "
+                          f"per-texel rms/mean {np.round(rms, 2)}")
+            if np.any(np.abs(b - r) > REL_TOL * r + 4 * se):
                 failures.append(report[-1])
     print("\n".join(report))
     assert not failures, "bounce light differs from the reference:\n" + "\n".join(failures)

@@ -349,3 +349,42 @@ def test_no_leak_through_thin_wall(leak_room):
                     f"({away[worst]:.2f} texels from the wall; bound {LEAK_BOUND}); by distance: " + "; ".join(rings))
     gain = decode_u8(b["samples"][:, lit]).astype(np.float64) - decode_u8(a["samples"][:, lit])
     assert gain[3:14].mean() > 0.01
+
+
+def test_leak_room_bounce_matches_reference(leak_room):
+    """Multiple bounces where they matter: in the closed room most bounce light has bounced more than
+    once (the bake's meta puts the bounces at ~0.28, 0.19, 0.13 of the light). Lit side, chart-interior
+    texels more than 3 texels from the thin wall, texels of the sun patch's edge left out: the bake's
+    bounce light (its B-bounce sample minus its exact direct terms, as on thesis-room) against the
+    reference's, mean per channel within REL_TOL."""
+    scene, direct, bounced = leak_room
+    a = direct.arrays
+    texel = 1.0 / direct.stats.texels_per_metre
+    yaw = float(direct.meta["yaw_deg"])
+    ys, xs = _interior_texels(a["mask"], a["chart"], margin=2).T
+    keep = a["position"][ys, xs, 0] > WALL_HALF + 3 * texel
+    ys, xs = ys[keep], xs[keep]
+    pick = np.random.default_rng(5).choice(len(ys), 300, replace=False)
+    y, x = ys[pick], xs[pick]
+    ref = Reference.from_scene(scene)
+    paths = ref.trace(a["position"][y, x], a["normal"][y, x], REF_PATHS, BOUNCES, seed=17)
+    normal = a["normal"][y, x].astype(np.float64)
+    sky_vis = a["sky_visibility"][y, x].astype(np.float64)
+    report, failures = [], []
+    for i in (4, 8, 12):
+        phase = float(a["phase"][i])
+        mean, err = paths.irradiance(phase, yaw_deg=yaw)
+        visible, clean = _sun_groups(ref, a, y, x, phase, yaw)
+        s = toward_sun(phase, yaw)
+        e0 = (np.maximum(normal @ s, 0) * visible)[:, None] * SUN + (sky_vis * float(sky_scale(phase)))[:, None] * SKY
+        codes = bounced.arrays["samples"][i][y, x]
+        sel = clean & (codes < 255).all(axis=1) & (paths.backface < 0.05)
+        b = (decode_u8(codes).astype(np.float64) - e0)[sel].mean(axis=0)
+        r = mean[sel, 1:].sum(axis=1).mean(axis=0)
+        se = np.sqrt((err[sel, 1:] ** 2).sum(axis=(0, 1))) / sel.sum()
+        report.append(f"p={phase:.4f} n={sel.sum()} bake {np.round(b, 4)} ref {np.round(r, 4)} (+-{np.round(se, 4)}) "
+                      f"rel {np.round(b / r - 1, 3)}")
+        if np.any(np.abs(b - r) > REL_TOL * r + 4 * se):
+            failures.append(report[-1])
+    print("\n".join(report))
+    assert not failures, "bounce light differs from the reference:\n" + "\n".join(failures)

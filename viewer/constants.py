@@ -51,6 +51,7 @@ NPZ_COMPRESSLEVEL = 1  # zlib level for npz entries: 1 is ~5x faster than 6, fil
 # --- Viewer -----------------------------------------------------------------------------
 COEFFS = 32  # K, DCT coefficients kept (the thesis: 32)
 QUANTIZER = "affine8"  # the viewer's default quantizer (the thesis preset: "thesis")
+PCA_TILES = 32  # the PCA codec's tiles per atlas side (32 x 32 texels at 1024^2), each with its own basis
 WINDOW_SIZE = (1280, 720)  # pixels
 FOV_DEG = 50.0  # vertical field of view
 NEAR_M, FAR_M = 0.05, 200.0  # clip planes, metres

@@ -71,6 +71,8 @@ def test_quantizers_keep_their_error_bound(name):
     coeffs = (RNG.normal(size=(k, 16, 16, 3)) * np.linspace(900, 20, k)[:, None, None, None]).astype(np.float32)
     if name == "thesis":  # keep inside the signed byte's range
         coeffs = np.clip(coeffs, -127 * THESIS_Q[:k, None, None, None], 127 * THESIS_Q[:k, None, None, None])
+    if name == "uint8":  # sample codes: inside 0..255
+        coeffs = np.clip(coeffs / 8 + 127.5, 0, 255)
     q = QUANTIZERS[name]
     stored = q.encode(coeffs)
     assert stored["coeffs"].dtype == q.dtype

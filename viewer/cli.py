@@ -195,17 +195,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--export-dir", type=Path, help="also write every sample as a PNG into this folder")
     p.add_argument("--stats", type=Path, help="write timing and ray counts as JSON")
 
-    p = sub.add_parser("encode", help="DCT-encode a bake file into K quantized coefficient layers")
+    p = sub.add_parser("encode", help="encode a bake file along time with a temporal codec (default: the thesis's "
+                                      "DCT, K quantized coefficient layers)")
     p.add_argument("bakefile", type=Path)
-    p.add_argument("--coeffs", type=_positive_int, default=32, help="K, coefficients kept (default: 32)")
-    p.add_argument("--quant", default="affine8", help="quantizer: thesis, affine8, float16 (default: affine8)")
-    p.add_argument("--prefilter", default="none", help="none or blur5 (the thesis's 5x5 box, moved onto the layers)")
+    p.add_argument("--codec", default=None,
+                   help="temporal codec: dct (the thesis's DCT), lerp or nearest (keyframes) (default: dct)")
+    p.add_argument("--coeffs", type=_positive_int, default=None,
+                   help="layers kept: dct: K, coefficients (default: 32); lerp, nearest: keyframes, a divisor of N "
+                        "(default: N)")
+    p.add_argument("--quant", default=None,
+                   help="quantizer: dct: thesis, affine8, float16 (default: affine8); lerp, nearest: uint8")
+    p.add_argument("--prefilter", default=None,
+                   help="dct: none or blur5 (the thesis's 5x5 box, moved onto the layers) (default: none)")
     p.add_argument("--out", type=Path, required=True, help="encoded file to write (.npz)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
     p = sub.add_parser("expand", help="rebuild the lightmap at a phase from an encoded file")
     p.add_argument("codedfile", type=Path)
     p.add_argument("--phase", type=float, required=True, help="phase in [0, 1)")
+    p.add_argument("--codec", default=None,
+                   help="refuse the file unless this codec made it (default: any codec this dynlight has)")
     p.add_argument("--out", type=Path, required=True,
                    help="OUT.png (rounded to 8 bits) or OUT.npy ((H, W, 3) float32, values 0..255)")
 
@@ -439,31 +448,42 @@ def _cmd_shot(args) -> int:
     return 0
 
 
+_ENCODE_FLAGS = {"K": "--coeffs", "quantizer": "--quant", "prefilter": "--prefilter"}  # codec option: its flag
+
+
 def _cmd_encode(args) -> int:
     from viewer.assets import npz_headers, read_bake, write_npz
     from viewer.budget import check_memory
+    from viewer.codec.codecfile import encode
+    from viewer.codec.registry import DEFAULT_CODEC, get_codec
     from viewer.progress import progress_bar
-    from viewer.codec.codecfile import check_encode_options, encode_bake, encode_memory_bytes
 
     _check_out(args.out)
     if args.out.suffix != ".npz":
         raise UserError(f"--out must name a .npz file, got {args.out}")
-    samples = npz_headers(args.bakefile, kind="bake file").get("samples")
+    codec = get_codec(args.codec or DEFAULT_CODEC)
+    given = {"K": args.coeffs, "quantizer": args.quant, "prefilter": args.prefilter}
+    headers = npz_headers(args.bakefile, kind="bake file")
+    samples = headers.get("samples")
     if samples is not None and len(samples.shape) == 4:  # refuse what cannot fit before reading the bake
         n, h, w = samples.shape[:3]
-        check_encode_options(n, args.coeffs, args.quant, args.prefilter)
-        check_memory(encode_memory_bytes(n, h, w, args.coeffs, args.prefilter),
-                     f"encoding {args.bakefile} ({n} x {h}x{w}) with --coeffs {args.coeffs}", "lower --coeffs")
+        codec.check_needs(headers, f"bake file {args.bakefile}")
+        options = codec.options(n, **given)
+        flags = " ".join(f"{flag} {options[key]}" for key, flag in _ENCODE_FLAGS.items() if key in options)
+        check_memory(codec.memory_bytes(n, h, w, options),
+                     f"encoding {args.bakefile} ({n} x {h}x{w}) with --codec {codec.name} {flags}", "lower --coeffs")
     meta, arrays = read_bake(args.bakefile)
-    check_encode_options(arrays["samples"].shape[0], args.coeffs, args.quant, args.prefilter)
+    codec.check_needs(arrays, f"bake file {args.bakefile}")
+    options = codec.options(arrays["samples"].shape[0], **given)
     h = arrays["samples"].shape[1]
     with progress_bar(h, "encode", not args.quiet, unit="row") as bar:
-        cmeta, carrays = encode_bake(meta, arrays, args.coeffs, args.quant, args.prefilter, progress=bar.update)
+        cmeta, carrays = encode(codec.name, meta, arrays, options, progress=bar.update)
     write_npz(args.out, carrays, cmeta)
     raw = arrays["samples"].nbytes
-    coded = sum(a.nbytes for k, a in carrays.items() if k not in ("mask", "uv"))
-    print(f"encode: wrote {args.out} (K = {args.coeffs} of N = {cmeta['N']}, {args.quant}, prefilter "
-          f"{args.prefilter}; {coded / 2**20:.1f} MiB of coefficients vs {raw / 2**20:.1f} MiB of samples)")
+    coded = codec.stored_bytes(carrays)
+    detail = ", ".join(f"{k} = {v}" for k, v in options.items())
+    print(f"encode: wrote {args.out} ({codec.name} v{codec.version}, {detail}, N = {cmeta['N']}; "
+          f"{coded / 2**20:.1f} MiB stored vs {raw / 2**20:.1f} MiB of samples)")
     return 0
 
 
@@ -471,7 +491,7 @@ def _cmd_expand(args) -> int:
     import numpy as np
 
     from viewer.assets import atomic_path
-    from viewer.codec.codecfile import decoded_coeffs, expand, read_coeffs
+    from viewer.codec.codecfile import decode, read_encoded
 
     if not (np.isfinite(args.phase) and 0.0 <= args.phase < 1.0):
         raise UserError(f"--phase must be in [0, 1), got {args.phase}")
@@ -479,8 +499,12 @@ def _cmd_expand(args) -> int:
     if suffix not in (".png", ".npy"):
         raise UserError(f"--out must end in .png or .npy, got {args.out}")
     _check_out(args.out)
-    meta, arrays = read_coeffs(args.codedfile)
-    image = expand(meta, decoded_coeffs(meta, arrays), args.phase)
+    if args.codec is not None:
+        from viewer.codec.registry import get_codec
+
+        get_codec(args.codec)
+    meta, arrays = read_encoded(args.codedfile, codec=args.codec)
+    image = decode(meta, arrays).expand(args.phase)
     if suffix == ".png":
         from viewer.contact import save_png
         from PIL import Image
@@ -490,7 +514,8 @@ def _cmd_expand(args) -> int:
         with atomic_path(args.out) as tmp:
             with open(tmp, "wb") as fh:
                 np.save(fh, image.astype(np.float32), allow_pickle=False)
-    print(f"expand: wrote {args.out} (phase {args.phase:g}, sample index {args.phase * meta['N']:.3f})")
+    print(f"expand: wrote {args.out} ({meta['codec']} v{meta['codec_version']}, phase {args.phase:g}, "
+          f"sample index {args.phase * meta['N']:.3f})")
     return 0
 
 

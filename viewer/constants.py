@@ -48,6 +48,12 @@ BAKE_VERSION = 1
 CACHE_ENV = "DYNLIGHT_CACHE_DIR"  # overrides the cache directory
 NPZ_COMPRESSLEVEL = 1  # zlib level for npz entries: 1 is ~5x faster than 6, files ~10% larger
 
+# --- Quality report (viewer/quality.py) ----------------------------------------------------
+RINGING_CODES = 4  # 8-bit sRGB codes: a rebuilt value further than this outside the range of the two
+#                    truth samples around its phase counts as ringing (issue 12's threshold). Well
+#                    above 8-bit rounding (half a code); a truncated cosine series overshoots a step
+#                    by ~9 % of it (Gibbs), 9+ codes for a sun-to-shadow step of 100 codes or more
+
 # --- Viewer -----------------------------------------------------------------------------
 COEFFS = 32  # K, DCT coefficients kept (the thesis: 32)
 QUANTIZER = "affine8"  # the viewer's default quantizer (the thesis preset: "thesis")

@@ -158,32 +158,56 @@ class ViewData:
         return self._decoded[prefilter]
 
 
-def _cached_encoding(bake_path: Path, bake_meta, bake_arrays, keep, quantizer, prefilter, progress, log):
+def encoding_path(bake_path: Path, codec, options: dict) -> Path:
+    """Where the cache keeps the encoding of the bake at ``bake_path`` by ``codec`` (a TemporalCodec)
+    with ``options`` (complete, as codec.options gives them): beside the bake, named after the
+    bake, the codec, its version and the options, e.g. ``bake-...-dct-v1-k32-affine8-none.npz``."""
+    return bake_path.with_name(f"{bake_path.stem}-{codec.name}-v{codec.version}-{codec.cache_tag(options)}.npz")
+
+
+def cached_encoding(bake_path: Path, bake_meta, bake_arrays, codec_name: str, options: dict, progress=True,
+                    log=print):
+    """(path, meta, arrays) of the encoding of a bake by ``codec_name`` with ``options`` (missing ones
+    default): from the cache where a valid entry of this codec, version and options is there, else
+    encoded and cached. An entry of another codec version, or one that does not read back, is
+    encoded again (never served)."""
     from viewer import cache
     from viewer.assets import write_npz
     from viewer.budget import MemoryBudgetError
-    from viewer.codec.codecfile import encode_bake, read_coeffs
+    from viewer.codec.codecfile import encode, read_encoded
+    from viewer.codec.registry import get_codec
     from viewer.progress import progress_bar
 
-    path = bake_path.with_name(f"{bake_path.stem}-k{keep}-{quantizer}-{prefilter}.npz")
+    codec = get_codec(codec_name)
+    options = codec.options(bake_arrays["samples"].shape[0], **options)
+    path = encoding_path(bake_path, codec, options)
     if path.exists():
         try:
-            meta, arrays = read_coeffs(path)
-            if meta["K"] == keep and meta["quantizer"] == quantizer and meta["prefilter"] == prefilter:
+            meta, arrays = read_encoded(path, codec=codec.name)  # checks the codec's version too
+            if all(meta.get(key) == value for key, value in options.items()):
                 cache.touch(path)
                 return path, meta, arrays
+            print(f"dynlight: warning: cached {path} has other options than its name says; encoding again",
+                  file=sys.stderr)
         except MemoryBudgetError:
             raise
         except UserError as exc:
             print(f"dynlight: warning: {exc}; encoding again", file=sys.stderr)
-    log(f"encode: K = {keep}, {quantizer}, prefilter {prefilter} (first use; cached)")
+    log(f"encode: {codec.name} v{codec.version}, " + ", ".join(f"{k} = {v}" for k, v in options.items())
+        + " (first use; cached)")
     h = bake_arrays["samples"].shape[1]
     with progress_bar(h, "encode", progress, unit="row") as bar:
-        meta, arrays = encode_bake(bake_meta, bake_arrays, keep, quantizer, prefilter, progress=bar.update)
+        meta, arrays = encode(codec.name, bake_meta, bake_arrays, options, progress=bar.update)
     write_npz(path, arrays, meta)
     cache.touch(path)
     cache.enforce_cap(just_written=path, log=log)
     return path, meta, arrays
+
+
+def _cached_encoding(bake_path: Path, bake_meta, bake_arrays, keep, quantizer, prefilter, progress, log):
+    """The viewer's DCT encodings (cached_encoding with the dct codec)."""
+    return cached_encoding(bake_path, bake_meta, bake_arrays, "dct",
+                           {"K": keep, "quantizer": quantizer, "prefilter": prefilter}, progress, log)
 
 
 def check_bake_matches(bake_meta: dict, scene, bake_file) -> None:
@@ -209,14 +233,17 @@ def load_view_data(scene_spec: str = "thesis-room", settings=None, keep: int | N
     from viewer.bake import BakeSettings
     from viewer.cache import load_or_bake
     from viewer.budget import check_memory
-    from viewer.codec.codecfile import check_encode_options, encode_memory_bytes, read_coeffs
+    from viewer.codec.codecfile import check_encode_options, read_coeffs
+    from viewer.codec.registry import get_codec
     from viewer.scene import load_scene
 
     if bake_file is None:  # refuse what cannot be encoded or fit before the scene loads and bakes
         settings = settings or BakeSettings()
         n, res = settings.samples, settings.resolution
-        check_encode_options(n, min(constants.COEFFS, n) if keep is None else keep, quantizer, "none")
-        check_memory(encode_memory_bytes(n, res, res, min(constants.COEFFS, n) if keep is None else keep, "blur5"),
+        dct = get_codec("dct")
+        options = dct.options(n, K=min(constants.COEFFS, n) if keep is None else keep, quantizer=quantizer,
+                              prefilter="blur5")
+        check_memory(dct.memory_bytes(n, res, res, options),
                      f"encoding a bake at --resolution {res} --samples {n}", "lower --resolution, --samples or --coeffs")
     scene = load_scene(scene_spec, up=up)
     if bake_file is not None:
@@ -228,6 +255,7 @@ def load_view_data(scene_spec: str = "thesis-room", settings=None, keep: int | N
     if keep is None:
         keep = min(constants.COEFFS, bake["samples"].shape[0])
     check_encode_options(bake["samples"].shape[0], keep, quantizer, "none")
+    get_codec("dct").check_needs(bake.keys(), f"bake file {path}")
     coeffs = {}
     meta = None
     for prefilter in ("none", "blur5"):

@@ -1,9 +1,14 @@
-"""Quality against ground truth: every way of getting the light at any phase, measured.
+"""Quality against ground truth: every temporal codec's rebuild at any phase, measured.
 
 Ground truth: the same scene and sun path baked at ``factor`` times the temporal sample rate
 (default 8 x 128 = 1024 phases, at 256 x 256 texels). Its every ``factor``-th lightmap *is* the
 128-sample bake (the bake is a pure function of the phase), so the methods are built from those
 samples and judged at all 1024 phases, 7 of every 8 of which fall between baked samples.
+
+Every method is a row of a codec in the registry (viewer/codec/registry.py; each codec lists its
+rows, ``report_rows``): the codec encodes the N-sample bake exactly as ``dynlight encode --codec``
+does, and its Python reference decode (``Decoded.expand``, restricted to the covered texels) gives
+the light at each truth phase. There is one evaluation path for every codec.
 
 Metrics, over covered texels only (dilated texels are not on any surface), in the stored
 value range 0..255 (sRGB-encoded), reconstructions clipped to [0, 255] but not rounded:
@@ -16,15 +21,23 @@ value range 0..255 (sRGB-encoded), reconstructions clipped to [0, 255] but not r
   one interval of 128 with ~20 dB more error dominates a mean squared error;
 * ``ssim``: mean SSIM (Gaussian window, sigma 1.5) of the channel mean, at 32 phases halfway
   between samples, averaged over covered texels;
-* ``worst``: the phase with the lowest PSNR.
+* ``worst``: the phase with the lowest PSNR; ``worst_nowrap``: the same with the wrap interval
+  left out (the truth phases strictly after sample N-1);
+* ``ringing_share``: the share of covered texels, over the phases between samples with the wrap
+  interval left out, whose rebuilt value (any channel) leaves the range [min, max] of the two
+  truth samples around its phase (the baked samples i and i + 1 of its interval) by more than
+  RINGING_CODES (4) codes: the overshoot of a truncated series at a step (Gibbs), which no
+  interpolation between the two samples shows (``nearest`` and ``lerp`` over every sample: 0).
+  A method made of fewer keyframes than samples (``lerp-N/4``) interpolates across several
+  samples, so its value also leaves that range where the light is not linear over them.
 
 A PSNR is ``null`` in the JSON ("exact" in tables) where the error is exactly zero, such as
 ``nearest`` and ``lerp`` at the baked phases.
 
-Variants with ``+sigmoid`` pass both the method and the truth through the contrast curve of
-eq. 4.2 (it is part of the display, not an approximation), in the thesis's exact form
-(SIGMOID_CURVE; the viewer's default is the monotone one); ``+blur`` variants use the 5x5 box
-prefilter and are compared with the unblurred truth.
+Variants with ``+sigmoid`` pass both the method and the truth (the two samples of the ringing
+range too) through the contrast curve of eq. 4.2 (it is part of the display, not an
+approximation), in the thesis's exact form (SIGMOID_CURVE; the viewer's default is the monotone
+one); ``+blur`` variants use the 5x5 box prefilter and are compared with the unblurred truth.
 """
 
 from __future__ import annotations
@@ -40,9 +53,12 @@ import numpy as np
 from scipy import ndimage
 
 from viewer.assets import atomic_write_bytes
-from viewer.codec.codecfile import decoded_coeffs, encode_bake
-from viewer.codec.dct import reconstruct
+from viewer.codec.base import Decoded
+from viewer.codec.codecfile import encode
+from viewer.codec.registry import CODECS
 from viewer.codec.sigmoid import sigmoid
+from viewer.constants import RINGING_CODES
+from viewer.errors import UserError
 from viewer.sun import hour
 
 PHASE_CHUNK = 64  # truth phases reconstructed at once
@@ -54,13 +70,16 @@ SIGMOID_CURVE = "thesis"  # of the +sigmoid rows (docs/quality.md was measured w
 @dataclass
 class Method:
     name: str
-    family: str  # nearest, lerp, dct
+    family: str  # the codec's name: nearest, lerp, dct, ...
     layers: int
     bytes: int
-    # (truth phase indices (P,)) -> (P, T, 3) float32 values 0..255 at the covered texels
-    at: Callable[[np.ndarray], np.ndarray]
+    decoded: Decoded  # the codec's reference decode over the covered texels
     sigmoid: bool = False
     notes: str = ""
+
+    def at(self, phase: np.ndarray) -> np.ndarray:
+        """(P,) phases in [0, 1) -> (P, T, 3) float32 values 0..255 at the covered texels."""
+        return self.decoded.expand(np.asarray(phase, dtype=np.float64))
 
 
 def _psnr(mse):
@@ -83,39 +102,28 @@ def _ssim(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> float:
     return float(s[mask].mean())
 
 
-def _keyframe_method(name, family, samples_c, stride, factor, bytes_per_layer, nearest=False):
-    """nearest/lerp over every ``stride``-th of the N samples, cycle wrapping periodically."""
-    keys = samples_c[::stride].astype(np.float32)  # (M, T, 3)
-    m = len(keys)
-
-    def at(j):
-        x = j / (factor * stride)
-        if nearest:
-            return keys[np.floor(x + 0.5).astype(int) % m]
-        i0 = np.floor(x).astype(int) % m
-        t = (x - np.floor(x)).astype(np.float32)[:, None, None]
-        return keys[i0] * (1 - t) + keys[(i0 + 1) % m] * t
-
-    return Method(name, family, m, m * bytes_per_layer, at)
+def ringing_texels(got: np.ndarray, before: np.ndarray, after: np.ndarray, codes: float = RINGING_CODES) -> np.ndarray:
+    """Texels that ring: (P, T, 3) rebuilt values and the (P, T, 3) truth samples before and after
+    each phase -> (P,) counts of texels with a channel more than ``codes`` below the smaller of the
+    two samples or above the larger."""
+    lo = np.minimum(before, after) - np.float32(codes)
+    hi = np.maximum(before, after) + np.float32(codes)
+    return ((got < lo) | (got > hi)).any(axis=-1).sum(axis=-1)
 
 
-def _dct_method(name, bake_meta, bake_arrays, covered, factor, keep, quant, prefilter, use_sigmoid):
-    meta, arrays = encode_bake(bake_meta, bake_arrays, keep, quant, prefilter)
-    stored = sum(a.nbytes for k, a in arrays.items() if k not in ("mask", "uv"))
-    coeffs = decoded_coeffs(meta, arrays)  # (K, H, W, 3)
-    k, h, w, c = coeffs.shape
-    coeffs_c = coeffs.reshape(k, h * w, c)[:, covered].reshape(k, -1)
-    n = meta["N"]
-
-    def at(j):
-        out = reconstruct(coeffs_c, j / factor, n).reshape(len(j), -1, c) + np.float32(meta["center"])
-        return np.clip(out, 0, 255, out=out)
-
-    return Method(name, "dct", keep, stored, at, sigmoid=use_sigmoid,
-                  notes=f"{quant}, prefilter {prefilter}")
+def method_from_row(codec, row, bake_meta, bake_arrays, covered) -> Method:
+    """A report row of ``codec``: the bake encoded as `dynlight encode --codec` does, decoded."""
+    meta, arrays = encode(codec.name, bake_meta, bake_arrays, row.options)
+    decoded = codec.decode(meta, arrays).restrict(covered)
+    layers = int(meta.get("K", 0))
+    return Method(row.name, codec.name, layers, codec.stored_bytes(arrays), decoded, sigmoid=row.sigmoid,
+                  notes=row.notes)
 
 
-def build_methods(truth_meta, truth_arrays, samples: int, factor: int) -> tuple[list[Method], dict, np.ndarray]:
+def build_methods(truth_meta, truth_arrays, samples: int, factor: int, log=print,
+                  codecs=None) -> tuple[list[Method], dict, np.ndarray]:
+    """Every report row of every codec (or of ``codecs``, names), built from every ``factor``-th truth
+    lightmap. A codec whose bake keys the truth lacks is left out (with a line in the log)."""
     truth = truth_arrays["samples"]
     h, w = truth.shape[1:3]
     mask = truth_arrays["mask"]
@@ -126,24 +134,16 @@ def build_methods(truth_meta, truth_arrays, samples: int, factor: int) -> tuple[
     base_arrays = dict(truth_arrays, samples=base, phase=truth_arrays["phase"][::factor],
                        toward_sun=truth_arrays["toward_sun"][::factor])
     base_c = base.reshape(samples, h * w, 3)[:, covered]
-    layer_bytes = h * w * 3
-    methods = [
-        _keyframe_method(f"nearest-{samples}", "nearest", base_c, 1, factor, layer_bytes, nearest=True),
-        _keyframe_method(f"lerp-{samples}", "lerp", base_c, 1, factor, layer_bytes),
-        _keyframe_method(f"lerp-{samples // 4}", "lerp", base_c, 4, factor, layer_bytes),
-        _keyframe_method(f"lerp-{samples // 16}", "lerp", base_c, 16, factor, layer_bytes),
-    ]
-    keep = 32
-    for quant in ("thesis", "affine8", "float16"):
-        for prefilter in ("none", "blur5"):
-            for use_sigmoid in (False, True):
-                name = f"dct-{keep}/{quant}" + ("+blur" if prefilter == "blur5" else "") + \
-                       ("+sigmoid" if use_sigmoid else "")
-                methods.append(_dct_method(name, base_meta, base_arrays, covered, factor, keep, quant,
-                                           prefilter, use_sigmoid))
-    for k in (8, 16, 64):
-        methods.append(_dct_method(f"dct-{k}/affine8", base_meta, base_arrays, covered, factor, k, "affine8",
-                                   "none", False))
+    methods = []
+    for name in (CODECS if codecs is None else codecs):
+        codec = CODECS[name]
+        try:
+            codec.check_needs(base_arrays.keys(), "the truth bake")
+        except UserError as exc:
+            log(f"quality: leaving out the {name} codec: {exc}")
+            continue
+        for row in codec.report_rows(samples):
+            methods.append(method_from_row(codec, row, base_meta, base_arrays, covered))
     return methods, {"covered": covered, "mask": mask, "h": h, "w": w}, base_c
 
 
@@ -151,23 +151,35 @@ def evaluate(method: Method, truth: np.ndarray, geometry: dict, samples: int, fa
     covered, mask, h, w = geometry["covered"], geometry["mask"], geometry["h"], geometry["w"]
     total = len(truth)
     mse = np.empty(total)
+    rings = np.zeros(total, dtype=np.int64)  # ringing texels per truth phase
     phases = np.arange(total) / total
+    between = np.arange(total) % factor != 0
+    wrap = np.arange(total) > (samples - 1) * factor  # strictly after the last sample
     for start in range(0, total, PHASE_CHUNK):
         j = np.arange(start, min(start + PHASE_CHUNK, total))
-        got = method.at(j)
+        got = method.at(phases[j])
         ref = truth[j].reshape(len(j), h * w, 3)[:, covered].astype(np.float32)
+        ring_j = j[between[j] & ~wrap[j]]  # its samples around: (j // factor) and the next, both baked
+        i0 = ring_j // factor
+        before = truth[i0 * factor].reshape(len(i0), h * w, 3)[:, covered].astype(np.float32)
+        after = truth[(i0 + 1) * factor].reshape(len(i0), h * w, 3)[:, covered].astype(np.float32)
         if method.sigmoid:
+            rows = {int(jj): r for r, jj in enumerate(ring_j)}
             for row in range(len(j)):
                 t = hour(phases[j[row]])
                 got[row] = sigmoid(got[row] / 255.0, t, SIGMOID_CURVE) * 255.0
                 ref[row] = sigmoid(ref[row] / 255.0, t, SIGMOID_CURVE) * 255.0
+                if int(j[row]) in rows:  # the curve is non-decreasing: the range maps onto the range
+                    r = rows[int(j[row])]
+                    before[r] = sigmoid(before[r] / 255.0, t, SIGMOID_CURVE) * 255.0
+                    after[r] = sigmoid(after[r] / 255.0, t, SIGMOID_CURVE) * 255.0
         mse[j] = ((got - ref) ** 2).mean(axis=(1, 2))
-    between = np.arange(total) % factor != 0
-    wrap = np.arange(total) > (samples - 1) * factor  # strictly after the last sample
+        if len(ring_j):
+            rings[ring_j] = ringing_texels(got[ring_j - start], before, after)
     ssim_j = (np.linspace(0, samples - 1, SSIM_PHASES).round().astype(int) * factor + factor // 2)
     ssim_values = []
     for j in ssim_j:
-        got = method.at(np.array([j]))[0]
+        got = method.at(phases[[j]])[0]
         ref = truth[j].reshape(h * w, 3)[covered].astype(np.float32)
         if method.sigmoid:
             t = hour(phases[j])
@@ -178,6 +190,8 @@ def evaluate(method: Method, truth: np.ndarray, geometry: dict, samples: int, fa
         a[covered], b[covered] = got.mean(axis=1), ref.mean(axis=1)
         ssim_values.append(_ssim(a.reshape(h, w), b.reshape(h, w), mask))
     worst = int(np.argmax(mse))
+    worst_nowrap = int(np.argmax(np.where(wrap, -np.inf, mse)))
+    ringing_phases = between & ~wrap
     return {
         "name": method.name,
         "family": method.family,
@@ -191,6 +205,9 @@ def evaluate(method: Method, truth: np.ndarray, geometry: dict, samples: int, fa
         "psnr_wrap_db": _psnr(mse[wrap].mean()),
         "ssim": float(np.mean(ssim_values)),
         "worst": {"phase": float(phases[worst]), "psnr_db": _psnr(mse[worst])},
+        "worst_nowrap": {"phase": float(phases[worst_nowrap]), "psnr_db": _psnr(mse[worst_nowrap])},
+        "ringing_share": float(rings[ringing_phases].sum() / max(1, ringing_phases.sum() * len(covered))),
+        "ringing_codes": RINGING_CODES,
         "sigmoid": method.sigmoid,
         "notes": method.notes,
     }
@@ -208,7 +225,7 @@ def run_quality(scene_spec: str, resolution: int, samples: int, factor: int, jso
     settings = BakeSettings(resolution=resolution, samples=samples * factor)
     settings.validate()
     _, truth_meta, truth_arrays = load_or_bake(scene, settings, progress=progress, log=log)
-    methods, geometry, _ = build_methods(truth_meta, truth_arrays, samples, factor)
+    methods, geometry, _ = build_methods(truth_meta, truth_arrays, samples, factor, log=log)
     results = []
     with progress_bar(len(methods), "quality", progress, unit="method") as bar:
         for method in methods:
@@ -237,15 +254,21 @@ def run_quality(scene_spec: str, resolution: int, samples: int, factor: int, jso
     return report
 
 
+def _pct(share: float) -> str:
+    return f"{100.0 * share:.2f}"
+
+
 def format_table(results: list[dict]) -> str:
     head = (f"{'method':<28} {'layers':>6} {'MiB@1024':>9} {'PSNR':>7} {'between':>8} {'no-wrap':>8} {'wrap':>7} "
-            f"{'SSIM':>7} {'worst (phase)':>15}")
+            f"{'SSIM':>7} {'worst (phase)':>15} {'worst no-wrap':>15} {'ring %':>7}")
     lines = [head, "-" * len(head)]
     for r in results:
         mib = r["bytes_per_texel"] * 1024 * 1024 / 2 ** 20
         lines.append(f"{r['name']:<28} {r['layers']:>6} {mib:>9.1f} {_db(r['psnr_db']):>7} {_db(r['psnr_between_db']):>8} "
                      f"{_db(r['psnr_between_nowrap_db']):>8} {_db(r['psnr_wrap_db']):>7} {r['ssim']:>7.4f} "
-                     f"{_db(r['worst']['psnr_db']):>7} ({r['worst']['phase']:.3f})")
+                     f"{_db(r['worst']['psnr_db']):>7} ({r['worst']['phase']:.3f}) "
+                     f"{_db(r['worst_nowrap']['psnr_db']):>7} ({r['worst_nowrap']['phase']:.3f}) "
+                     f"{_pct(r['ringing_share']):>7}")
     return "\n".join(lines)
 
 
@@ -258,6 +281,10 @@ def write_plot(results: list[dict], path: Path, resolution: int) -> None:
     from viewer.assets import atomic_path
 
     colours = {"nearest": "tab:gray", "lerp": "tab:blue", "dct": "tab:red"}
+    spare = iter(["tab:green", "tab:purple", "tab:orange", "tab:brown", "tab:pink", "tab:olive", "tab:cyan"])
+    for family in dict.fromkeys(r["family"] for r in results):  # codecs added later get colours of their own
+        if family not in colours:
+            colours[family] = next(spare, "black")
     fig, axes = plt.subplots(1, 2, figsize=(15, 6.5), dpi=100)
     panels = [("psnr_between_db", "PSNR between baked samples (dB)"),
               ("psnr_between_nowrap_db", "PSNR between samples, wrap interval left out (dB)")]
@@ -296,18 +323,23 @@ def format_markdown(report: dict, plot_path: Path | None, report_path: Path) -> 
         f"({t['encoding']}). Every method is built from the {t['samples']}-sample bake (every {t['factor']}th "
         "truth lightmap) and judged at all truth phases. Metrics are over covered texels; `between` counts only "
         "phases between baked samples, `wrap` only the last interval (sunset back to sunrise), SSIM is the mean "
-        "over 32 phases halfway between samples. `+sigmoid` rows compare method and truth both passed through "
+        "over 32 phases halfway between samples. `worst, no wrap` is the PSNR of the worst truth phase with the "
+        "wrap interval left out. `ringing` is the share of covered texels, over the phases between samples "
+        f"(wrap interval left out), whose rebuilt value leaves the range of the two baked samples around it by "
+        f"more than {RINGING_CODES} codes. `+sigmoid` rows compare method and truth both passed through "
         f"eq. 4.2 (its {SIGMOID_CURVE} curve); `+blur` rows use the 5x5 box prefilter against the unblurred truth. Memory is for the "
         "default 1024 x 1024 atlas.",
         "",
-        "| method | layers | MiB @1024 | PSNR dB | between dB | between, no wrap dB | wrap dB | SSIM | worst dB (phase) |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| method | layers | MiB @1024 | PSNR dB | between dB | between, no wrap dB | wrap dB | SSIM | worst dB (phase) "
+        "| worst, no wrap dB (phase) | ringing % |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in report["methods"]:
         mib = r["bytes_per_texel"] * 1024 * 1024 / 2 ** 20
         lines.append(f"| {r['name']} | {r['layers']} | {mib:.1f} | {_db(r['psnr_db'])} | {_db(r['psnr_between_db'])} | "
                      f"{_db(r['psnr_between_nowrap_db'])} | {_db(r['psnr_wrap_db'])} | {r['ssim']:.4f} | {_db(r['worst']['psnr_db'])} "
-                     f"({r['worst']['phase']:.3f}) |")
+                     f"({r['worst']['phase']:.3f}) | {_db(r['worst_nowrap']['psnr_db'])} ({r['worst_nowrap']['phase']:.3f}) | "
+                     f"{_pct(r['ringing_share'])} |")
     if plot_path:
         rel = Path(plot_path).resolve()
         try:

@@ -50,9 +50,13 @@ def memory_report(data, renderer, resident: dict, bake_path=None) -> dict:
     disk = {"raw samples (N x H x W x 3 uint8)": n * texel * 3,
             f"coefficients K={k} ({data.quantizer})": coeff_bytes}
     if bake_path and Path(bake_path).exists():
+        from viewer.codec.registry import get_codec
+        from viewer.pipeline import encoding_path
+
+        codec = get_codec(data.coeff_meta.get("codec", "dct"))
         disk["bake file (npz, deflate)"] = os.path.getsize(bake_path)
         for pre in ("none", "blur5"):
-            p = Path(bake_path).with_name(f"{Path(bake_path).stem}-k{k}-{data.quantizer}-{pre}.npz")
+            p = encoding_path(Path(bake_path), codec, {"K": k, "quantizer": data.quantizer, "prefilter": pre})
             if p.exists():
                 disk[f"encoded file, prefilter {pre} (npz, deflate)"] = os.path.getsize(p)
     return {"gpu_bytes": gpu, "cpu_bytes": cpu, "disk_bytes": disk,

@@ -1,9 +1,11 @@
 """Quantizers for the K coefficient layers, chosen by name and recorded in the file.
 
-Each quantizer turns (K, H, W, 3) float32 coefficients into stored arrays and back:
-``encode(coeffs) -> {"coeffs": stored, ...params}``, ``decode(arrays) -> float32``, and
-``error_bound(arrays) -> (K, 3)`` the largest absolute error per layer and channel for values
-inside its range (tests check it).
+Each quantizer turns (K, H, W, 3) float32 layers (a codec's coefficients or samples) into stored
+arrays and back: ``encode(coeffs) -> {"coeffs": stored, ...params}``, ``decode(arrays) ->
+float32``, ``error_bound(arrays) -> (K, 3)`` the largest absolute error per layer and channel for
+values inside its range (tests check it), and ``gpu_layout(arrays)``: how it lays itself out on
+the GPU (the texture layers to upload, their texture dtype, and the per-layer affine map from a
+fetched texel to the layer's value; viewer/render/renderer.py uploads it, the shaders apply it).
 
 * ``thesis``: faithful to the thesis (section 4.4, eq. 3.7): coefficient k divided by Q[k] and
   rounded to a signed byte. Q is the 8x8 table the thesis prints, read in zig-zag order:
@@ -16,6 +18,8 @@ inside its range (tests check it).
 * ``affine8``: per layer and channel, an offset (the minimum) and a scale ((max - min) / 255)
   chosen from the data; uint8. Error <= scale / 2.
 * ``float16``: IEEE half floats. Relative error <= 2^-11.
+* ``uint8``: the value itself, rounded to a byte (0..255): for layers that are stored sample codes
+  already (the ``nearest`` and ``lerp`` codecs' keyframes), where it is exact.
 """
 
 from __future__ import annotations
@@ -120,11 +124,43 @@ def _affine_bound(arrays):
     return arrays["scale"].astype(np.float64) / 2 * (1 + 1e-5)
 
 
+def _affine_gpu(arrays):
+    return arrays["coeffs"], "f1", arrays["scale"] * 255.0, arrays["offset"].astype(np.float64)
+
+
+def _thesis_gpu(arrays):  # int8 q stored as q + 128 in a normalized uint8 texture (as the thesis did)
+    q = arrays["q_table"].astype(np.float64)[:, None].repeat(3, axis=1)
+    layers = (arrays["coeffs"].astype(np.int16) + 128).astype(np.uint8)
+    return layers, "f1", q * 255.0, -128.0 * q
+
+
+def _half_gpu(arrays):
+    k = arrays["coeffs"].shape[0]
+    return arrays["coeffs"], "f2", np.ones((k, 3)), np.zeros((k, 3))
+
+
+def _byte_encode(coeffs):
+    return {"coeffs": np.clip(np.rint(coeffs), 0, 255).astype(np.uint8)}
+
+
+def _byte_clipped(coeffs) -> int:
+    return int(np.count_nonzero((coeffs < -0.5) | (coeffs >= 255.5)))
+
+
+def _byte_bound(arrays):
+    return np.full((arrays["coeffs"].shape[0], 3), 0.5)
+
+
+def _byte_gpu(arrays):
+    k = arrays["coeffs"].shape[0]
+    return arrays["coeffs"], "f1", np.full((k, 3), 255.0), np.zeros((k, 3))
+
+
 def _half_encode(coeffs):
     return {"coeffs": coeffs.astype(np.float16)}
 
 
-def _half_decode(arrays):
+def _plain_decode(arrays):
     return arrays["coeffs"].astype(np.float32)
 
 
@@ -145,16 +181,20 @@ class Quantizer:
     encode: Callable[[np.ndarray], dict]
     decode: Callable[[dict], np.ndarray]
     error_bound: Callable[[dict], np.ndarray]
+    # (arrays) -> (layers (K, H, W, 3) to upload, texture dtype, scale (K, 3), offset (K, 3)) with
+    # value = fetch * scale + offset, where fetch is what the shader reads (uint8 / 255 for 'f1'
+    # textures, the value itself for 'f2')
+    gpu_layout: Callable[[dict], tuple]
     clipped: Callable[[np.ndarray], int] = lambda coeffs: 0  # coefficients encode() would clip
-
-
 
 
 QUANTIZERS = {
     "thesis": Quantizer("thesis", np.int8, {"q_table": (np.float32, lambda k: (k,))},
-                        _thesis_encode, _thesis_decode, _thesis_bound, _thesis_clipped),
+                        _thesis_encode, _thesis_decode, _thesis_bound, _thesis_gpu, _thesis_clipped),
     "affine8": Quantizer("affine8", np.uint8, {"scale": (np.float32, lambda k: (k, 3)),
                                                "offset": (np.float32, lambda k: (k, 3))},
-                         _affine_encode, _affine_decode, _affine_bound),
-    "float16": Quantizer("float16", np.float16, {}, _half_encode, _half_decode, _half_bound, _half_clipped),
+                         _affine_encode, _affine_decode, _affine_bound, _affine_gpu),
+    "float16": Quantizer("float16", np.float16, {}, _half_encode, _plain_decode, _half_bound, _half_gpu,
+                         _half_clipped),
+    "uint8": Quantizer("uint8", np.uint8, {}, _byte_encode, _plain_decode, _byte_bound, _byte_gpu, _byte_clipped),
 }

@@ -13,6 +13,7 @@ import math
 import numpy as np
 
 from viewer import constants
+from viewer.codec.quantize import QUANTIZERS
 from viewer.codec.sigmoid import contrast_a
 from viewer.render.camera import gl_bytes
 from viewer.render.gl import (PassTimer, ProgramCache, SceneMesh, SceneProgram, check_context, check_limits,
@@ -34,23 +35,16 @@ def wrap_phase(phase) -> float:
 
 
 def dequantization(quantizer: str, stored: dict) -> tuple[np.ndarray, str, np.ndarray, np.ndarray]:
-    """Texture layers and the per-layer affine map from a fetched texel to a coefficient.
+    """Texture layers and the per-layer affine map from a fetched texel to a coefficient: the
+    quantizer's own GPU layout (viewer/codec/quantize.py ``Quantizer.gpu_layout``).
 
     Returns (layers (K, H, W, 3) to upload, texture dtype, scale (K, 3), offset (K, 3)) with
     coefficient = fetch * scale + offset, where fetch is what the shader reads (uint8 / 255
     for 'f1' textures, the value itself for 'f2').
     """
-    c = stored["coeffs"]
-    k = c.shape[0]
-    if quantizer == "affine8":
-        return c, "f1", stored["scale"] * 255.0, stored["offset"].astype(np.float64)
-    if quantizer == "thesis":  # int8 q stored as q + 128 in a normalized uint8 texture (as the thesis did)
-        q = stored["q_table"].astype(np.float64)[:, None].repeat(3, axis=1)
-        layers = (c.astype(np.int16) + 128).astype(np.uint8)
-        return layers, "f1", q * 255.0, -128.0 * q
-    if quantizer == "float16":
-        return c, "f2", np.ones((k, 3)), np.zeros((k, 3))
-    raise ValueError(f"no GPU layout for quantizer {quantizer!r}")
+    if quantizer not in QUANTIZERS:
+        raise ValueError(f"no GPU layout for quantizer {quantizer!r}")
+    return QUANTIZERS[quantizer].gpu_layout(stored)
 
 
 class Renderer:

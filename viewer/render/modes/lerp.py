@@ -1,19 +1,12 @@
-"""Mode `lerp`: the two baked samples around the phase, mixed linearly (thesis 4.3, eq. 4.1)."""
+"""Mode `lerp`: the two baked samples around the phase, mixed linearly (thesis 4.3, eq. 4.1); the rules
+are the `lerp` and `nearest` codecs' (viewer/codec/codecs/)."""
 
 from __future__ import annotations
 
-import numpy as np
-
+from viewer.codec.codecs.lerp import sample_pair
+from viewer.codec.codecs.nearest import nearest_sample
 from viewer.render.gl import set_uniform
 from viewer.render.modes.base import RenderMode, register
-
-
-def sample_pair(phase: float, n: int) -> tuple[int, int, float]:
-    """(sample before, sample after, mix) at ``phase`` in [0, 1) (Renderer.frame wraps it); after
-    the last sample it wraps to 0."""
-    x = phase * n
-    i0 = int(np.floor(x)) % n
-    return i0, (i0 + 1) % n, float(x - np.floor(x))
 
 
 @register
@@ -30,7 +23,7 @@ class LerpMode(RenderMode):
         n = self.r.data.samples
         i0, i1, t = sample_pair(state.phase, n)
         if self.nearest:
-            i0 = i1 = int(np.floor(state.phase * n + 0.5)) % n
+            i0 = i1 = nearest_sample(state.phase, n)
             t = 0.0
         self.samples.use(0)
         p = self.prog

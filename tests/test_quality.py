@@ -17,6 +17,7 @@ def report(tmp_path_factory):
     assert proc.returncode == 0, proc.stderr
     assert (tmp / "q.png").stat().st_size > 10000
     assert "| lerp-64 |" in (tmp / "q.md").read_text()
+    assert "| worst, no wrap dB (phase) | ringing % |" in (tmp / "q.md").read_text()
     return {m["name"]: m for m in json.loads(out.read_text())["methods"]} | {"_raw": json.loads(out.read_text())}
 
 
@@ -47,6 +48,21 @@ def test_orderings(report):
     assert report["dct-32/float16"]["bytes"] == 2 * (report["dct-32/affine8"]["bytes"] - 2 * 32 * 3 * 4)  # minus scale and offset
     # across the wrap a periodic lerp blends sunset into sunrise; the mirrored DCT does not
     assert report["lerp-64"]["psnr_wrap_db"] + 10 < report["dct-32/float16"]["psnr_wrap_db"]
+
+
+def test_the_new_columns_worst_outside_the_wrap_and_ringing(report):
+    raw = report["_raw"]
+    wrap_start = (64 - 1) / 64
+    for m in raw["methods"]:
+        assert m["worst_nowrap"]["phase"] <= wrap_start and 0.0 <= m["ringing_share"] <= 1.0
+        assert m["worst_nowrap"]["psnr_db"] is None or m["worst"]["psnr_db"] <= m["worst_nowrap"]["psnr_db"]
+    # lerp's worst phase is its periodic blend across the wrap; outside the wrap it does far better
+    assert report["lerp-64"]["worst"]["phase"] > wrap_start
+    assert report["lerp-64"]["worst_nowrap"]["psnr_db"] > report["lerp-64"]["worst"]["psnr_db"] + 10
+    # interpolating between two samples never leaves their range; a truncated cosine series does
+    assert report["nearest-64"]["ringing_share"] == 0.0 and report["lerp-64"]["ringing_share"] == 0.0
+    assert report["dct-8/affine8"]["ringing_share"] > report["dct-32/affine8"]["ringing_share"] > 0.0
+    assert report["dct-32/thesis"]["ringing_share"] > report["dct-32/affine8"]["ringing_share"]
 
 
 def test_bad_quality_arguments():

@@ -481,8 +481,7 @@ def _cmd_encode(args) -> int:
     write_npz(args.out, carrays, cmeta)
     raw = arrays["samples"].nbytes
     coded = codec.stored_bytes(carrays)
-    detail = ", ".join(f"{k} = {v}" for k, v in options.items())
-    print(f"encode: wrote {args.out} ({codec.name} v{codec.version}, {detail}, N = {cmeta['N']}; "
+    print(f"encode: wrote {args.out} ({codec.name} v{codec.version}, {codec.describe(options)}, N = {cmeta['N']}; "
           f"{coded / 2**20:.1f} MiB stored vs {raw / 2**20:.1f} MiB of samples)")
     return 0
 

@@ -193,8 +193,7 @@ def cached_encoding(bake_path: Path, bake_meta, bake_arrays, codec_name: str, op
             raise
         except UserError as exc:
             print(f"dynlight: warning: {exc}; encoding again", file=sys.stderr)
-    log(f"encode: {codec.name} v{codec.version}, " + ", ".join(f"{k} = {v}" for k, v in options.items())
-        + " (first use; cached)")
+    log(f"encode: {codec.describe(options)} ({codec.name} v{codec.version}; first use; cached)")
     h = bake_arrays["samples"].shape[1]
     with progress_bar(h, "encode", progress, unit="row") as bar:
         meta, arrays = encode(codec.name, bake_meta, bake_arrays, options, progress=bar.update)

@@ -111,6 +111,10 @@ class TemporalCodec(abc.ABC):
         """Its options for a bake of ``n`` samples, defaults filled in where ``given`` has None or
         lacks a key; raises UserError for a bad one. JSON-able values, keys of the file's meta."""
 
+    def describe(self, options: dict) -> str:
+        """The options in words, for logs."""
+        return ", ".join(f"{k} = {v}" for k, v in options.items())
+
     def cache_tag(self, options: dict) -> str:
         """The options in a cache file's name ([A-Za-z0-9_-])."""
         text = "-".join(f"{k}{options[k]}" for k in sorted(options))
@@ -195,6 +199,9 @@ class LayeredCodec(TemporalCodec):
 
     def check_quantizer_limits(self, n: int, k: int, quantizer: str) -> None:
         """Limits of a quantizer with this codec (say a table's length); UserError."""
+
+    def describe(self, options: dict) -> str:
+        return f"K = {options['K']}, {options['quantizer']}, prefilter {options['prefilter']}"
 
     def cache_tag(self, options: dict) -> str:
         return f"k{options['K']}-{options['quantizer']}-{options['prefilter']}"

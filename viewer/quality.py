@@ -108,7 +108,8 @@ def ringing_texels(got: np.ndarray, before: np.ndarray, after: np.ndarray, codes
     two samples or above the larger."""
     lo = np.minimum(before, after) - np.float32(codes)
     hi = np.maximum(before, after) + np.float32(codes)
-    return ((got < lo) | (got > hi)).any(axis=-1).sum(axis=-1)
+    out = (got < lo) | (got > hi)
+    return (out[..., 0] | out[..., 1] | out[..., 2]).sum(axis=-1)
 
 
 def method_from_row(codec, row, bake_meta, bake_arrays, covered) -> Method:
@@ -144,11 +145,17 @@ def build_methods(truth_meta, truth_arrays, samples: int, factor: int, log=print
             continue
         for row in codec.report_rows(samples):
             methods.append(method_from_row(codec, row, base_meta, base_arrays, covered))
-    return methods, {"covered": covered, "mask": mask, "h": h, "w": w}, base_c
+    return methods, {"covered": covered, "mask": mask, "h": h, "w": w, "samples_c": base_c}, base_c
 
 
 def evaluate(method: Method, truth: np.ndarray, geometry: dict, samples: int, factor: int) -> dict:
+    """The metrics of ``method`` against ``truth`` (P, H, W, 3) uint8; ``geometry``: the covered texels
+    ``covered`` (T,) of ``mask`` (H, W), ``h``, ``w`` and, optionally, ``samples_c`` (N, T, 3) the
+    baked samples at the covered texels (build_methods)."""
     covered, mask, h, w = geometry["covered"], geometry["mask"], geometry["h"], geometry["w"]
+    samples_c = geometry.get("samples_c")
+    if samples_c is None:
+        samples_c = truth[::factor].reshape(samples, h * w, 3)[:, covered]
     total = len(truth)
     mse = np.empty(total)
     rings = np.zeros(total, dtype=np.int64)  # ringing texels per truth phase
@@ -161,8 +168,8 @@ def evaluate(method: Method, truth: np.ndarray, geometry: dict, samples: int, fa
         ref = truth[j].reshape(len(j), h * w, 3)[:, covered].astype(np.float32)
         ring_j = j[between[j] & ~wrap[j]]  # its samples around: (j // factor) and the next, both baked
         i0 = ring_j // factor
-        before = truth[i0 * factor].reshape(len(i0), h * w, 3)[:, covered].astype(np.float32)
-        after = truth[(i0 + 1) * factor].reshape(len(i0), h * w, 3)[:, covered].astype(np.float32)
+        before = samples_c[i0].astype(np.float32)
+        after = samples_c[i0 + 1].astype(np.float32)
         if method.sigmoid:
             rows = {int(jj): r for r, jj in enumerate(ring_j)}
             for row in range(len(j)):

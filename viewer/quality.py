@@ -47,7 +47,6 @@ import math
 import platform
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 from scipy import ndimage

@@ -33,6 +33,7 @@ COEFFS_FORMAT = "dynlight-coeffs"
 COEFFS_VERSION = 1
 TRANSFORM = "dct2-ortho"  # the dct codec's
 CENTER = 128.0  # the dct codec's (viewer/codec/codecs/dct.py)
+CONTAINER_KEYS = {"format", "version", "codec", "codec_version", "bake", "N", "H", "W"}  # no codec option's name
 
 
 def encode(codec_name: str, bake_meta: dict, bake_arrays: dict, options: dict | None = None,
@@ -42,6 +43,9 @@ def encode(codec_name: str, bake_meta: dict, bake_arrays: dict, options: dict | 
     codec = get_codec(codec_name)
     codec.check_needs(bake_arrays.keys(), "the bake")
     options = codec.options(bake_arrays["samples"].shape[0], **(options or {}))
+    clash = CONTAINER_KEYS & set(options)
+    if clash:
+        raise ValueError(f"codec {codec.name!r}: options named as the container's meta keys: {sorted(clash)}")
     own_meta, own_arrays = codec.encode(bake_meta, bake_arrays, options, progress=progress)
     meta = {"format": COEFFS_FORMAT, "version": COEFFS_VERSION, "codec": codec.name,
             "codec_version": codec.version, **own_meta, **options, "bake": bake_meta}

@@ -11,6 +11,9 @@ without a ``chart`` image (made elsewhere) get the plain box over the dilated at
 clamp-to-edge borders, as a shader's 25 texel fetches would read. Afterwards the unused texels
 are dilated again from the nearest covered texel, so that bilinear fetches at chart borders
 stay inside the chart.
+
+A change here changes the encodings of every codec with a prefilter: bump their versions
+(viewer/codec/base.py), or caches serve encodings of the old maths.
 """
 
 from __future__ import annotations

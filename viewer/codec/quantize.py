@@ -20,6 +20,9 @@ fetched texel to the layer's value; viewer/render/renderer.py uploads it, the sh
 * ``float16``: IEEE half floats. Relative error <= 2^-11.
 * ``uint8``: the value itself, rounded to a byte (0..255): for layers that are stored sample codes
   already (the ``nearest`` and ``lerp`` codecs' keyframes), where it is exact.
+
+A change to a quantizer's maths changes the encodings of every codec that uses it: bump those
+codecs' versions (viewer/codec/base.py), or caches serve encodings of the old maths.
 """
 
 from __future__ import annotations

@@ -38,8 +38,10 @@ def frame(app, dt=1 / 60):
 
 
 def test_number_keys_switch_modes(app, capsys):
-    for index, mode in enumerate(MODE_ORDER):
-        press(app, Keys.NUMBER_1 + index)
+    from viewer.render.modes import MODES
+
+    for mode in MODE_ORDER:
+        press(app, Keys.NUMBER_1 + MODES[mode].hotkey - 1)
         frame(app)
         assert app.mode_name == mode
     out = capsys.readouterr().out
@@ -201,7 +203,11 @@ def test_on_screen_help_is_the_key_table(app):
     from viewer.app import key_table
 
     assert len(app.help_lines) == len(key_table())
-    assert app.help_lines[0].startswith("1 .. 7") and "7 difference" in app.help_lines[0]
+    from viewer.render.modes import MODES, mode_order
+
+    keys = [MODES[m].hotkey for m in mode_order()]
+    assert app.help_lines[0].startswith(str(keys[0])) and f"{keys[-1]} {mode_order()[-1]}" in app.help_lines[0]
+    assert "7 difference" in app.help_lines[0]
     assert any(line.startswith("G") and "monotone -> thesis -> off" in line for line in app.help_lines)
     assert not any("`" in line for line in app.help_lines)
 
@@ -212,22 +218,26 @@ def test_a_mode_registered_later_gets_a_number_key(app, monkeypatch, capsys):
     from viewer.render.modes.lerp import LerpMode
 
     monkeypatch.setattr("viewer.render.modes.base.MODES", MODES)  # (the same dict, restored below)
+    # the last number key, lent for the test by the mode that has it (every key may be taken)
+    lent = max((m for m in MODES.values() if m.hotkey is not None), key=lambda m: m.hotkey)
+    del MODES[lent.name]
 
     class ExtraMode(LerpMode):
         name = "extra"
-        hotkey = 8
+        hotkey = lent.hotkey
 
-    register(ExtraMode)
     try:
+        register(ExtraMode)
         from viewer.app import help_lines, key_table
 
-        assert glfw.KEY_8 in key_table()[0].codes and help_lines()[0].startswith("1 .. 8")
+        assert glfw.KEY_0 + lent.hotkey in key_table()[0].codes and f"{lent.hotkey} extra" in help_lines()[0]
         app.keys = key_table()
-        press(app, Keys.NUMBER_8)
+        press(app, Keys.NUMBER_1 + lent.hotkey - 1)
         frame(app)
         assert app.mode_name == "extra" and "mode: extra" in capsys.readouterr().out
     finally:
-        del MODES["extra"]
+        MODES.pop("extra", None)
+        MODES[lent.name] = lent
 
 
 def test_a_failing_prepare_leaves_no_frame_log_and_is_one_line(view_data, tmp_path, monkeypatch):

@@ -177,17 +177,18 @@ def test_the_mode_lists_derived_from_the_registry_are_todays():
     from viewer.render.modes import benchmarked_modes, compare_candidates, contact_modes, mode_order, shot_modes
 
     assert mode_order() == modes.MODE_ORDER == ("nearest", "lerp", "cpu-idct", "gpu-idct", "shadowmap", "split",
-                                                "difference")
+                                                "difference", "pca")
     assert shot_modes() == headless.SHOT_MODES == ("nearest", "lerp", "cpu-idct", "gpu-idct", "gpu-idct/fast",
-                                                   "gpu-idct/thesis", "shadowmap", "split", "difference")
+                                                   "gpu-idct/thesis", "shadowmap", "split", "difference", "pca")
     assert contact_modes() == headless.CONTACT_MODES == ("nearest", "lerp", "cpu-idct", "gpu-idct/fast",
-                                                         "gpu-idct/thesis", "shadowmap", "difference")
-    # SPEC.md's MODE keys of `dynlight bench --json` (viewer/bench/runner.py's BENCH_MODES)
-    assert benchmarked_modes() == ("nearest", "lerp", "cpu-idct", "gpu-idct/fast", "gpu-idct/thesis", "shadowmap")
+                                                         "gpu-idct/thesis", "shadowmap", "difference", "pca")
+    # SPEC.md's MODE keys of `dynlight bench --json` (viewer/bench/runner.py's BENCH_MODES), extended
+    assert benchmarked_modes() == ("nearest", "lerp", "cpu-idct", "gpu-idct/fast", "gpu-idct/thesis", "shadowmap",
+                                   "pca")
     from viewer.bench import BENCH_MODES
 
     assert BENCH_MODES == benchmarked_modes()  # the benchmark times what the registry declares
-    assert compare_candidates() == ("nearest", "lerp", "cpu-idct", "gpu-idct", "shadowmap")  # the C key's choices
+    assert compare_candidates() == ("nearest", "lerp", "cpu-idct", "gpu-idct", "shadowmap", "pca")  # the C key's choices
     assert headless.parse_mode("gpu-idct/thesis") == ("gpu-idct", "thesis")
     for bad in ("lerp/fast", "gpu-idct/slow", "gpu-idct/", "sunvis"):
         with pytest.raises(UserError):
@@ -201,9 +202,13 @@ def test_a_new_mode_declares_where_it_appears():
     from viewer.render.modes.base import register
     from viewer.render.modes.lerp import LerpMode
 
+    # the last number key, lent for the test by the mode that has it (every key may be taken)
+    lent = max((m for m in MODES.values() if m.hotkey is not None), key=lambda m: m.hotkey)
+    del MODES[lent.name]
+
     class TwoWayMode(LerpMode):
         name = "two-way"
-        hotkey = 8
+        hotkey = lent.hotkey
         implementations = ("a", "b")
 
     class HiddenMode(LerpMode):  # no key, no bench, no contact sheet row: still a --mode name
@@ -212,9 +217,9 @@ def test_a_new_mode_declares_where_it_appears():
         benchmarked = False
         contact_sheet = False
 
-    register(TwoWayMode)
-    register(HiddenMode)
     try:
+        register(TwoWayMode)
+        register(HiddenMode)
         assert modes.MODE_ORDER[-1] == "two-way" and "hidden" not in modes.MODE_ORDER
         assert shot_modes()[-4:] == ("two-way", "two-way/a", "two-way/b", "hidden")
         assert headless.SHOT_MODES == shot_modes()
@@ -224,7 +229,9 @@ def test_a_new_mode_declares_where_it_appears():
         assert headless.parse_mode("two-way/b") == ("two-way", "b")
         assert headless.parse_mode("hidden") == ("hidden", None)
         with pytest.raises(ValueError):  # a key may be taken once
-            register(type("Clash", (LerpMode,), {"name": "clash", "hotkey": 8}))
+            register(type("Clash", (LerpMode,), {"name": "clash", "hotkey": lent.hotkey}))
     finally:
-        del MODES["two-way"], MODES["hidden"]
+        MODES.pop("two-way", None)
+        MODES.pop("hidden", None)
+        MODES[lent.name] = lent
     assert "two-way" not in shot_modes()

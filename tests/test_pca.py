@@ -119,3 +119,63 @@ def test_bad_layer_counts_are_refused():
         pca.fit(s, np.ones(s.shape[1:3], bool), layers=9)
     with pytest.raises(ValueError):
         pca.fit(s, np.ones(s.shape[1:3], bool), layers=0)
+
+
+# --- the codec in files and on the GPU --------------------------------------------------------------
+
+def test_the_pca_codec_round_trips_through_a_file_and_refuses_bad_options(small_bake, tmp_path):
+    from viewer.assets import write_npz
+    from viewer.codec.codecfile import encode, read_encoded
+    from viewer.codec.registry import get_codec
+    from viewer.errors import UserError
+
+    meta, arrays = small_bake
+    m, a = encode("pca", meta, arrays, {"K": 6})
+    assert m["codec"] == "pca" and m["K"] == 6 and m["tiles"] == get_codec("pca").options(16)["tiles"]
+    path = tmp_path / "enc.npz"
+    write_npz(path, a, m)
+    m2, a2 = read_encoded(path, codec="pca")
+    codec = get_codec("pca")
+    for phase in (0.0, 0.37, 0.99):
+        np.testing.assert_array_equal(codec.decode(m2, a2).expand(phase), codec.decode(m, a).expand(phase))
+    with pytest.raises(UserError, match="affine8"):
+        codec.options(16, quantizer="thesis")
+    with pytest.raises(UserError, match="prefilter"):
+        codec.options(16, prefilter="blur5")
+    with pytest.raises(UserError, match=r"\[1, 16\]"):
+        codec.options(16, K=17)
+    bad = dict(a, basis=a["basis"][:, :, :-1])
+    write_npz(tmp_path / "bad.npz", bad, m)
+    with pytest.raises(UserError, match="basis"):
+        read_encoded(tmp_path / "bad.npz", codec="pca")
+
+
+def test_the_memory_for_another_atlas_scales_the_layers_not_the_tiles(small_bake):
+    from viewer.codec.codecfile import encode
+    from viewer.codec.registry import get_codec
+
+    meta, arrays = small_bake
+    m, a = encode("pca", meta, arrays, {"K": 4})
+    codec = get_codec("pca")
+    tables = pca.stored_bytes(a) - a["coeffs"].nbytes
+    assert codec.bytes_for_atlas(m, a, 1024, 1024) == 4 * 1024 * 1024 * 3 + tables
+    assert codec.bytes_for_atlas(m, a, m["H"], m["W"]) == pca.stored_bytes(a)
+
+
+@pytest.mark.parametrize("index", [0, 5, 9.0, 15, 16])  # 16: the keyframe at phase 1.0, past the last sample
+def test_the_gpu_expansion_equals_the_python_rebuild(renderer, ctx, index):
+    """The `pca` mode's keyframe (pca_expand.glsl) against the codec's reference rebuild, texel for
+    texel: within one 8-bit step of the RGBA8 keyframe."""
+    from viewer.render.modes import FrameState
+
+    mode = renderer.mode("pca")
+    n = renderer.data.samples
+    phase = index / n
+    w, h = mode.size
+    mode.rebuild_rows(0, phase, 0, h, FrameState(phase=phase))
+    got = np.frombuffer(mode.slots[0].read(), np.uint8).reshape(h, w, 4)[..., :3].astype(np.float32)
+    meta, arrays = renderer.data.encoding("pca")
+    want = pca.expand({k: arrays[k] for k in ("coeffs", "basis", "mean", "offset", "step")}, phase * n)
+    want = np.clip(want, 0, 255)
+    assert np.abs(got - want).max() <= 1.0, np.abs(got - want).max()
+    assert want.std() > 5  # a real picture, not a blank one

@@ -113,6 +113,9 @@ class ViewData:
     coeff_meta: dict  # meta of the plain (no prefilter) encoding
     coeffs: dict  # prefilter name -> stored arrays of that encoding
     _decoded: dict = field(default_factory=dict)
+    encoding_key: Path | None = None  # the bake's path for the cache's encodings (None: encode in memory)
+    _encodings: dict = field(default_factory=dict)
+    log: object = print
 
     @property
     def samples(self) -> int:
@@ -147,6 +150,26 @@ class ViewData:
         """The same data for another mesh of the scene (subdivided) with its UVs; reads nothing."""
         bake = self.bake.replaced(uv=uv) if isinstance(self.bake, Arrays) else dict(self.bake, uv=uv)
         return replace(self, scene=scene, bake=bake)
+
+    def encoding(self, codec_name: str, options: dict | None = None, progress: bool = True):
+        """(meta, arrays) of the bake encoded by another codec than the DCT (the modes of other codecs
+        ask for theirs on first use): from the cache beside the bake, else encoded (and cached)."""
+        from viewer.codec.codecfile import encode, read_encoded
+        from viewer.codec.registry import get_codec
+
+        key = (codec_name, tuple(sorted((options or {}).items())))
+        if key not in self._encodings:
+            codec = get_codec(codec_name)
+            codec.check_needs(self.bake.keys(), "the bake")
+            if self.encoding_key is None:
+                meta, arrays = encode(codec_name, self.bake_meta, self.bake, options or {})
+                self._encodings[key] = (meta, arrays)
+            else:
+                path, meta, arrays = cached_encoding(self.encoding_key, self.bake_meta, self.bake, codec_name,
+                                                     dict(options or {}), progress=progress, log=self.log)
+                self._encodings[key] = (meta, Arrays(arrays, _rereader(path, lambda p: read_encoded(p, codec=codec_name),
+                                                                       meta)))
+        return self._encodings[key]
 
     def decoded(self, prefilter: str) -> np.ndarray:
         """(K, H*W*3) float32 dequantized coefficients (CPU reconstruction), cached."""
@@ -263,7 +286,8 @@ def load_view_data(scene_spec: str = "thesis-room", settings=None, keep: int | N
         coeffs[prefilter] = Arrays(arrays, _rereader(enc_path, read_coeffs, m))
         meta = meta or m
     data = ViewData(scene=scene, bake_meta=bake_meta, bake=Arrays(bake, _rereader(path, read_bake, bake_meta)),
-                    coeff_meta=meta, coeffs=coeffs)
+                    coeff_meta=meta, coeffs=coeffs,
+                    encoding_key=path if bake_file is None else _user_bake_key_path(path), log=log)
     data.drop_samples()  # encoded: only lerp and nearest need them now (read again if they are used)
     return data
 

@@ -75,6 +75,7 @@ class Method:
     decoded: Decoded  # the codec's reference decode over the covered texels
     sigmoid: bool = False
     notes: str = ""
+    bytes_1024: int | None = None  # what the encoding takes for a 1024 x 1024 atlas (None: bytes scaled)
 
     def at(self, phase: np.ndarray) -> np.ndarray:
         """(P,) phases in [0, 1) -> (P, T, 3) float32 values 0..255 at the covered texels."""
@@ -117,7 +118,7 @@ def method_from_row(codec, row, bake_meta, bake_arrays, covered) -> Method:
     decoded = codec.decode(meta, arrays).restrict(covered)
     layers = int(meta.get("K", 0))
     return Method(row.name, codec.name, layers, codec.stored_bytes(arrays), decoded, sigmoid=row.sigmoid,
-                  notes=row.notes)
+                  notes=row.notes, bytes_1024=codec.bytes_for_atlas(meta, arrays, 1024, 1024))
 
 
 def build_methods(truth_meta, truth_arrays, samples: int, factor: int, log=print,
@@ -203,7 +204,8 @@ def evaluate(method: Method, truth: np.ndarray, geometry: dict, samples: int, fa
         "family": method.family,
         "layers": method.layers,
         "bytes": int(method.bytes),
-        "bytes_per_texel": method.bytes / (h * w),
+        "bytes_per_texel": (method.bytes / (h * w) if method.bytes_1024 is None
+                            else method.bytes_1024 / (1024 * 1024)),  # at the default 1024 x 1024 atlas
         "psnr_db": _psnr(mse.mean()),
         "psnr_between_db": _psnr(mse[between].mean()),
         "psnr_at_samples_db": _psnr(mse[~between].mean()),

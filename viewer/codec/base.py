@@ -148,6 +148,15 @@ class TemporalCodec(abc.ABC):
         """Bytes the encoding stores (what a viewer keeps), without the bake's mask and UVs."""
         return int(sum(a.nbytes for k, a in arrays.items() if k not in ("mask", "uv")))
 
+    def bytes_for_atlas(self, meta: dict, arrays: dict, h: int, w: int) -> int:
+        """Bytes the same encoding would store for an h x w atlas (the quality report's memory column,
+        which it gives at 1024 x 1024 whatever resolution it ran at). This default scales
+        ``stored_bytes`` with the texel count; a codec with tables of a fixed size says so."""
+        hh, ww = (meta.get("H"), meta.get("W"))
+        if not hh or not ww:
+            return int(round(self.stored_bytes(arrays)))
+        return int(round(self.stored_bytes(arrays) * (h * w) / (hh * ww)))
+
 
 # --- linear codecs over quantized layers ----------------------------------------------------------
 

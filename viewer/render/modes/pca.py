@@ -1,0 +1,76 @@
+"""Mode `pca`: the light rebuilt on the GPU from the per-tile principal components
+(viewer/codec/codecs/pca.py), as keyframes like `gpu-idct/fast`: a full-screen pass expands the
+K layers of a keyframe's phase into a lightmap-sized RGBA8 texture, a band of rows per frame, with
+each tile's K weights and bias from a small float texture (viewer.codec.pca.weights, on the CPU
+per keyframe); the scene pass mixes the two keyframes around the phase. The encoding is made (and
+cached) on first use of the mode. No prefilter: the blur switch does not apply.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from viewer.codec import pca
+from viewer.render.gl import gl_pass, release_framebuffer, set_uniform, texture_array_rgb
+from viewer.render.modes.base import register
+from viewer.render.modes.cpu_idct import KeyframedMode
+
+
+@register
+class PcaMode(KeyframedMode):
+    name = "pca"
+    hotkey = 9
+
+    def prepare(self):
+        super().prepare()
+        data = self.r.data
+        self.meta, self.arrays = data.encoding("pca")
+        self.k, self.tiles = int(self.meta["K"]), int(self.meta["tiles"])
+        self.layers = texture_array_rgb(self.ctx, self.arrays["coeffs"], "f1", filtered=False)
+        if hasattr(self.arrays, "drop"):
+            self.arrays.drop("coeffs")  # the texture holds them
+        self.table = {key: np.asarray(self.arrays[key], dtype=np.float32)
+                      for key in ("basis", "mean", "offset", "step")}
+        self.weights_tex = self.ctx.texture((self.k + 1, self.tiles * self.tiles), 1, dtype="f4")
+        self.weights_tex.filter = (self.ctx.NEAREST, self.ctx.NEAREST)
+        self.fbos = [self.ctx.framebuffer(color_attachments=[tex]) for tex in self.slots]
+        self.expand_prog = self.r.program("pca_expand", {"NUM_LAYERS": self.k})
+        self.empty_vao = self.ctx.vertex_array(self.expand_prog, [])
+        self._table_phase = None
+
+    def update(self, state):
+        self.keyframed_update(state, "expand")
+
+    def weight_table(self, phase: float) -> np.ndarray:
+        """(tiles^2, K + 1) float32: each tile's weights (times 255: the layers are read as bytes / 255)
+        and its bias at ``phase``."""
+        weight, bias = pca.weights(self.table, phase * int(self.meta["N"]))
+        return np.concatenate([weight * np.float32(255.0), bias[:, None]], axis=1).astype(np.float32)
+
+    def rebuild_rows(self, slot, phase, row0, row1, state):
+        if self._table_phase != phase:
+            self.weights_tex.write(np.ascontiguousarray(self.weight_table(phase)))
+            self._table_phase = phase
+        fbo = self.fbos[slot]
+        w, h = self.size
+        with gl_pass(self.ctx, fbo, flags=0):  # a full-screen pass: no depth test, no culling
+            fbo.scissor = (0, row0, w, row1 - row0)
+            try:
+                self.layers.use(0)
+                self.weights_tex.use(1)
+                p = self.expand_prog
+                set_uniform(p, "u_coeffs", 0)
+                set_uniform(p, "u_weights", 1)
+                set_uniform(p, "u_tiles", self.tiles)
+                set_uniform(p, "u_size", (w, h))
+                self.empty_vao.render(vertices=3)
+            finally:
+                fbo.scissor = None
+
+    def release(self):
+        self.empty_vao.release()
+        self.layers.release()
+        self.weights_tex.release()
+        for fbo in self.fbos:
+            release_framebuffer(fbo)
+        super().release()

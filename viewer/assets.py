@@ -321,7 +321,9 @@ def _bake_expect(path: Path, meta: dict, headers: dict) -> list[str]:
     uv = headers.get("uv")
     if uv is None or uv.dtype != np.float32 or len(uv.shape) != 3 or uv.shape[1:] != (3, 2):
         raise UserError(f"bake file {path} lacks a (F, 3, 2) float32 'uv' array")
-    return keys + ["uv"]
+    from viewer.bake import transitions  # optional: the sun-visibility transitions
+
+    return keys + ["uv"] + transitions.expect(path, meta, headers, h, w)
 
 
 def _check_unit(path: Path, key: str, vectors: np.ndarray, where=None) -> None:
@@ -361,6 +363,9 @@ def read_bake(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
     and sun directions, phase[i] == i / N.
     """
     path = Path(path)
+    from viewer.bake import transitions
+
     meta, arrays = read_npz(path, kind="bake file", expect=lambda m, h: _bake_expect(path, m, h))
     _check_bake_values(path, arrays)
+    transitions.check_values(path, meta, arrays)
     return meta, arrays

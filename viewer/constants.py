@@ -20,6 +20,13 @@ RAY_OFFSET_REL = 1e-4  # origin offset along the normal, as a fraction of the sc
 #                        (1.5 mm for thesis-room); against self-shadowing ("shadow acne")
 JITTER_SEED = 20160101  # fixed seed: the same arguments give identical bytes
 
+# --- Sun-visibility transitions (viewer/bake/transitions.py) -----------------------------
+SUN_TRANSITIONS = True  # the bake searches the phases where each texel's sun visibility changes
+SUNVIS_BISECTION_STEPS = 7  # shadow rays per point switch: its phase is known within 2^-(7+1) = 1/256 of
+#                             a sample interval (measured: docs/sunvis_stats.py)
+SUNVIS_RAMP_TOLERANCE = 1.0  # points (1/M of V_sun): the most a ramp may differ from its switches'
+#                              staircase before it is split (evenly spaced switches: 0.5)
+
 # --- Bounce light (viewer/bake/bounce.py) ------------------------------------------------
 BOUNCES = 3  # diffuse bounces baked by default (0: direct light only, today's bake byte for byte)
 BOUNCES_MAX = 64
@@ -42,7 +49,7 @@ SKY_NIGHT_FRACTION = 0.35  # sky_scale at the horizon (sunrise, sunset) relative
 SAMPLE_ENCODING = "srgb8"  # uint8 = round(255 * sRGB_OETF(clip(L, 0, 1))), IEC 61966-2-1 curve
 
 # --- Files ------------------------------------------------------------------------------
-BAKE_ALGORITHM = 5  # bump whenever the bake's output changes for the same inputs (cache key)
+BAKE_ALGORITHM = 6  # bump whenever the bake's output changes for the same inputs (cache key)
 BAKE_FORMAT = "dynlight-bake"
 BAKE_VERSION = 1
 CACHE_ENV = "DYNLIGHT_CACHE_DIR"  # overrides the cache directory

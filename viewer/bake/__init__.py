@@ -38,6 +38,7 @@ class BakeSettings:
     lightmap_scale: tuple = ()  # ((glob pattern, texel-density multiplier), ...), later ones win
     bounces: int = constants.BOUNCES  # diffuse bounces of the sun's, the sky's and emitted light
     sky_strength: float = constants.SKY_STRENGTH  # multiplier of the sky term
+    sun_transitions: bool = constants.SUN_TRANSITIONS  # search where V_sun changes (viewer/bake/transitions.py)
 
     def validate(self) -> None:
         if not isinstance(self.resolution, int) or self.resolution < 8 or self.resolution > BAKE_MAX_SIDE:
@@ -59,6 +60,8 @@ class BakeSettings:
             raise UserError(f"--sky-strength must be a finite number >= 0, got {self.sky_strength!r}") from None
         if not np.isfinite(strength) or strength < 0:
             raise UserError(f"--sky-strength must be a finite number >= 0, got {self.sky_strength}")
+        if not isinstance(self.sun_transitions, (bool, np.bool_)):
+            raise UserError(f"sun_transitions must be True or False, got {self.sun_transitions!r}")
         if self.lightmap_uv not in LIGHTMAP_UV_MODES:
             raise UserError(f"--lightmap-uv must be one of {', '.join(LIGHTMAP_UV_MODES)}, got {self.lightmap_uv!r}")
 
@@ -73,7 +76,12 @@ class BakeSettings:
         if self.bounces > 0:  # the direct light of every sample (4 bytes), the gather's hits and the
             #                   operator (~12 bytes per ray), the coefficient layers (~4 copies)
             gi = 4 * self.samples + 12 * self.sky_rays + 4 * 3 * 4 * min(constants.BOUNCE_COEFFS, self.samples)
-        return 128 * 2**20 + texels * (3 * self.samples + 64 * self.shadow_rays + 320 + gi)
+        sunvis = 0
+        if self.sun_transitions:  # the points' bits (two slots and the last facing ones, ~4 bytes per
+            #                       shadow ray) and the switches found (~25 bytes each, held until the
+            #                       bisection; measured: 0.5 per shadow ray on thesis-room, allow 2)
+            sunvis = 4 * self.shadow_rays + 50 * self.shadow_rays
+        return 128 * 2**20 + texels * (3 * self.samples + 64 * self.shadow_rays + 320 + gi + sunvis)
 
     def check_memory(self) -> None:
         """A one-line UserError, before any work, where the bake cannot fit the memory budget."""
@@ -86,7 +94,8 @@ class BakeSettings:
         return {"resolution": self.resolution, "N": self.samples, "shadow_rays": self.shadow_rays,
                 "sky_rays": self.sky_rays, "yaw_deg": float(self.yaw_deg), "lightmap_uv": self.lightmap_uv,
                 "lightmap_scale": [[p, float(v)] for p, v in self.lightmap_scale],
-                "bounces": int(self.bounces), "sky_strength": float(self.sky_strength)}
+                "bounces": int(self.bounces), "sky_strength": float(self.sky_strength),
+                "sun_transitions": bool(self.sun_transitions)}
 
 
 @dataclass
@@ -119,6 +128,14 @@ class BakeStats:
     gather_embree_s: float = 0.0  # of gather_s, inside Embree's closest-hit queries
     bounce_s: float = 0.0  # the bounces on the coefficient layers, the denoise and the fill
     encode_s: float = 0.0  # with bounce light: the samples encoded after the bounces
+    sunvis_s: float = 0.0  # the transition search (viewer/bake/transitions.py), after the sun stage
+    sunvis_end_s: float = 0.0  # of sunvis_s: the sun direction at p = 1 (the cycle's end)
+    sunvis_find_s: float = 0.0  # the switches found in the points' bits
+    sunvis_bisect_s: float = 0.0  # the bisection rounds
+    sunvis_ramp_s: float = 0.0  # the ramps and the keys
+    sunvis_rays: int = 0
+    sunvis_flips: int = 0  # point switches found between grid phases
+    sunvis_transitions: int = 0  # ramps stored
 
     def as_dict(self) -> dict:
         d = dict(self.__dict__)
@@ -192,12 +209,13 @@ def _calibrate(tracer, stats: BakeStats, suns, normal_sorted, group_starts, ends
 
 
 def _trace(tracer, settings: BakeSettings, normal_sorted, frame, group_starts, order, g, nearest, phases, suns,
-           stats: BakeStats, progress, calibrate: bool = False, keep_direct: bool = False):
+           stats: BakeStats, progress, calibrate: bool = False, keep_direct: bool = False, finder=None):
     """The sky term (once) and every sample's sun light, encoded and dilated. ``order``: texels
     (g.texels order) in the tracer's (normal group) order; ``nearest`` (H*W,) each atlas texel's
     nearest covered texel. Returns (samples (N, H*W, 3) uint8, sky (T,) in g.texels order,
     sky seconds, sun seconds). ``keep_direct``: instead of samples, return the direct sun scalar
-    max(N.s, 0) V_sun of every sample, (N, T) float32 in group order (for the bounce light)."""
+    max(N.s, 0) V_sun of every sample, (N, T) float32 in group order (for the bounce light).
+    ``finder``: a transitions.FlipFinder that is shown every sample's visibility bits."""
     res, n = settings.resolution, settings.samples
     origins = tracer.origins
     t0 = time.perf_counter()
@@ -240,6 +258,8 @@ def _trace(tracer, settings: BakeSettings, normal_sorted, frame, group_starts, o
             direct = tracer.collect(i % 2)
             ndotl = normal_sorted @ suns[i].astype(np.float32)
             np.maximum(ndotl, 0.0, out=ndotl)
+            if finder is not None:  # the points whose bits changed since the texel last faced the sun
+                finder.add(i, tracer.sun_bits[i % 2], ndotl > 0.0)
             direct *= ndotl
             if keep_direct:
                 samples[i] = direct
@@ -329,13 +349,27 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
         row_of_texel = rank[np.searchsorted(g.texels, nearest)]  # atlas texel -> nearest covered row
         tables = bounce.gather_tables(scene, atlas.uv, res, row_of_texel, settings.sky_rays)
     operator = None
-    with TracePool(triangles, origins, frame, workers=workers, gather=tables) as tracer:
+    with TracePool(triangles, origins, frame, workers=workers, gather=tables,
+                   sun_bits=settings.sun_transitions) as tracer:
         del origins  # the pool holds them (in shared memory when it has helpers)
         if tracer.note:
             print(f"dynlight: warning: {tracer.note}", file=sys.stderr)
+        finder = None
+        if settings.sun_transitions:
+            from viewer.bake import transitions
+
+            finder = transitions.FlipFinder(len(order), settings.shadow_rays)
         samples, sky, stats.sky_s, stats.sun_s = _trace(tracer, settings, normal_sorted, frame, group_starts, order,
                                                       g, nearest, phases, suns, stats, progress, calibrate,
-                                                      keep_direct=not plain)
+                                                      keep_direct=not plain, finder=finder)
+        if settings.sun_transitions:
+            sunvis_arrays, search = transitions.search(tracer, finder, normal_sorted, group_starts, suns,
+                                                       g.texels[order], nearest, res, settings.yaw_deg)
+            del finder
+            stats.sunvis_s, stats.sunvis_rays = search.seconds, search.rays
+            stats.sunvis_end_s, stats.sunvis_find_s = search.end_seconds, search.find_seconds
+            stats.sunvis_bisect_s, stats.sunvis_ramp_s = search.bisect_seconds, search.ramp_seconds
+            stats.sunvis_flips, stats.sunvis_transitions = search.flips, search.ramps
         if gather:
             t0 = time.perf_counter()
             traced = tracer.gather_result()
@@ -375,6 +409,8 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
     }
     if indirect_meta is not None:
         meta["indirect"] = indirect_meta
+    if settings.sun_transitions:
+        meta["sunvis"] = search.meta(n, settings.shadow_rays)
     sky_image = np.zeros(res * res, dtype=np.float32)
     sky_image[g.texels] = sky
     # per-texel albedo and chart, dilated like the samples (from the nearest covered texel)
@@ -392,6 +428,8 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
         "chart": texel_chart[nearest].reshape(res, res),
         "uv": atlas.uv,
     }
+    if settings.sun_transitions:
+        arrays.update(sunvis_arrays)
     return BakeResult(meta=meta, arrays=arrays, stats=stats, indirect_mean=indirect_mean)
 
 

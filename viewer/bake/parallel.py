@@ -67,12 +67,35 @@ class _Shared:
             self.shm.unlink()
 
 
-def _sun_rows(tracer, origins, rows, direction, out):
-    """out[a:b] = fraction of each texel's jittered points that see ``direction``, for (a, b) in rows."""
+def _sun_rows(tracer, origins, rows, direction, out, bits=None):
+    """out[a:b] = fraction of each texel's jittered points that see ``direction``, for (a, b) in rows;
+    ``bits`` (T, B) uint8 (optional): each point's visibility bit too (viewer/bake/transitions.py)."""
     from viewer.bake.raytrace import sun_visibility
 
+    if bits is not None:
+        from viewer.bake.transitions import sun_visibility_bits
+
+        for a, b in rows:
+            out[a:b] = sun_visibility_bits(tracer, origins[a:b], direction, bits[a:b])
+        return
     for a, b in rows:
         out[a:b] = sun_visibility(tracer, origins[a:b], direction)
+
+
+def _bisect_rows(tracer, origins, specs, a, b, yaw_deg):
+    """The transition search's bisection of point switches a..b (transitions.bisect_switches):
+    ``specs`` names the shared arrays point, before, lo, hi, steps (in) and switch (out)."""
+    from viewer.bake.transitions import bisect_switches
+
+    arrays = {key: _Shared(shape, dtype, name=name) for key, (name, shape, dtype) in specs.items()}
+    try:
+        x = {key: s.array[a:b] for key, s in arrays.items()}
+        x["switch"][...] = bisect_switches(tracer, origins.reshape(-1, 3), x["point"], x["before"], x["lo"], x["hi"],
+                                           x["steps"], yaw_deg)
+        del x
+    finally:
+        for s in arrays.values():
+            s.close()
 
 
 def _sky_rows(tracer, origins, frame, a, b, local, first, out):
@@ -125,7 +148,11 @@ def _worker(conn, specs):
             tracer.rays, tracer.embree_s = 0, 0.0
             if task[0] == "sun":
                 _, rows, direction, slot = task
-                _sun_rows(tracer, origins, rows, direction, out[slot])
+                bits = shared["sunbits"].array[slot] if "sunbits" in shared else None
+                _sun_rows(tracer, origins, rows, direction, out[slot], bits)
+            elif task[0] == "bisect":
+                _, specs_k, a, b, yaw_deg = task
+                _bisect_rows(tracer, origins, specs_k, a, b, yaw_deg)
             elif task[0] == "gather":
                 _, a, b, local, first, slot = task
                 gather = {key[7:]: s.array for key, s in shared.items() if key.startswith("gather_")}
@@ -178,7 +205,7 @@ class TracePool:
     SLOTS = 2
 
     def __init__(self, triangles: np.ndarray, origins: np.ndarray, frame: np.ndarray | None = None,
-                 workers: int | None = None, gather: dict | None = None):
+                 workers: int | None = None, gather: dict | None = None, sun_bits: bool = False):
         from viewer.bake.raytrace import OcclusionTracer
 
         self.workers = cores() if workers is None else workers
@@ -189,6 +216,14 @@ class TracePool:
         self._shared, self._conns, self._procs = {}, [], []
         self.out = np.zeros((self.SLOTS, len(origins)), dtype=np.float32)
         self._pending: dict[int, bool] = {}
+        # sun_bits: each sun task also keeps each jittered point's visibility bit, in its slot
+        # ((SLOTS, T, ceil(M / 8)) uint8; viewer/bake/transitions.py)
+        self.sun_bits = None
+        if sun_bits:
+            from viewer.bake.transitions import bit_bytes
+
+            self.sun_bits = np.zeros((self.SLOTS, len(origins), bit_bytes(origins.shape[1])), dtype=np.uint8)
+        self._bisects = []  # bisection tasks in flight (their shared arrays), oldest first
         # the bounce light's gather (sky rays traced as closest-hit rays, raytrace.gather_free_count):
         # inputs face_uv, row_of_texel, face_emit (or None), rays; outputs hits, back, emit
         self.gather = None
@@ -206,7 +241,7 @@ class TracePool:
                 self.gather["emit"] = np.zeros((t, 3), dtype=np.float32)
             self.gathering = True
         need = origins.nbytes + np.asarray(triangles, dtype=np.float32).nbytes + self.out.nbytes \
-            + (0 if frame is None else frame.nbytes) \
+            + (0 if frame is None else frame.nbytes) + (0 if self.sun_bits is None else self.sun_bits.nbytes) \
             + (0 if self.gather is None else sum(a.nbytes for a in self.gather.values()))
         free = shared_memory_free()
         if self.workers > 0 and free is not None and need > 0.8 * free:
@@ -225,6 +260,9 @@ class TracePool:
             }
             if frame is not None:
                 self._shared["frame"] = _Shared(frame.shape, np.float32, data=frame)
+            if self.sun_bits is not None:
+                self._shared["sunbits"] = _Shared(self.sun_bits.shape, np.uint8)
+                self.sun_bits = self._shared["sunbits"].array
             if self.gather is not None:
                 for key, value in self.gather.items():
                     self._shared["gather_" + key] = _Shared(value.shape, value.dtype, data=value)
@@ -262,20 +300,76 @@ class TracePool:
         self._count(int(rays), embree_s, len(self._conns))
 
     def submit_sun(self, rows, direction: np.ndarray, slot: int) -> None:
-        """Start tracing the sun visibility of the texels in the row ranges ``rows`` into ``slot``."""
+        """Start tracing the sun visibility of the texels in the row ranges ``rows`` into ``slot``
+        (and, in a pool with sun_bits, each point's bit into sun_bits[slot]; 0 outside ``rows``)."""
         if slot in self._pending:
             raise RuntimeError(f"slot {slot} still holds a result nobody collected")
+        if self._bisects:
+            raise RuntimeError("a bisection is in flight: collect it first")
         direction = np.asarray(direction, dtype=np.float32)
         self.out[slot] = 0.0
+        bits = None
+        if self.sun_bits is not None:
+            bits = self.sun_bits[slot]
+            bits[...] = 0
         rows = list(rows)
         if not self._conns:
             self.tracer.rays, self.tracer.embree_s = 0, 0.0
-            _sun_rows(self.tracer, self.origins, rows, direction, self.out[slot])
+            _sun_rows(self.tracer, self.origins, rows, direction, self.out[slot], bits)
             self._count(self.tracer.rays, self.tracer.embree_s, 1)
         else:
             for conn, share in zip(self._conns, _split(rows, len(self._conns))):
                 conn.send(("sun", share, direction, slot))
         self._pending[slot] = True
+
+    def submit_bisect(self, point, before, lo, hi, steps, yaw_deg: float) -> None:
+        """Start the transition search's bisection of K point switches (transitions.bisect_switches:
+        point (K,) flat indices into origins (T, M, 3), before (K,) bool, lo, hi (K,) phases, steps
+        (K,)); the helpers share them in contiguous runs. ``collect_bisect`` returns the phases, oldest
+        first; no sun task may be submitted while one is in flight."""
+        if self._pending:
+            raise RuntimeError("a sun task is in flight: collect it first")
+        k = len(point)
+        data = {"point": (np.int64, point), "before": (np.bool_, before), "lo": (np.float64, lo),
+                "hi": (np.float64, hi), "steps": (np.int16, steps)}
+        if not self._conns:
+            from viewer.bake.transitions import bisect_switches
+
+            self.tracer.rays, self.tracer.embree_s = 0, 0.0
+            x = {key: np.ascontiguousarray(v, dtype=dt) for key, (dt, v) in data.items()}
+            switch = bisect_switches(self.tracer, self.origins.reshape(-1, 3), x["point"], x["before"], x["lo"],
+                                     x["hi"], x["steps"], yaw_deg)
+            self._count(self.tracer.rays, self.tracer.embree_s, 1)
+            self._bisects.append(switch)
+            return
+        arrays = {}
+        try:
+            for key, (dt, v) in data.items():
+                arrays[key] = _Shared((k,), dt, data=v)
+            arrays["switch"] = _Shared((k,), np.float64)
+        except BaseException:
+            for a in arrays.values():
+                a.close(unlink=True)
+            raise
+        specs = {key: a.spec for key, a in arrays.items()}
+        bounds = np.linspace(0, k, len(self._conns) + 1).astype(int)
+        for conn, a, b in zip(self._conns, bounds[:-1], bounds[1:]):
+            conn.send(("bisect", specs, int(a), int(b), float(yaw_deg)))
+        self._bisects.append(arrays)
+
+    def collect_bisect(self) -> np.ndarray:
+        """(K,) float64: the switch phases of the oldest bisection in flight."""
+        if not self._bisects:
+            raise RuntimeError("no bisection in flight")
+        arrays = self._bisects.pop(0)
+        if not self._conns:
+            return arrays
+        try:
+            self._gather()
+            return arrays["switch"].array.copy()
+        finally:
+            for a in arrays.values():
+                a.close(unlink=True)
 
     def collect(self, slot: int) -> np.ndarray:
         """(T,) float32: the result of the oldest submitted sample, which is in ``slot``, 0 outside its rows."""
@@ -316,6 +410,11 @@ class TracePool:
         return {k: np.array(self.gather[k]) for k in ("hits", "back", "emit") if k in self.gather}
 
     def close(self) -> None:
+        for arrays in self._bisects:
+            if isinstance(arrays, dict):
+                for a in arrays.values():
+                    a.close(unlink=True)
+        self._bisects = []
         for conn in self._conns:
             try:
                 conn.send(None)
@@ -328,7 +427,7 @@ class TracePool:
         for conn in self._conns:
             conn.close()
         self._conns, self._procs = [], []
-        self.origins = self.out = None
+        self.origins = self.out = self.sun_bits = None
         for s in self._shared.values():
             s.close(unlink=True)
         self._shared = {}

@@ -1,0 +1,561 @@
+"""Sun-visibility transitions: each texel's V_sun(p) at any phase, from where it changes.
+
+The bake traces V_sun(texel, p_i), the share of a texel's M jittered points whose shadow ray
+toward toward_sun(p_i) is free, at the N sample phases p_i = i / N. Between two samples a
+point's shadow ray switches from blocked to free (or back) where it grazes an occluder's edge;
+this module finds those phases by ray tests, so that V_sun is known at every phase, not only at
+the samples (issue 12, the `sunvis` codec's bake side):
+
+1. During the sun stage each helper process keeps, next to the fraction, each point's visibility
+   bit (``sun_visibility_bits``: one uint8 per texel and sample for M = 8, ceil(M / 8) bytes in
+   general; bit k % 8 of byte k // 8 is point k, 1 = sees the sun). The fraction's bytes are
+   computed exactly as before. One more sun direction is traced at p = 1, the sunset that ends
+   the cycle, so the last interval [(N - 1) / N, 1) is searched like the others: the wrap from
+   p -> 1 back to p = 0 is a jump (sunset to sunrise), not a transition.
+2. Only phases where the texel faces the sun (N . s(p) > 0, in the bake's own float32 test)
+   matter: the direct light is max(N . s, 0) V_sun. At grid phases where the texel faces away, a
+   point's bit is taken from the nearest grid phase where it faces (its facing phases are one
+   interval of the cycle, which holds p = 0 or p = 1: the facing set of a normal is half of the
+   sun's great circle). A point whose bit differs between consecutive facing grid phases is
+   bisected there: SUNVIS_BISECTION_STEPS shadow rays at intermediate phases, on the TracePool's
+   helpers (task "sunphase"), place its switch within 2^-(steps + 1) of a sample interval.
+3. A texel's switches, sorted by phase, become ramps: consecutive switches of one sign within one
+   sample interval are one ramp (start, end, delta in points), V rising or falling linearly from
+   start to end. For d switches t_1 .. t_d the ramp runs from t_1 - g/2 to t_d + g/2, g their
+   mean spacing (a ramp through the middle of each step of the staircase: for evenly spaced
+   switches it is within half a point of it), clipped to the sample interval; a ramp further
+   than SUNVIS_RAMP_TOLERANCE points from its staircase is split at its largest gap, until none
+   is. A ramp never straddles a sample phase, so at every sample V is exactly the bake's.
+
+Stored (bake file, README "Files"): ``sunvis_v0`` (H, W) the visible points at p = 0,
+``sunvis_offset``, ``sunvis_count`` (H, W) int32 each texel's range of ramps (sorted by start) in
+the flat arrays ``sunvis_start``, ``sunvis_end`` (L,) float32 (phases in [0, 1]) and
+``sunvis_delta`` (L,) int8 (int16 for M > 127) the signed change in points; uncovered texels take
+their nearest covered texel's range, as every other per-texel key is dilated.
+``sun_visibility_at`` is the reference that rebuilds V_sun (H, W) at any phase.
+
+Not found: a switch pair that a thin occluder makes and undoes between two grid phases (the
+point's bit is the same at both ends) -- the bake cannot see it without tracing more phases;
+docs/sunvis_stats.py measures how often it happens.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from viewer import constants
+from viewer.errors import UserError
+from viewer.sun import toward_sun
+
+KEYS = ("sunvis_v0", "sunvis_offset", "sunvis_count", "sunvis_start", "sunvis_end", "sunvis_delta")
+_BLOCK = 1 << 16  # texels per block of the flip search (bounds its temporaries to ~(N + 1) x 64k bytes)
+_RAY_CHUNK = 1 << 20  # rays per Embree call in the search (bounds the gathered origins and directions)
+
+
+def bit_bytes(points: int) -> int:
+    """Bytes of one texel's visibility bits: ceil(points / 8)."""
+    return (int(points) + 7) // 8
+
+
+def v0_dtype(points: int):
+    return np.dtype(np.uint8) if points <= 255 else np.dtype(np.uint16)
+
+
+def delta_dtype(points: int):
+    return np.dtype(np.int8) if points <= 127 else np.dtype(np.int16)
+
+
+def grid_phases(samples: int) -> np.ndarray:
+    """The phases the search starts from: the N samples i / N and the cycle's end, p = 1. (N + 1,)."""
+    return np.append(np.arange(samples, dtype=np.float64) / samples, 1.0)
+
+
+# --- the helper processes' rays ---------------------------------------------------------------
+
+def sun_visibility_bits(tracer, origins: np.ndarray, direction: np.ndarray, bits: np.ndarray) -> np.ndarray:
+    """raytrace.sun_visibility (the same fraction, to the bit) that also writes each point's
+    visibility into ``bits`` (T, ceil(M / 8)) uint8: bit k % 8 of byte k // 8 is point k, 1 = free."""
+    from viewer.bake.raytrace import _count_per_row, constant_directions
+
+    m = origins.shape[1]
+    o = origins.reshape(-1, 3)
+    blocked = tracer.occluded(o, constant_directions(direction, len(o))).reshape(-1, m)
+    bits[...] = np.packbits(~blocked, axis=1, bitorder="little")
+    return 1.0 - _count_per_row(blocked).astype(np.float32) * np.float32(1.0 / m)
+
+
+def sun_directions(phase: np.ndarray, yaw_deg: float) -> np.ndarray:
+    """(K, 3) float32 toward_sun(phase) (viewer/sun.py) for many phases at once, written as
+    Rz(yaw) (0, -cos(pi p), sin(pi p)) (theta = pi/2 - pi p) with float32 sines: within 2e-7 rad
+    of toward_sun (1e-5 of a sample interval at N = 128, far below the bisection's precision), and
+    a tenth of its time (float64 sines here cost more than the shadow rays)."""
+    angle = (np.pi * np.asarray(phase, dtype=np.float64)).astype(np.float32)
+    c = np.cos(angle)
+    yaw = np.deg2rad(yaw_deg)
+    d = np.empty((len(angle), 3), dtype=np.float32)
+    np.multiply(c, np.float32(np.sin(yaw)), out=d[:, 0])
+    np.multiply(c, np.float32(-np.cos(yaw)), out=d[:, 1])
+    np.sin(angle, out=d[:, 2])
+    return d
+
+
+def visible_at(tracer, origins_flat: np.ndarray, point: np.ndarray, phase: np.ndarray, yaw_deg: float,
+               out: np.ndarray) -> None:
+    """out[k] = whether jittered point ``point[k]`` (a row of origins_flat (T*M, 3)) sees
+    toward_sun(phase[k], yaw_deg)."""
+    for a in range(0, len(point), _RAY_CHUNK):
+        b = min(a + _RAY_CHUNK, len(point))
+        d = sun_directions(phase[a:b], yaw_deg)
+        o = np.ascontiguousarray(origins_flat[point[a:b]])
+        out[a:b] = ~tracer.occluded(o, d)
+
+
+# --- the search ---------------------------------------------------------------------------------
+
+@dataclass
+class SearchInfo:
+    """What the search did: for the bake's meta and stats."""
+
+    flips: int = 0  # point switches found between consecutive facing grid phases
+    rays: int = 0  # shadow rays traced for them (the p = 1 direction included)
+    seconds: float = 0.0
+    end_seconds: float = 0.0  # of seconds: tracing p = 1
+    find_seconds: float = 0.0  # finding the flips in the bits (during the sun stage)
+    bisect_seconds: float = 0.0  # waiting for the bisection rounds
+    ramp_seconds: float = 0.0  # the rest: grouping the switches into ramps, laying out the keys
+    ramps: int = 0  # stored transitions (L)
+    split_ramps: int = 0  # ramps made by the tolerance splits
+
+    def meta(self, samples: int, points: int) -> dict:
+        steps = constants.SUNVIS_BISECTION_STEPS
+        return {"points": int(points), "grid": "the samples i / N and p = 1 (sunset, the end of the cycle)",
+                "bisection_steps": steps, "precision_samples": 2.0 ** -(steps + 1),
+                "ramp_tolerance_points": constants.SUNVIS_RAMP_TOLERANCE,
+                "ramp": "V = (v0 + sum delta * clamp((p - start) / (end - start), 0, 1)) / points; "
+                        "start == end: a step at start",
+                "facing": "only phases with N.s > 0 are searched; elsewhere V holds its nearest facing value",
+                "flips": int(self.flips), "rays": int(self.rays), "transitions": int(self.ramps),
+                "split_ramps": int(self.split_ramps)}
+
+
+def _popcount_rows(bits: np.ndarray) -> np.ndarray:
+    """(..., B) uint8 -> (...,) int32 set bits."""
+    return np.bitwise_count(bits).sum(axis=-1, dtype=np.int32)
+
+
+_FLIP_KEYS = (("row", np.int64), ("point", np.int64), ("lo", np.int32), ("hi", np.int32), ("before", np.bool_))
+
+
+class FlipFinder:
+    """The point switches between consecutive facing grid phases, found one grid phase at a time
+    (during the bake's sun stage, while the helpers trace the next sample).
+
+    For each texel it keeps the bits of the last grid phase where it faced the sun; a point whose
+    bit differs at the next facing grid phase j switched somewhere in (grid[lo], grid[j]), lo that
+    last phase (usually j - 1; further back where the texel faced away in between). ``v0``: the
+    visible points at p = 0, taken from the first facing grid phase (0 for a texel that never faces).
+    """
+
+    def __init__(self, texels: int, points: int):
+        self.points = int(points)
+        self.last = np.zeros((texels, bit_bytes(points)), dtype=np.uint8)
+        self.last_index = np.full(texels, -1, dtype=np.int32)
+        self.v0 = np.zeros(texels, dtype=np.int32)
+        self.parts: list[dict] = []  # one per grid phase with flips, in grid order
+        self.count = 0
+        self.seconds = 0.0  # spent in add
+
+    def add(self, j: int, bits: np.ndarray, facing: np.ndarray) -> None:
+        """Grid phase j: bits (T, B) uint8 every texel's visibility bits (read only where facing),
+        facing (T,) bool N . s > 0. Whole-array operations (no gathers): a few ms per million texels."""
+        t0 = time.perf_counter()
+        first = facing & (self.last_index < 0)
+        if first.any():
+            self.v0[first] = _popcount_rows(bits[first])
+        diff = bits ^ self.last
+        diff *= (facing & ~first)[:, None]  # a switch only between two facing grid phases
+        r, byte = np.nonzero(diff)
+        if len(r):
+            onehot = np.unpackbits(diff[r, byte][:, None], axis=1, bitorder="little")
+            k, bit = np.nonzero(onehot)
+            r, byte = r[k], byte[k]
+            before = (self.last[r, byte] >> bit.astype(np.uint8)) & 1
+            self.parts.append({"row": r.astype(np.int64), "point": byte.astype(np.int64) * 8 + bit,
+                               "lo": self.last_index[r], "hi": np.full(len(r), j, dtype=np.int32),
+                               "before": before.astype(np.bool_)})
+            self.count += len(r)
+        np.copyto(self.last, bits, where=facing[:, None])
+        np.copyto(self.last_index, np.int32(j), where=facing)
+        self.seconds += time.perf_counter() - t0
+
+    def batches(self, count: int):
+        """The flips in about ``count`` batches of whole grid phases (so a texel's switches of one
+        interval are never split between batches), each a dict of (K,) arrays; consumed."""
+        target = max(1, -(-self.count // max(1, count)))
+        group, size = [], 0
+        while self.parts:
+            part = self.parts.pop(0)
+            group.append(part)
+            size += len(part["row"])
+            if size >= target or not self.parts:
+                yield {key: np.concatenate([p[key] for p in group]) for key, _ in _FLIP_KEYS}
+                group, size = [], 0
+
+
+def bisect(visible_at_fn, point: np.ndarray, before: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+           steps: np.ndarray | int) -> np.ndarray:
+    """The switch phase of each flip: ``steps`` halvings of (lo, hi), keeping the half where the
+    bit changes, then the middle of what is left. visible_at_fn(point, phase) -> bool (K,).
+    ``steps`` per flip (array) or for all."""
+    lo, hi = lo.astype(np.float64).copy(), hi.astype(np.float64).copy()
+    steps = np.broadcast_to(np.asarray(steps, dtype=np.int64), lo.shape)
+    for r in range(int(steps.max(initial=0))):
+        active = np.flatnonzero(steps > r)
+        if len(active) == len(lo):
+            active = slice(None)
+        mid = 0.5 * (lo[active] + hi[active])
+        same = visible_at_fn(point[active], mid) == before[active]
+        lo[active] = np.where(same, mid, lo[active])
+        hi[active] = np.where(same, hi[active], mid)
+    return 0.5 * (lo + hi)
+
+
+def bisect_switches(tracer, origins_flat, point, before, lo, hi, steps, yaw_deg: float) -> np.ndarray:
+    """bisect with shadow rays of ``tracer`` from the points origins_flat[point] (a helper process's task)."""
+    def visible(p, phase):
+        out = np.empty(len(p), dtype=np.bool_)
+        visible_at(tracer, origins_flat, p, phase, yaw_deg, out)
+        return out
+
+    return bisect(visible, point, before, lo, hi, steps)
+
+
+def _float32_inside(lo: np.ndarray, hi: np.ndarray, s: np.ndarray, e: np.ndarray):
+    """start, end as float32 within [lo, hi] (float64 grid phases): the nearest float32 that does
+    not leave the interval, so that a sample phase never falls inside a ramp after rounding."""
+    s32, e32 = s.astype(np.float32), e.astype(np.float32)
+    up = s32.astype(np.float64) < lo
+    s32[up] = np.nextafter(s32[up], np.float32(np.inf))
+    down = e32.astype(np.float64) > hi
+    e32[down] = np.nextafter(e32[down], np.float32(-np.inf))
+    return s32, np.maximum(e32, s32)
+
+
+def make_ramps(key: np.ndarray, switch: np.ndarray, sign: np.ndarray, cell: np.ndarray, cell_lo: np.ndarray,
+               cell_hi: np.ndarray, tolerance: float):
+    """Group point switches into ramps.
+
+    key (F,) int64 the texel of each switch, switch (F,) float64 its phase, sign (F,) +1 (the point
+    starts to see the sun) or -1, cell (F,) the grid interval it lies in, (cell_lo, cell_hi) that
+    interval's phases. Returns (key, start, end (float32), delta (int64), splits) per ramp, sorted
+    by key then start."""
+    f = len(key)
+    if f == 0:
+        z = np.zeros(0)
+        return z.astype(np.int64), z.astype(np.float32), z.astype(np.float32), z.astype(np.int64), 0
+    order = np.lexsort((switch, key))
+    key, switch, sign, cell, cell_lo, cell_hi = (x[order] for x in (key, switch, sign, cell, cell_lo, cell_hi))
+    brk = np.ones(f, dtype=np.bool_)
+    brk[1:] = (key[1:] != key[:-1]) | (sign[1:] != sign[:-1]) | (cell[1:] != cell[:-1])
+    gap = np.empty(f)
+    gap[0] = -1.0
+    gap[1:] = switch[1:] - switch[:-1]
+    initial = int(brk.sum())
+    # the ramps' fit and error, then again on the switches of the ramps still too far from their
+    # staircase (each is split at its widest gap): runs are independent, so the subset is exact
+    sub = np.arange(f)
+    while len(sub):
+        sb, sw = brk[sub], switch[sub]
+        starts = np.flatnonzero(sb)
+        d = np.diff(np.append(starts, len(sub)))
+        run = np.cumsum(sb) - 1
+        t1, td = sw[starts], sw[starts + d - 1]
+        g = np.where(d > 1, (td - t1) / np.maximum(d - 1, 1), 0.0)
+        s = np.maximum(t1 - 0.5 * g, cell_lo[sub[starts]])
+        e = np.minimum(td + 0.5 * g, cell_hi[sub[starts]])
+        span = e - s
+        rank = np.arange(len(sub)) - starts[run] + 1  # 1-based rank of each switch in its ramp
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = d[run] * np.clip((sw - s[run]) / span[run], 0.0, 1.0)
+        err = np.where(span[run] > 0, np.maximum(np.abs(r - (rank - 1)), np.abs(r - rank)), 0.0)
+        bad = np.maximum.reduceat(err, starts) > tolerance
+        if not bad.any():
+            break
+        inner = np.where(sb, -1.0, gap[sub])  # gaps inside ramps
+        widest = np.maximum.reduceat(inner, starts)
+        cand = np.flatnonzero(bad[run] & ~sb & (inner == widest[run]))
+        _, first = np.unique(run[cand], return_index=True)  # one split per bad ramp: its widest gap
+        brk[sub[cand[first]]] = True
+        sub = sub[bad[run]]
+    # the final ramps' fit, on every switch
+    starts = np.flatnonzero(brk)
+    d = np.diff(np.append(starts, f))
+    t1, td = switch[starts], switch[starts + d - 1]
+    g = np.where(d > 1, (td - t1) / np.maximum(d - 1, 1), 0.0)
+    s = np.maximum(t1 - 0.5 * g, cell_lo[starts])
+    e = np.minimum(td + 0.5 * g, cell_hi[starts])
+    delta = np.add.reduceat(sign.astype(np.int64), starts)
+    start32, end32 = _float32_inside(cell_lo[starts], cell_hi[starts], s, e)
+    rkey = key[starts]
+    o = np.lexsort((start32, rkey))
+    return rkey[o], start32[o], end32[o], delta[o], int(len(starts) - initial)
+
+
+_BATCHES = 8  # bisection batches: the helpers trace one while this process groups the one before
+
+
+def search(tracer, finder: FlipFinder, normal_sorted: np.ndarray, group_starts: np.ndarray, suns: np.ndarray,
+           texel_index: np.ndarray, nearest: np.ndarray, resolution: int, yaw_deg: float) -> tuple[dict, SearchInfo]:
+    """The transition search of a bake, after its sun stage (inside the TracePool context).
+
+    tracer: the bake's TracePool (made with sun_bits); finder: the FlipFinder that saw every
+    sample's bits (bake._trace); normal_sorted (T, 3) float32 and group_starts, the bake's texel
+    rows (normal groups); suns (N, 3) float64 the bake's sun directions; texel_index (T,) the atlas
+    texel (flat) of each row; nearest (H*W,) each atlas texel's nearest covered texel. Returns the
+    bake keys (KEYS) and a SearchInfo."""
+    t0 = time.perf_counter()
+    info = SearchInfo()
+    rays0 = tracer.rays
+    n = len(suns)
+    t, m = tracer.origins.shape[:2]
+    grid = grid_phases(n)
+    end_sun = toward_sun(1.0, yaw_deg).astype(np.float32)
+    ends = np.append(group_starts[1:], t)
+    # the cycle's end, p = 1, traced like a sample: the last interval is searched like the others
+    ndotl = normal_sorted @ end_sun
+    group_facing = np.maximum.reduceat(ndotl, group_starts) > 0.0
+    tracer.submit_sun(zip(group_starts[group_facing], ends[group_facing]), end_sun, 0)
+    tracer.collect(0)
+    finder.add(n, tracer.sun_bits[0], ndotl > 0.0)
+    t1 = time.perf_counter()
+    info.end_seconds = t1 - t0
+    info.flips = finder.count
+    texel_index = np.asarray(texel_index, dtype=np.int64)
+    ramps = []
+    pending = []
+
+    def submit(batch):
+        point = batch["row"] * m + batch["point"]
+        # a flip across several grid intervals (a texel that faced away in between) gets the steps
+        # that give it the same precision
+        steps = constants.SUNVIS_BISECTION_STEPS + np.ceil(np.log2(batch["hi"] - batch["lo"])).astype(np.int64)
+        tracer.submit_bisect(point, batch["before"], grid[batch["lo"]], grid[batch["hi"]], steps, yaw_deg)
+        pending.append(batch)
+
+    def finish():
+        b0 = time.perf_counter()
+        switch = tracer.collect_bisect()
+        info.bisect_seconds += time.perf_counter() - b0
+        batch = pending.pop(0)
+        sign = np.where(batch["before"], -1, 1).astype(np.int8)
+        out = make_ramps(texel_index[batch["row"]], switch, sign, batch["lo"], grid[batch["lo"]],
+                         grid[batch["hi"]], constants.SUNVIS_RAMP_TOLERANCE)
+        info.split_ramps += out[4]
+        ramps.append(out[:4])
+
+    for batch in finder.batches(_BATCHES):
+        submit(batch)  # traced by the helpers while this process groups the batch before
+        if len(pending) > 1:
+            finish()
+    while pending:
+        finish()
+    t3 = time.perf_counter()
+    if ramps:
+        rkey, start, end, delta = (np.concatenate(x) for x in zip(*ramps))
+    else:
+        rkey, start, end, delta = np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros(0, np.float32), \
+            np.zeros(0, np.int64)
+    del ramps
+    o = np.lexsort((start, rkey))
+    rkey, start, end, delta = rkey[o], start[o], end[o], delta[o]
+    info.ramps = len(rkey)
+    if np.abs(delta).max(initial=0) > m:
+        raise AssertionError("a ramp changes more points than a texel has")
+    hw = resolution * resolution
+    count = np.bincount(rkey, minlength=hw).astype(np.int64)
+    offset = np.cumsum(count) - count
+    v0_image = np.zeros(hw, dtype=np.int64)
+    v0_image[texel_index] = finder.v0
+    arrays = {
+        "sunvis_v0": v0_image[nearest].reshape(resolution, resolution).astype(v0_dtype(m)),
+        "sunvis_offset": offset[nearest].reshape(resolution, resolution).astype(np.int32),
+        "sunvis_count": count[nearest].reshape(resolution, resolution).astype(np.int32),
+        "sunvis_start": start,
+        "sunvis_end": end,
+        "sunvis_delta": delta.astype(delta_dtype(m)),
+    }
+    info.rays = tracer.rays - rays0
+    info.seconds = time.perf_counter() - t0
+    info.ramp_seconds = info.seconds - info.end_seconds - info.bisect_seconds
+    info.find_seconds = finder.seconds
+    return arrays, info
+
+
+# --- the representation and its reference --------------------------------------------------------
+
+@dataclass
+class SunVis:
+    """A bake's sun-visibility transitions (KEYS), with M = ``points`` jittered points per texel."""
+
+    points: int
+    v0: np.ndarray  # (H, W) visible points at p = 0
+    offset: np.ndarray  # (H, W) int32
+    count: np.ndarray  # (H, W) int32
+    start: np.ndarray  # (L,) float32
+    end: np.ndarray  # (L,) float32
+    delta: np.ndarray  # (L,) int8 / int16
+
+    @property
+    def shape(self):
+        return self.v0.shape
+
+
+def load(meta: dict, arrays: dict, source: str = "bake file") -> SunVis:
+    """The sun-visibility transitions of a bake ((meta, arrays) from read_bake); a one-line
+    UserError where the bake lacks them (a bake from elsewhere, or made without the search)."""
+    missing = [k for k in KEYS if k not in arrays]
+    if missing or not isinstance(meta.get("sunvis"), dict):
+        raise UserError(f"{source} has no sun-visibility transitions ({', '.join(missing) or 'meta.sunvis'} "
+                        f"missing): bake it again with dynlight bake (the transition search is on by default)")
+    return SunVis(points=int(meta["sunvis"]["points"]), v0=arrays["sunvis_v0"], offset=arrays["sunvis_offset"],
+                  count=arrays["sunvis_count"], start=arrays["sunvis_start"], end=arrays["sunvis_end"],
+                  delta=arrays["sunvis_delta"])
+
+
+def ramp_values(start: np.ndarray, end: np.ndarray, phase: float) -> np.ndarray:
+    """(L,) float64: each ramp's share done at ``phase``: 0 up to start, 1 from end on, linear
+    between (start == end: a step at start)."""
+    s, e = start.astype(np.float64), end.astype(np.float64)
+    p = float(phase)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inside = (p - s) / (e - s)
+    return np.where(p >= e, 1.0, np.where(p <= s, 0.0, inside))
+
+
+def sun_visibility_at(sunvis: SunVis, phase: float) -> np.ndarray:
+    """V_sun of every atlas texel at ``phase`` in [0, 1] (1: the cycle's end, sunset), (H, W)
+    float32: (v0 + sum of the texel's ramps' delta x their share done) / M. Exactly the bake's
+    V_sun (k / M) at each sample phase where the texel faces the sun."""
+    p = float(phase)
+    if not 0.0 <= p <= 1.0:
+        raise ValueError(f"phase must be in [0, 1], got {phase}")
+    contrib = sunvis.delta.astype(np.float64) * ramp_values(sunvis.start, sunvis.end, p)
+    c = np.concatenate([[0.0], np.cumsum(contrib)])
+    off = sunvis.offset.astype(np.int64)
+    total = c[off + sunvis.count] - c[off]
+    return ((sunvis.v0.astype(np.float64) + total) / sunvis.points).astype(np.float32)
+
+
+def transitions_per_texel(sunvis: SunVis, mask: np.ndarray) -> np.ndarray:
+    """(covered texels,) the number of ramps of each covered texel."""
+    return sunvis.count[mask]
+
+
+def distribution(counts: np.ndarray) -> dict:
+    """Median, 99th percentile, 99.9th, max and mean of per-texel transition counts, and the share of
+    texels with more than k for k = 2, 4, 6, 8, 12, 16."""
+    counts = np.asarray(counts)
+    if counts.size == 0:
+        return {"texels": 0}
+    return {"texels": int(counts.size), "mean": float(counts.mean()), "median": float(np.median(counts)),
+            "p99": float(np.percentile(counts, 99)), "p999": float(np.percentile(counts, 99.9)),
+            "max": int(counts.max()),
+            "share_above": {str(k): float((counts > k).mean()) for k in (2, 4, 6, 8, 12, 16)}}
+
+
+# --- reading and checking the keys (viewer/assets.py) -------------------------------------------
+
+def expect(path, meta: dict, headers: dict, h: int, w: int) -> list[str]:
+    """The sunvis keys to read from a bake file, checked by their headers; [] where it has none."""
+    present = [k for k in KEYS if k in headers]
+    if not present:
+        return []
+    if len(present) != len(KEYS):
+        raise UserError(f"bake file {path} has {', '.join(present)} but lacks "
+                        f"{', '.join(k for k in KEYS if k not in headers)}: corrupt")
+    sv = meta.get("sunvis")
+    points = sv.get("points") if isinstance(sv, dict) else None
+    if not isinstance(points, int) or isinstance(points, bool) or not 1 <= points <= 256:
+        raise UserError(f"bake file {path} has sun-visibility transitions but no valid meta.sunvis.points")
+    lengths = {headers[k].shape for k in ("sunvis_start", "sunvis_end", "sunvis_delta")}
+    want = {"sunvis_v0": (v0_dtype(points), (h, w)), "sunvis_offset": (np.dtype(np.int32), (h, w)),
+            "sunvis_count": (np.dtype(np.int32), (h, w)), "sunvis_start": (np.dtype(np.float32), None),
+            "sunvis_end": (np.dtype(np.float32), None), "sunvis_delta": (delta_dtype(points), None)}
+    for key, (dtype, shape) in want.items():
+        header = headers[key]
+        bad_shape = header.shape != shape if shape is not None else len(header.shape) != 1
+        if header.dtype != dtype or bad_shape:
+            raise UserError(f"bake file {path}: {key!r} is {header.dtype}{list(header.shape)}, expected "
+                            f"{dtype}{list(shape) if shape else '[L]'}")
+    if len(lengths) != 1:
+        raise UserError(f"bake file {path}: sunvis_start, sunvis_end and sunvis_delta differ in length")
+    return list(KEYS)
+
+
+def check_values(path, meta: dict, arrays: dict) -> None:
+    """Values the headers cannot show: ranges inside the flat arrays, phases ordered in [0, 1],
+    V within [0, M] at the start and the end of every texel's ramps."""
+    if "sunvis_v0" not in arrays:
+        return
+    sv = load(meta, arrays, f"bake file {path}")
+    length = len(sv.start)
+    off, cnt = sv.offset.astype(np.int64), sv.count.astype(np.int64)
+    if (off < 0).any() or (cnt < 0).any() or (off + cnt > length).any():
+        raise UserError(f"bake file {path}: sunvis_offset/sunvis_count name ranges outside the {length} transitions")
+    s, e = sv.start, sv.end
+    if not (np.all(s >= 0) and np.all(e <= 1) and np.all(s <= e)):
+        raise UserError(f"bake file {path}: sunvis_start/sunvis_end must be phases with 0 <= start <= end <= 1")
+    if (sv.v0 > sv.points).any():
+        raise UserError(f"bake file {path}: sunvis_v0 exceeds the {sv.points} points of a texel")
+    c = np.concatenate([[0], np.cumsum(sv.delta.astype(np.int64))])
+    final = sv.v0.astype(np.int64) + c[off + cnt] - c[off]
+    if (final < 0).any() or (final > sv.points).any():
+        raise UserError(f"bake file {path}: a texel's sun-visibility transitions leave [0, {sv.points}] points")
+
+
+# --- direct tracing at any phase (tests and measurements) -----------------------------------------
+
+@dataclass
+class TexelRays:
+    """A bake's texels and their jittered shadow-ray origins, rebuilt from its scene and settings
+    (the bake's own atlas and G-buffer steps: the same points, bit for bit)."""
+
+    texels: np.ndarray  # (T,) flat atlas index, increasing
+    normals: np.ndarray  # (T, 3) float32 centre normals
+    origins: np.ndarray  # (T, M, 3) float32
+    mask: np.ndarray  # (H, W)
+    triangles: np.ndarray
+
+
+def texel_rays(scene, settings) -> TexelRays:
+    from viewer.bake.atlas import build_atlas
+    from viewer.bake.gbuffer import rasterize
+
+    res = settings.resolution
+    atlas = build_atlas(scene, res, lightmap_uv=settings.lightmap_uv, scale_patterns=settings.lightmap_scale)
+    offset = constants.RAY_OFFSET_REL * scene.diagonal
+    g = rasterize(atlas.uv, scene.triangles, scene.normals[scene.faces].astype(np.float64), scene.face_normals,
+                  atlas.chart, res, settings.shadow_rays, inset=offset)
+    origins = (g.points + g.point_normals * np.float32(offset)).transpose(1, 0, 2)
+    normals = np.ascontiguousarray(g.normal.reshape(-1, 3)[g.texels], dtype=np.float32)
+    return TexelRays(texels=g.texels, normals=normals, origins=np.ascontiguousarray(origins, dtype=np.float32),
+                     mask=g.mask, triangles=scene.triangles)
+
+
+def traced_visibility(rays: TexelRays, phases, yaw_deg: float, tracer=None) -> np.ndarray:
+    """(P, T) float32: V_sun of every covered texel traced directly at each phase (every point's
+    shadow ray, whichever way the texel faces), and (P, T, B) uint8 the bits."""
+    from viewer.bake.raytrace import OcclusionTracer
+
+    tracer = tracer or OcclusionTracer(rays.triangles)
+    phases = np.atleast_1d(np.asarray(phases, dtype=np.float64))
+    t, m = rays.origins.shape[:2]
+    out = np.empty((len(phases), t), dtype=np.float32)
+    bits = np.empty((len(phases), t, bit_bytes(m)), dtype=np.uint8)
+    for k, p in enumerate(phases):
+        sun = toward_sun(p, yaw_deg).astype(np.float32)
+        out[k] = sun_visibility_bits(tracer, rays.origins, sun, bits[k])
+    return out, bits

@@ -107,7 +107,7 @@ def test_reference_is_the_bakes_own_visibility_at_every_sample(small_bake, sunvi
 def test_reference_matches_shadow_rays_between_samples(small_bake, sunvis, rays):
     """(b) At random phases between samples, the reference is V traced at that phase from the same
     points, up to the ramps: wrong by at most 2 points, by more than 1 point only inside a ramp, and
-    wrong at all on a small share of texels (measured: 0.8 %), mean error 0.002 points."""
+    wrong at all on a small share of texels (measured: 0.7 %), mean error 0.002 points."""
     meta, _ = small_bake
     n, m, yaw = meta["N"], meta["shadow_rays"], meta["yaw_deg"]
     rng = np.random.default_rng(5)
@@ -121,6 +121,9 @@ def test_reference_matches_shadow_rays_between_samples(small_bake, sunvis, rays)
     assert np.all(err[~inside] <= 1.0), "an error above one point outside any ramp"
     assert (err > 0).mean() < 0.02
     assert err.mean() < 0.005
+    # inside ramps the line through the middle of each step of the staircase: measured 0.29 points
+    # on average (a ramp from the first switch to the last: 0.42)
+    assert err[inside].mean() < 0.35
     # outside ramps only the bisection's precision is left: far rarer than inside
     assert (err[~inside] > 0).mean() < 0.1 * (err[inside] > 0).mean()
     # the test has teeth: between samples V does change on many texels

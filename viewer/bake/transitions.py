@@ -175,9 +175,11 @@ class FlipFinder:
         first = facing & (self.last_index < 0)
         if first.any():
             self.v0[first] = _popcount_rows(bits[first])
-        diff = bits ^ self.last
-        diff *= (facing & ~first)[:, None]  # a switch only between two facing grid phases
-        r, byte = np.nonzero(diff)
+        diff = (bits ^ self.last).reshape(-1)
+        valid = facing & ~first  # a switch only between two facing grid phases
+        idx = np.flatnonzero(diff * (np.repeat(valid, diff.size // len(valid)) if diff.size != len(valid) else valid))
+        r, byte = np.divmod(idx, self.last.shape[1])
+        diff = diff.reshape(self.last.shape)
         if len(r):
             onehot = np.unpackbits(diff[r, byte][:, None], axis=1, bitorder="little")
             k, bit = np.nonzero(onehot)

@@ -1,7 +1,7 @@
 """Measurements of the bake's sun-visibility transitions (issue 12; viewer/bake/transitions.py).
 
     python docs/sunvis_stats.py counts [--resolution 1024] [--scenes ...] [--json FILE]
-    python docs/sunvis_stats.py thin [--resolution 256] [--factor 8] [--scenes ...] [--json FILE]
+    python docs/sunvis_stats.py thin [--resolution 256] [--factor 8] [--every 1] [--scenes ...] [--json FILE]
     python docs/sunvis_stats.py steps [--resolution 256] [--steps 3,5,7,9] [--json FILE]
 
 ``counts``: bakes each scene (direct light only: the transitions do not depend on bounces; N = 128)
@@ -103,9 +103,9 @@ def thin(args):
                 pool.collect(0)
                 return np.unpackbits(pool.sun_bits[0], axis=1, bitorder="little")[:, :m].astype(bool)
 
-            start = bits_at(0.0)
-            for i in range(n):
+            for i in range(0, n, args.every):
                 lo, hi = i / n, (i + 1) / n
+                start = bits_at(lo)
                 facing = np.ones(t, dtype=bool)
                 switches = np.zeros((t, m), dtype=np.int16)
                 fine = [start]
@@ -113,7 +113,7 @@ def thin(args):
                 for k in range(1, f + 1):
                     p = lo + (hi - lo) * k / f
                     facing &= rays.normals @ toward_sun(p, settings.yaw_deg).astype(np.float32) > 0
-                    cur = bits_at(p) if p < 1 else bits_at(1.0)
+                    cur = bits_at(p)
                     switches += prev != cur
                     fine.append(cur)
                     prev = cur
@@ -134,13 +134,13 @@ def thin(args):
                     away += (b[facing] != end[facing]) & missed
                 totals["missed_point_steps"] += int(away.sum())
                 totals["facing_point_steps"] += sw.size * f
-                start = end
         totals["seconds"] = time.perf_counter() - t0
         flips = totals["switching"] - totals["missed_pairs"]  # point switches the samples show (ends differ)
         totals["missed_pairs_per_flip"] = totals["missed_pairs"] / max(flips, 1)
         totals["extra_odd_per_flip"] = totals["extra_odd"] / max(flips, 1)
         totals["missed_time_share"] = totals["missed_point_steps"] / max(totals["facing_point_steps"], 1)
-        out[Path(spec).stem] = {"resolution": args.resolution, "samples": n, "factor": f, **totals}
+        out[Path(spec).stem] = {"resolution": args.resolution, "samples": n, "factor": f, "every": args.every,
+                                **totals}
         print(json.dumps({Path(spec).stem: out[Path(spec).stem]}), flush=True)
     return out
 
@@ -185,6 +185,7 @@ def main(argv=None):
     parser.add_argument("--samples", type=int, default=128)
     parser.add_argument("--factor", type=int, default=8)
     parser.add_argument("--steps", default="3,5,7,9")
+    parser.add_argument("--every", type=int, default=1, help="thin: every how many sample intervals to trace")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args(argv)
     args.scenes = args.scenes or SCENES

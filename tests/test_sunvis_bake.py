@@ -246,8 +246,10 @@ def _slow_ramps(key, switch, sign, cell, cell_lo, cell_hi, tolerance):
 
     def fit(ts, lo, hi):
         d = len(ts)
-        g = (ts[-1] - ts[0]) / (d - 1) if d > 1 else 0.0
-        s, e = max(ts[0] - g / 2, lo), min(ts[-1] + g / 2, hi)
+        s = e = ts[0]
+        if d > 1 and ts[-1] > ts[0]:  # least squares through (t_k, k - 1/2)
+            slope, icpt = np.polyfit(ts, np.arange(d) + 0.5, 1)
+            s, e = max(-icpt / slope, lo), min((d - icpt) / slope, hi)
         err = 0.0
         if e > s:
             for k, t in enumerate(ts, 1):
@@ -292,7 +294,7 @@ def test_ramps_match_a_plain_implementation_and_stay_within_tolerance():
     centre = rng.uniform(0.05, 0.95, texels)[key] * 1 / 3 + cell_lo
     switch = np.clip(centre + rng.normal(0, 0.01, f) * (1 + 5 * (rng.random(f) < 0.2)), cell_lo + 1e-6, cell_hi - 1e-6)
     sign = np.where(rng.random(f) < 0.5, -1, 1)
-    for tolerance in (0.5, 1.0, 2.0):
+    for tolerance in (0.6, 1.0, 2.0):  # not 0.5: evenly spaced pairs sit exactly on it
         rkey, start, end, delta, splits = tr.make_ramps(key, switch, sign, cell, cell_lo, cell_hi, tolerance)
         slow = sorted(_slow_ramps(key, switch, sign, cell, cell_lo, cell_hi, tolerance), key=lambda r: (r[0], r[1]))
         assert len(slow) == len(rkey)

@@ -18,14 +18,17 @@ the samples (issue 12, the `sunvis` codec's bake side):
    interval of the cycle, which holds p = 0 or p = 1: the facing set of a normal is half of the
    sun's great circle). A point whose bit differs between consecutive facing grid phases is
    bisected there: SUNVIS_BISECTION_STEPS shadow rays at intermediate phases, on the TracePool's
-   helpers (task "sunphase"), place its switch within 2^-(steps + 1) of a sample interval.
+   helpers (task "bisect"), place its switch within 2^-(steps + 1) of a sample interval. The flips
+   are found during the sun stage (``FlipFinder``, in the bake's own process while the helpers
+   trace the next sample) and bisected after it, in batches: the helpers trace one while this
+   process groups the one before into ramps.
 3. A texel's switches, sorted by phase, become ramps: consecutive switches of one sign within one
    sample interval are one ramp (start, end, delta in points), V rising or falling linearly from
-   start to end. For d switches t_1 .. t_d the ramp runs from t_1 - g/2 to t_d + g/2, g their
-   mean spacing (a ramp through the middle of each step of the staircase: for evenly spaced
-   switches it is within half a point of it), clipped to the sample interval; a ramp further
-   than SUNVIS_RAMP_TOLERANCE points from its staircase is split at its largest gap, until none
-   is. A ramp never straddles a sample phase, so at every sample V is exactly the bake's.
+   start to end: the least-squares line through the middles of the steps of the points'
+   staircase (for d evenly spaced switches t_1 .. t_d, g apart, from t_1 - g/2 to t_d + g/2,
+   within half a point of the staircase), clipped to the sample interval; a ramp further than
+   SUNVIS_RAMP_TOLERANCE points from its staircase is split at its widest gap, until none is. A
+   ramp never straddles a sample phase, so at every sample V is exactly the bake's.
 
 Stored (bake file, README "Files"): ``sunvis_v0`` (H, W) the visible points at p = 0,
 ``sunvis_offset``, ``sunvis_count`` (H, W) int32 each texel's range of ramps (sorted by start) in
@@ -51,7 +54,6 @@ from viewer.errors import UserError
 from viewer.sun import toward_sun
 
 KEYS = ("sunvis_v0", "sunvis_offset", "sunvis_count", "sunvis_start", "sunvis_end", "sunvis_delta")
-_BLOCK = 1 << 16  # texels per block of the flip search (bounds its temporaries to ~(N + 1) x 64k bytes)
 _RAY_CHUNK = 1 << 20  # rays per Embree call in the search (bounds the gathered origins and directions)
 
 
@@ -134,7 +136,7 @@ class SearchInfo:
         return {"points": int(points), "grid": "the samples i / N and p = 1 (sunset, the end of the cycle)",
                 "bisection_steps": steps, "precision_samples": 2.0 ** -(steps + 1),
                 "ramp_tolerance_points": constants.SUNVIS_RAMP_TOLERANCE,
-                "ramp": "V = (v0 + sum delta * clamp((p - start) / (end - start), 0, 1)) / points; "
+                "ramp": "V = clamp((v0 + sum delta * clamp((p - start) / (end - start), 0, 1)) / points, 0, 1); "
                         "start == end: a step at start",
                 "facing": "only phases with N.s > 0 are searched; elsewhere V holds its nearest facing value",
                 "flips": int(self.flips), "rays": int(self.rays), "transitions": int(self.ramps),
@@ -246,6 +248,25 @@ def _float32_inside(lo: np.ndarray, hi: np.ndarray, s: np.ndarray, e: np.ndarray
     return s32, np.maximum(e32, s32)
 
 
+def _fit(sw: np.ndarray, starts: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+    """Each run's ramp (start, end): the least-squares line through the middles of its staircase's
+    steps, the points (t_k, k - 1/2) for switches t_1 <= .. <= t_d (for evenly spaced switches, g
+    apart, the ramp from t_1 - g/2 to t_d + g/2), clipped to its interval [lo, hi]; a single switch
+    (or d coincident ones) is a step, start == end."""
+    run = np.repeat(np.arange(len(starts)), d)
+    rank = np.arange(len(sw)) - starts[run] + 1
+    mean_t = np.add.reduceat(sw, starts) / d
+    dt = sw - mean_t[run]  # centred: no cancellation for phases near 1
+    var = np.add.reduceat(dt * dt, starts) / d
+    cov = np.add.reduceat((rank - 0.5) * dt, starts) / d
+    ok = (d > 1) & (var > 0) & (cov > 0)
+    half = np.where(ok, 0.5 * d * var / np.where(ok, cov, 1.0), 0.0)  # (d / 2) / slope
+    t1 = sw[starts]
+    s = np.where(ok, np.maximum(mean_t - half, lo), t1)
+    e = np.where(ok, np.minimum(mean_t + half, hi), t1)
+    return s, e
+
+
 def make_ramps(key: np.ndarray, switch: np.ndarray, sign: np.ndarray, cell: np.ndarray, cell_lo: np.ndarray,
                cell_hi: np.ndarray, tolerance: float):
     """Group point switches into ramps.
@@ -274,10 +295,7 @@ def make_ramps(key: np.ndarray, switch: np.ndarray, sign: np.ndarray, cell: np.n
         starts = np.flatnonzero(sb)
         d = np.diff(np.append(starts, len(sub)))
         run = np.cumsum(sb) - 1
-        t1, td = sw[starts], sw[starts + d - 1]
-        g = np.where(d > 1, (td - t1) / np.maximum(d - 1, 1), 0.0)
-        s = np.maximum(t1 - 0.5 * g, cell_lo[sub[starts]])
-        e = np.minimum(td + 0.5 * g, cell_hi[sub[starts]])
+        s, e = _fit(sw, starts, d, cell_lo[sub[starts]], cell_hi[sub[starts]])
         span = e - s
         rank = np.arange(len(sub)) - starts[run] + 1  # 1-based rank of each switch in its ramp
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -295,10 +313,7 @@ def make_ramps(key: np.ndarray, switch: np.ndarray, sign: np.ndarray, cell: np.n
     # the final ramps' fit, on every switch
     starts = np.flatnonzero(brk)
     d = np.diff(np.append(starts, f))
-    t1, td = switch[starts], switch[starts + d - 1]
-    g = np.where(d > 1, (td - t1) / np.maximum(d - 1, 1), 0.0)
-    s = np.maximum(t1 - 0.5 * g, cell_lo[starts])
-    e = np.minimum(td + 0.5 * g, cell_hi[starts])
+    s, e = _fit(switch, starts, d, cell_lo[starts], cell_hi[starts])
     delta = np.add.reduceat(sign.astype(np.int64), starts)
     start32, end32 = _float32_inside(cell_lo[starts], cell_hi[starts], s, e)
     rkey = key[starts]
@@ -439,8 +454,8 @@ def ramp_values(start: np.ndarray, end: np.ndarray, phase: float) -> np.ndarray:
 
 def sun_visibility_at(sunvis: SunVis, phase: float) -> np.ndarray:
     """V_sun of every atlas texel at ``phase`` in [0, 1] (1: the cycle's end, sunset), (H, W)
-    float32: (v0 + sum of the texel's ramps' delta x their share done) / M. Exactly the bake's
-    V_sun (k / M) at each sample phase where the texel faces the sun."""
+    float32: (v0 + sum of the texel's ramps' delta x their share done) / M, clamped to [0, 1].
+    Exactly the bake's V_sun (k / M) at each sample phase where the texel faces the sun."""
     p = float(phase)
     if not 0.0 <= p <= 1.0:
         raise ValueError(f"phase must be in [0, 1], got {phase}")
@@ -448,7 +463,9 @@ def sun_visibility_at(sunvis: SunVis, phase: float) -> np.ndarray:
     c = np.concatenate([[0.0], np.cumsum(contrib)])
     off = sunvis.offset.astype(np.int64)
     total = c[off + sunvis.count] - c[off]
-    return ((sunvis.v0.astype(np.float64) + total) / sunvis.points).astype(np.float32)
+    # clamped: overlapping ramps of opposite signs (each widened by half a step) can overshoot a
+    # little between samples; at the samples V is a whole number of points in [0, M] anyway
+    return np.clip((sunvis.v0.astype(np.float64) + total) / sunvis.points, 0.0, 1.0).astype(np.float32)
 
 
 def transitions_per_texel(sunvis: SunVis, mask: np.ndarray) -> np.ndarray:

@@ -382,3 +382,25 @@ def test_no_sun_transitions_bakes_without_the_keys(tmp_path):
     assert proc.returncode == 0, proc.stderr
     meta, arrays = read_bake(out)
     assert meta["sun_transitions"] is False and "sunvis" not in meta and "sunvis_v0" not in arrays
+
+
+def test_exact_at_samples_when_i_over_n_is_not_a_float32():
+    """N = 12: i / N rounds in float32 (the file's phases and a GPU's); no ramp may cover a sample
+    either way (five-cubes, 48^2, 12 shadow rays: two bytes of bits per texel)."""
+    from viewer.bake import bake
+    from viewer.scene import builtin_scene
+
+    scene = builtin_scene("five-cubes")
+    settings = BakeSettings(resolution=48, samples=12, shadow_rays=12, bounces=0)
+    result = bake(scene, settings, progress=False)
+    sv = tr.load(result.meta, result.arrays)
+    assert sv.points == 12 and len(sv.start) > 50
+    rays = tr.texel_rays(scene, settings)
+    traced, _ = tr.traced_visibility(rays, np.arange(12) / 12, settings.yaw_deg)
+    for i in range(12):
+        facing = _facing(rays, i / 12, settings.yaw_deg)
+        for phase in (i / 12, float(np.float32(i / 12))):
+            v = tr.sun_visibility_at(sv, phase).reshape(-1)[rays.texels]
+            assert np.array_equal(np.round(v * 12)[facing], np.round(traced[i] * 12)[facing])
+            whole = (np.round(v.astype(np.float64) * 12) / 12).astype(np.float32)
+            assert np.array_equal(v, whole), f"phase {phase!r}: a ramp covers the sample"

@@ -88,12 +88,13 @@ def _bisect_rows(tracer, origins, specs, a, b, yaw_deg):
     from viewer.bake.transitions import bisect_switches
 
     arrays = {key: _Shared(shape, dtype, name=name) for key, (name, shape, dtype) in specs.items()}
+    x = None
     try:
         x = {key: s.array[a:b] for key, s in arrays.items()}
         x["switch"][...] = bisect_switches(tracer, origins.reshape(-1, 3), x["point"], x["before"], x["lo"], x["hi"],
                                            x["steps"], yaw_deg)
-        del x
     finally:
+        x = None  # the views go before their shared memory closes
         for s in arrays.values():
             s.close()
 

@@ -122,7 +122,7 @@ def method_from_row(codec, row, bake_meta, bake_arrays, covered) -> Method:
 
 
 def build_methods(truth_meta, truth_arrays, samples: int, factor: int, log=print,
-                  codecs=None) -> tuple[list[Method], dict, np.ndarray]:
+                  codecs=None, sample_bake=None) -> tuple[list[Method], dict, np.ndarray]:
     """Every report row of every codec (or of ``codecs``, names), built from every ``factor``-th truth
     lightmap. A codec whose bake keys the truth lacks is left out (with a line in the log)."""
     truth = truth_arrays["samples"]
@@ -134,6 +134,18 @@ def build_methods(truth_meta, truth_arrays, samples: int, factor: int, log=print
     base_meta = dict(truth_meta, N=samples)
     base_arrays = dict(truth_arrays, samples=base, phase=truth_arrays["phase"][::factor],
                        toward_sun=truth_arrays["toward_sun"][::factor])
+    if sample_bake is not None:
+        # what the truth knows at its own N x factor phases and an N-sample bake would not: the sun's
+        # visibility transitions, searched from the N-sample grid (the truth's are exact at every truth
+        # phase, which would flatter a codec that reads them)
+        from viewer.bake.transitions import KEYS as SUNVIS_KEYS
+
+        s_meta, s_arrays = sample_bake
+        for key in SUNVIS_KEYS:
+            base_arrays.pop(key, None)
+            if key in s_arrays:
+                base_arrays[key] = s_arrays[key]
+        base_meta["sunvis"] = s_meta.get("sunvis")
     base_c = base.reshape(samples, h * w, 3)[:, covered]
     methods = []
     for name in (CODECS if codecs is None else codecs):
@@ -233,7 +245,10 @@ def run_quality(scene_spec: str, resolution: int, samples: int, factor: int, jso
     settings = BakeSettings(resolution=resolution, samples=samples * factor)
     settings.validate()
     _, truth_meta, truth_arrays = load_or_bake(scene, settings, progress=progress, log=log)
-    methods, geometry, _ = build_methods(truth_meta, truth_arrays, samples, factor, log=log)
+    sample_settings = BakeSettings(resolution=resolution, samples=samples)
+    _, sample_meta, sample_arrays = load_or_bake(scene, sample_settings, progress=progress, log=log)
+    methods, geometry, _ = build_methods(truth_meta, truth_arrays, samples, factor, log=log,
+                                         sample_bake=(sample_meta, sample_arrays))
     results = []
     with progress_bar(len(methods), "quality", progress, unit="method") as bar:
         for method in methods:

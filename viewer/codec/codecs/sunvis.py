@@ -1,0 +1,242 @@
+"""Codec ``sunvis``: the light split the way the bake makes it (issue 12), each part coded by what
+it is.
+
+* direct = SUN_RGB max(N . s(p), 0) V_sun(texel, p), evaluated at the exact phase: s(p) analytic
+  (viewer/sun.py), N the texel's baked normal, V_sun from the bake's sun-visibility transitions
+  (viewer/bake/transitions.py: the value at p = 0 and ramps found by bisection between samples),
+  so shadow edges are as sharp as the bake's and in the right place at any phase, and the sun sets
+  and rises analytically (no blend across the wrap);
+* sky = sky_strength SKY_RGB V_sky sky_scale(p), analytic with the baked V_sky;
+* the rest (bounce light and emission: smooth in time and space) in linear light, the samples'
+  linear value minus the two analytic terms at each sample, coded with few per-tile principal
+  components (viewer/codec/pca.py) over an affine 8-bit range.
+
+The light at a phase is the sum in linear light, encoded to the samples' sRGB codes. It needs the
+bake's normals, sky visibility and transitions: a bake made elsewhere (``--bake-file`` without the
+``sunvis_*`` keys) cannot use it (``pca`` can).
+
+Memory (``bytes_for_atlas``) counts what a GPU layout needs per texel: V at p = 0 (1 byte), the
+ramps' offset and count packed in 4 bytes, each ramp's start and end as 16-bit phases and its
+delta (5 bytes), the normal (4 bytes, octahedral 16-bit), V_sky (1 byte), and the rest's layers
+and tables; the file keeps the bake's own wider types.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from viewer import constants
+from viewer.codec import pca
+from viewer.codec.base import VALUE_RANGE, Decoded, ReportRow, TemporalCodec
+from viewer.errors import UserError
+
+DEFAULT_K = 4  # layers of the rest (bounce light); measured on thesis-room, docs/quality.md
+TRANSITION_KEYS = ("sunvis_v0", "sunvis_offset", "sunvis_count", "sunvis_start", "sunvis_end", "sunvis_delta")
+REST_KEYS = ("coeffs", "basis", "mean", "offset", "step")
+GPU_BYTES_PER_TEXEL = 1 + 4 + 4 + 1  # v0, packed offset/count, octahedral normal, V_sky
+GPU_BYTES_PER_RAMP = 5  # start, end (uint16 phases), delta (int8)
+
+
+def lighting(meta: dict) -> dict:
+    """The analytic terms' constants, from the bake's meta (so a bake made with other constants is
+    rebuilt with its own)."""
+    light = meta.get("lighting", {})
+    return {"sun_rgb": np.asarray(light.get("sun_rgb", constants.SUN_RGB), np.float32),
+            "sky_rgb": np.asarray(light.get("sky_rgb", constants.SKY_RGB), np.float32),
+            "night": float(light.get("sky_night_fraction", constants.SKY_NIGHT_FRACTION)),
+            "sky_strength": float(meta.get("sky_strength", 1.0)),
+            "yaw_deg": float(meta.get("yaw_deg", constants.SUN_YAW_DEG))}
+
+
+def analytic(consts: dict, normal: np.ndarray, sky: np.ndarray, visibility: np.ndarray, phase: float) -> np.ndarray:
+    """(X, 3) float32 linear light of the direct sun and the sky at ``phase`` for texels with normals
+    (X, 3), V_sky (X,) and V_sun (X,), as the bake computes them (float32, viewer/bake/__init__.py)."""
+    from viewer.sun import elevation_param, toward_sun
+
+    s = toward_sun(float(phase), consts["yaw_deg"]).astype(np.float32)
+    ndotl = np.maximum(normal.astype(np.float32) @ s, np.float32(0.0))
+    theta = elevation_param(float(phase))
+    scale = np.float32(consts["night"] + (1.0 - consts["night"]) * max(float(np.cos(theta)), 0.0))
+    out = (ndotl * visibility)[:, None] * consts["sun_rgb"]
+    out += (np.float32(consts["sky_strength"]) * scale * sky)[:, None] * consts["sky_rgb"]
+    return out
+
+
+def _transitions(meta, arrays):
+    from viewer.bake import transitions
+
+    return transitions.load({"sunvis": {"points": meta["points"]}}, arrays, "the encoding")
+
+
+class SunvisDecoded(Decoded):
+    def __init__(self, meta, arrays, texels=None):
+        from viewer.bake import transitions
+
+        self.meta, self.arrays = meta, arrays
+        h, w = int(meta["H"]), int(meta["W"])
+        self.consts = lighting(meta)
+        self.vis = _transitions(meta, arrays)
+        self.texels = np.arange(h * w) if texels is None else np.asarray(texels)
+        self.shape = (h, w) if texels is None else (len(self.texels),)
+        self.normal = arrays["normal"].reshape(-1, 3)[self.texels].astype(np.float32)
+        self.sky = arrays["sky_visibility"].reshape(-1)[self.texels].astype(np.float32)
+        rest = {k: arrays["rest_" + k] for k in REST_KEYS}
+        self.rest_q = rest["coeffs"].reshape(rest["coeffs"].shape[0], -1, 3)[:, self.texels].astype(np.float32)
+        self.rest_tables = {k: rest[k] for k in REST_KEYS[1:]}
+        self.tid = pca.tile_index(h, w, int(meta["tiles"])).reshape(-1)[self.texels]
+        self.lo, self.hi = np.asarray(meta["rest_lo"], np.float32), np.asarray(meta["rest_hi"], np.float32)
+        self.n = int(meta["N"])
+        self._transitions = transitions
+
+    def restrict(self, texels):
+        return SunvisDecoded(self.meta, self.arrays, np.asarray(texels))
+
+    def rest(self, phase: float) -> np.ndarray:
+        """(X, 3) float32 linear light of the rest (bounce light, emission) at ``phase``."""
+        weight, bias = pca.weights(self.rest_tables, float(phase) * self.n)
+        codes = np.einsum("kxc,xk->xc", self.rest_q, weight[self.tid]) + bias[self.tid][:, None]
+        return self.lo + codes * ((self.hi - self.lo) / np.float32(pca.LEVELS))
+
+    def linear(self, phase: float) -> np.ndarray:
+        v = self._transitions.sun_visibility_at(self.vis, float(phase)).reshape(-1)[self.texels]
+        return analytic(self.consts, self.normal, self.sky, v, phase) + self.rest(phase)
+
+    def _one(self, phase: float) -> np.ndarray:
+        from viewer.color import srgb_oetf
+
+        light = np.clip(self.linear(phase), 0.0, 1.0)
+        out = (srgb_oetf(light) * np.float32(255.0)).astype(np.float32)
+        np.clip(out, *VALUE_RANGE, out=out)
+        return out
+
+    def expand(self, phase):
+        p = np.asarray(phase, dtype=np.float64)
+        out = np.stack([self._one(x) for x in p.reshape(-1)])
+        return out.reshape(p.shape + self.shape + (3,))
+
+
+class SunvisCodec(TemporalCodec):
+    name = "sunvis"
+    version = 1
+    transform = "sun-visibility+pca-rest"
+    rule = "per-texel"
+    needs = ("samples", "mask", "uv", "normal", "sky_visibility", *TRANSITION_KEYS)
+
+    def options(self, n, K=None, quantizer=None, prefilter=None, tiles=None):
+        k = min(DEFAULT_K, n) if K is None else K
+        tiles = constants.PCA_TILES if tiles is None else tiles
+        if not isinstance(k, (int, np.integer)) or isinstance(k, bool) or not 1 <= k <= n:
+            raise UserError(f"--coeffs (the sunvis codec's layers of bounce light) must be in [1, N] = [1, {n}], got {k}")
+        if not isinstance(tiles, (int, np.integer)) or isinstance(tiles, bool) or not 1 <= tiles <= 256:
+            raise UserError(f"the sunvis codec's tiles per side must be in [1, 256], got {tiles}")
+        if quantizer not in (None, "affine8"):
+            raise UserError(f"the sunvis codec stores its bounce light with affine8, not {quantizer!r}")
+        if prefilter not in (None, "none"):
+            raise UserError(f"the sunvis codec takes no prefilter (got {prefilter!r})")
+        return {"K": int(k), "quantizer": "affine8", "prefilter": "none", "tiles": int(tiles)}
+
+    def describe(self, options):
+        return (f"sun visibility transitions + bounce light in K = {options['K']} per-tile layers "
+                f"({options['tiles']}x{options['tiles']} tiles)")
+
+    def cache_tag(self, options):
+        return f"k{options['K']}-t{options['tiles']}"
+
+    def memory_bytes(self, n, h, w, options):
+        texels = h * w
+        return 150 * 2**20 + texels * (3 * n + 45) + texels * 3 * n * 6 + texels * 3 * options["K"] * 5
+
+    def encode(self, bake_meta, bake_arrays, options, progress=None):
+        from viewer.bake import transitions
+        from viewer.color import decode_u8
+
+        samples = bake_arrays["samples"]
+        n, h, w = samples.shape[:3]
+        options = self.options(n, K=options.get("K"), quantizer=options.get("quantizer"),
+                               prefilter=options.get("prefilter"), tiles=options.get("tiles"))
+        if not isinstance(bake_meta.get("sunvis"), dict):
+            raise UserError("the bake has no sun-visibility transitions (meta.sunvis): bake it again with dynlight")
+        consts = lighting(bake_meta)
+        points = int(bake_meta["sunvis"]["points"])
+        vis = transitions.load(bake_meta, bake_arrays, "the bake")
+        normal = bake_arrays["normal"].reshape(-1, 3).astype(np.float32)
+        sky = bake_arrays["sky_visibility"].reshape(-1).astype(np.float32)
+        rest = np.empty((n, h * w, 3), np.float32)
+        for i in range(n):  # the rest at each sample: the sample's linear light minus the analytic terms
+            phase = i / n
+            v = transitions.sun_visibility_at(vis, phase).reshape(-1)
+            rest[i] = decode_u8(samples[i].reshape(-1, 3)) - analytic(consts, normal, sky, v, phase)
+        covered = bake_arrays["mask"].reshape(-1).astype(bool)
+        lo = rest[:, covered].min(axis=(0, 1)) if covered.any() else np.zeros(3, np.float32)
+        hi = rest[:, covered].max(axis=(0, 1)) if covered.any() else np.ones(3, np.float32)
+        hi = np.where(hi > lo, hi, lo + 1e-6).astype(np.float32)
+        codes = np.clip(np.rint((rest - lo) / (hi - lo) * np.float32(pca.LEVELS)), 0, pca.LEVELS).astype(np.uint8)
+        del rest
+        fitted = pca.fit(codes.reshape(n, h, w, 3), bake_arrays["mask"], options["K"], options["tiles"])
+        if progress is not None:
+            progress(h)
+        arrays = {"rest_" + k: v for k, v in fitted.items()}
+        arrays.update({k: np.asarray(bake_arrays[k]) for k in TRANSITION_KEYS})
+        arrays["normal"] = np.asarray(bake_arrays["normal"], np.float32)
+        arrays["sky_visibility"] = np.asarray(bake_arrays["sky_visibility"], np.float32)
+        meta = {"transform": self.transform, "quantizer": "affine8", "prefilter": "none", "N": int(n),
+                "K": int(options["K"]), "H": int(h), "W": int(w), "tiles": int(options["tiles"]), "center": 0.0,
+                "value_range": [0, 255], "clipped": 0, "points": points,
+                "rest_lo": [float(x) for x in lo], "rest_hi": [float(x) for x in hi],
+                "lighting": {"sun_rgb": [float(x) for x in consts["sun_rgb"]],
+                             "sky_rgb": [float(x) for x in consts["sky_rgb"]],
+                             "sky_night_fraction": consts["night"]},
+                "sky_strength": consts["sky_strength"], "yaw_deg": consts["yaw_deg"]}
+        return meta, arrays
+
+    def expect(self, path, meta, headers):
+        if meta.get("transform") != self.transform:
+            raise UserError(f"encoded file {path} uses transform {meta.get('transform')!r}; the sunvis codec uses "
+                            f"{self.transform!r}")
+        for key in ("N", "K", "H", "W", "tiles", "points"):
+            v = meta.get(key)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise UserError(f"encoded file {path}: meta {key!r} must be a positive integer, got {v!r}")
+        for key in ("rest_lo", "rest_hi"):
+            v = meta.get(key)
+            if not isinstance(v, list) or len(v) != 3 or not all(isinstance(x, (int, float)) for x in v):
+                raise UserError(f"encoded file {path}: meta {key!r} must be 3 numbers")
+        n, k, h, w, t = meta["N"], meta["K"], meta["H"], meta["W"], meta["tiles"] ** 2
+        want = {"rest_coeffs": (np.uint8, (k, h, w, 3)), "rest_basis": (np.float16, (t, n, k)),
+                "rest_mean": (np.float16, (t, n)), "rest_offset": (np.float32, (t, k)),
+                "rest_step": (np.float32, (t, k)), "normal": (np.float32, (h, w, 3)),
+                "sky_visibility": (np.float32, (h, w))}
+        for name, (dtype, shape) in want.items():
+            a = headers.get(name)
+            if a is None or a.dtype != dtype or tuple(a.shape) != shape:
+                raise UserError(f"encoded file {path}: the sunvis codec needs {name!r} {np.dtype(dtype)}{list(shape)}")
+        from viewer.bake import transitions
+
+        return [*want, *transitions.expect(path, {"sunvis": {"points": meta["points"]}}, headers, h, w)]
+
+    def check_values(self, path, meta, arrays):
+        from viewer.bake import transitions
+
+        for name in ("rest_basis", "rest_mean", "rest_offset", "rest_step", "normal", "sky_visibility"):
+            if not np.isfinite(arrays[name]).all():
+                raise UserError(f"encoded file {path}: {name!r} holds non-finite values")
+        transitions.check_values(path, {"sunvis": {"points": meta["points"]}}, arrays)
+
+    def decode(self, meta, arrays):
+        return SunvisDecoded(meta, arrays)
+
+    def bytes_for_atlas(self, meta, arrays, h, w):
+        scale = (h * w) / (int(meta["H"]) * int(meta["W"]))
+        ramps = len(arrays["sunvis_start"]) * scale
+        tables = sum(arrays["rest_" + k].nbytes for k in REST_KEYS[1:])
+        return int(round(h * w * (GPU_BYTES_PER_TEXEL + 3 * int(meta["K"])) + ramps * GPU_BYTES_PER_RAMP + tables))
+
+    def stored_bytes(self, arrays):
+        return int(sum(a.nbytes for k, a in arrays.items() if k not in ("mask", "uv")))
+
+    def report_rows(self, n):
+        return [ReportRow(f"sunvis-{k}", {"K": k}, notes="transitions + analytic sun and sky, rest in per-tile PCA")
+                for k in (2, 4, 8)]
+
+
+CODEC = SunvisCodec()

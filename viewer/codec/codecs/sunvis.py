@@ -97,8 +97,12 @@ class SunvisDecoded(Decoded):
         codes = np.einsum("kxc,xk->xc", self.rest_q, weight[self.tid]) + bias[self.tid][:, None]
         return self.lo + codes * ((self.hi - self.lo) / np.float32(pca.LEVELS))
 
+    def visibility(self, phase: float) -> np.ndarray:
+        """(X,) float32 V_sun at ``phase``, from the transitions."""
+        return self._transitions.sun_visibility_at(self.vis, float(phase)).reshape(-1)[self.texels]
+
     def linear(self, phase: float) -> np.ndarray:
-        v = self._transitions.sun_visibility_at(self.vis, float(phase)).reshape(-1)[self.texels]
+        v = self.visibility(phase)
         return analytic(self.consts, self.normal, self.sky, v, phase) + self.rest(phase)
 
     def _one(self, phase: float) -> np.ndarray:

@@ -1,0 +1,103 @@
+"""The `sunvis` codec (viewer/codec/codecs/sunvis.py): against the truth between samples, the
+shadow edge in the right place, the wrap interval, and bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tests.conftest import run_cli
+
+RES, N, FACTOR = 64, 16, 8
+
+
+@pytest.fixture(scope="module")
+def pair():
+    """thesis-room at 64^2 with bounce light: the N-sample bake and its truth at FACTOR x the rate."""
+    from viewer.bake import BakeSettings, bake
+    from viewer.scene import builtin_scene
+
+    scene = builtin_scene("thesis-room")
+    base = bake(scene, BakeSettings(resolution=RES, samples=N), progress=False)
+    truth = bake(scene, BakeSettings(resolution=RES, samples=N * FACTOR), progress=False)
+    return base, truth
+
+
+def _decoded(base, k=4):
+    from viewer.codec.codecfile import encode
+    from viewer.codec.registry import get_codec
+
+    meta, arrays = encode("sunvis", base.meta, base.arrays, {"K": k})
+    return get_codec("sunvis").decode(meta, arrays)
+
+
+def _psnr(a, b):
+    return 10 * np.log10(255.0 ** 2 / np.mean((a.astype(np.float64) - b) ** 2))
+
+
+def test_between_samples_it_beats_lerp_by_far_and_keeps_the_wrap(pair):
+    """At the truth's phases between samples (every one but the samples): sunvis above 44 dB and
+    10 dB above lerp of the same samples; in the wrap interval (sunset, before the cycle restarts)
+    far better than lerp, which blends toward sunrise."""
+    from viewer.codec.codecs.lerp import sample_pair
+
+    base, truth = pair
+    mask = truth.arrays["mask"]
+    dec = _decoded(base).restrict(np.flatnonzero(mask.reshape(-1)))
+    samples = base.arrays["samples"].reshape(N, -1, 3)[:, mask.reshape(-1)].astype(np.float32)
+    got, lerp, ref, wrap = [], [], [], []
+    for j in range(N * FACTOR):
+        if j % FACTOR == 0:
+            continue
+        p = j / (N * FACTOR)
+        i0, i1, t = sample_pair(p, N)
+        got.append(dec.expand(p))
+        lerp.append(samples[i0] * (1 - t) + samples[i1] * t)
+        ref.append(truth.arrays["samples"][j].reshape(-1, 3)[mask.reshape(-1)])
+        wrap.append(j > (N - 1) * FACTOR)
+    got, lerp, ref, wrap = map(np.asarray, (got, lerp, ref, wrap))
+    inner = ~wrap
+    s, l_ = _psnr(got[inner], ref[inner]), _psnr(lerp[inner], ref[inner])
+    assert s > 44.0 and s > l_ + 10.0, (s, l_)
+    w_s, w_l = _psnr(got[wrap], ref[wrap]), _psnr(lerp[wrap], ref[wrap])
+    assert w_s > 35.0 and w_s > w_l + 15.0, (w_s, w_l)  # (at N = 16 the wrap is a sixteenth of the day)
+
+
+def test_the_shadow_edges_are_where_the_truth_has_them(pair):
+    """Between two samples the shadow edges move on: the texels sunvis calls lit (V_sun > 1/2) are the
+    truth's lit texels but for a fraction of the truth's own edge texels (0 < V < 1); lerp of the two
+    samples' V_sun misplaces the whole band the edges sweep between the samples."""
+    from viewer.bake import transitions
+    from viewer.codec.codecs.lerp import sample_pair
+
+    base, truth = pair
+    mask = truth.arrays["mask"]
+    dec = _decoded(base)
+    vis_t = transitions.load(truth.meta, truth.arrays)
+    vis_b = transitions.load(base.meta, base.arrays)
+    ratios, lerp_ratios = [], []
+    for j in range(FACTOR // 2, N * FACTOR, FACTOR):  # halfway between every two samples
+        p = j / (N * FACTOR)
+        facing = (truth.arrays["normal"] @ truth.arrays["toward_sun"][j]) > 0
+        keep = mask & facing
+        v_t = transitions.sun_visibility_at(vis_t, p)[keep]  # exact: a truth sample phase
+        v_s = dec.visibility(p).reshape(mask.shape)[keep]
+        i0, i1, t = sample_pair(p, N)
+        v_l = ((1 - t) * transitions.sun_visibility_at(vis_b, i0 / N) + t * transitions.sun_visibility_at(vis_b, i1 / N))[keep]
+        edge = max(int(((v_t > 0) & (v_t < 1)).sum()), 1)
+        ratios.append(((v_s > 0.5) != (v_t > 0.5)).sum() / edge)
+        lerp_ratios.append(((v_l > 0.5) != (v_t > 0.5)).sum() / edge)
+    assert np.mean(ratios) < 0.35, np.mean(ratios)
+    assert np.mean(lerp_ratios) > 3 * np.mean(ratios), (np.mean(ratios), np.mean(lerp_ratios))
+
+
+def test_a_bake_without_transitions_is_one_line_exit_2(tmp_path):
+    bake = tmp_path / "b.npz"
+    proc = run_cli("bake", "--resolution", "32", "--samples", "4", "--sky-rays", "4", "--bounces", "0",
+                   "--no-sun-transitions", "--quiet", "--out", bake)
+    assert proc.returncode == 0, proc.stderr
+    out = tmp_path / "e.npz"
+    proc = run_cli("encode", bake, "--codec", "sunvis", "--out", out)
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert "sunvis" in proc.stderr and not out.exists()
+    assert run_cli("encode", bake, "--codec", "pca", "--coeffs", "2", "--out", out).returncode == 0  # pca applies

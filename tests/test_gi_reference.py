@@ -259,15 +259,16 @@ HOLE = (1.5, 3.0, -1.0, 1.0)  # roof opening over the lit side (x > 0): x0, x1, 
 LEAK_BOUND = 1e-3  # linear light: ~ sRGB code 3; the exact answer on the dark side is 0
 
 
-def leak_room_objects():
-    """A sealed room, every face facing inward, split at x = 0 by a 2 cm wall (two faces, its ends
-    and top closed by the room's walls and ceiling), a roof opening over x > 0 only."""
+def leak_room_objects(wall_x: float = 0.0, wall_half: float = WALL_HALF):
+    """A sealed room, every face facing inward, split at x = wall_x by a wall 2 wall_half thick (two
+    faces, its ends and top closed by the room's walls and ceiling, standing on the floor, whose
+    one chart runs under it), a roof opening over x > wall_x + wall_half only."""
     from viewer.scene.builtin import _object_from_quads
 
     x0, y0, z0 = ROOM_LO
     x1, y1, z1 = ROOM_HI
     hx0, hx1, hy0, hy1 = HOLE
-    w = WALL_HALF
+    w = wall_half
     white = (0.7, 0.7, 0.7)
 
     def facing(corners, inside):
@@ -292,7 +293,8 @@ def leak_room_objects():
         _object_from_quads("ceiling", [rect_z(x0, hx0, y0, y1, z1), rect_z(hx1, x1, y0, y1, z1),
                                        rect_z(hx0, hx1, y0, hy0, z1), rect_z(hx0, hx1, hy1, y1, z1)], white),
         _object_from_quads("walls", [rect_x(x0, centre), rect_x(x1, centre), rect_y(y0), rect_y(y1)], white),
-        _object_from_quads("thin-wall", [rect_x(-w, (-2.0, 0.0, 1.5)), rect_x(w, (2.0, 0.0, 1.5))], white),
+        _object_from_quads("thin-wall", [rect_x(wall_x - w, (-2.0, 0.0, 1.5)), rect_x(wall_x + w, (2.0, 0.0, 1.5))],
+                           white),
     ]
 
 
@@ -325,35 +327,59 @@ def test_leak_room_reference_is_sealed(leak_room):
         assert mean[150:, 1:].sum(axis=1).mean() > 0.01
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "known leak (issue 11 open): with bounces, texels 1-4 texels from the thin wall's dark face get up to "
-    "0.044 linear light: the texels that straddle the wall hold light of both sides (their jittered points "
-    "lie on both), and the chart-aware denoise spreads it; leaving out the taps a texel cannot see (one "
-    "occlusion ray per tap) made it worse (0.061). strict: this fails once the leak is fixed"))
+def _dark_side_failure(name, result, dark_face, texel):
+    """None, or what leaked: the most light at any sample and channel on covered texels whose centre
+    is more than one texel from the wall's dark face (x < dark_face - 1 texel: the texel's whole
+    square is half a texel or more away, so no jittered point, straddling texel or fill from an
+    invalid texel under the wall reaches it), with the worst texel and the maxima by distance."""
+    a = result.arrays
+    x = a["position"][..., 0]
+    dark = a["mask"] & (x < dark_face - 1.0 * texel)
+    light = decode_u8(a["samples"][:, dark]).max(axis=(0, 2))  # per texel, the most over samples and channels
+    if light.max() <= LEAK_BOUND:
+        return None
+    away = (dark_face - x[dark]) / texel  # texels between the centre and the wall's dark face
+    rings = [f"{lo}-{lo + 1} texels: max {light[(away >= lo) & (away < lo + 1)].max(initial=0):.4f}"
+             for lo in range(1, 6)]
+    worst = np.argmax(light)
+    return (f"{name}: light on the dark side, max {light.max():.4f} at {np.round(a['position'][dark][worst], 3)} "
+            f"({away[worst]:.2f} texels from the wall; bound {LEAK_BOUND}); by distance: " + "; ".join(rings))
+
+
 def test_no_leak_through_thin_wall(leak_room):
-    """Dark side, texel centres more than one texel from the wall (x < -wall - 1 texel: the texel's
-    whole square is half a texel or more away, so no jittered point, straddling texel or fill from
-    an invalid texel under the wall reaches it): no light at any sample, with or without bounces;
-    lit side: the bounce bake adds light."""
+    """Dark side, texel centres more than one texel from the wall: no light at any sample, with or
+    without bounces; lit side: the bounce bake adds light. (Without the denoise's links, its box
+    carried lit floor texels across the wall: 0.044 at 1-2 texels.)"""
     scene, direct, bounced, = leak_room
     texel = 1.0 / direct.stats.texels_per_metre
+    for name, r in (("direct", direct), ("bounces", bounced)):
+        failure = _dark_side_failure(name, r, -WALL_HALF, texel)
+        if failure:
+            pytest.fail(failure)
     a, b = direct.arrays, bounced.arrays
-    mask = a["mask"]
-    x = a["position"][..., 0]
-    dark = mask & (x < -WALL_HALF - 1.0 * texel)
-    lit = mask & (x > WALL_HALF + 1.0 * texel)
-    for name, r in (("direct", a), ("bounces", b)):
-        light = decode_u8(r["samples"][:, dark]).max(axis=(0, 2))  # per texel, the most over samples and channels
-        if light.max() <= LEAK_BOUND:
-            continue
-        away = (-WALL_HALF - x[dark]) / texel  # texels between the centre and the wall's dark face
-        rings = [f"{lo}-{lo + 1} texels: max {light[(away >= lo) & (away < lo + 1)].max(initial=0):.4f}"
-                 for lo in range(1, 6)]
-        worst = np.argmax(light)
-        pytest.fail(f"{name}: light on the dark side, max {light.max():.4f} at {np.round(a['position'][dark][worst], 3)} "
-                    f"({away[worst]:.2f} texels from the wall; bound {LEAK_BOUND}); by distance: " + "; ".join(rings))
+    lit = a["mask"] & (a["position"][..., 0] > WALL_HALF + 1.0 * texel)
     gain = decode_u8(b["samples"][:, lit]).astype(np.float64) - decode_u8(a["samples"][:, lit])
     assert gain[3:14].mean() > 0.01
+
+
+@pytest.mark.parametrize("wall_x, wall_half", [(0.03, WALL_HALF), (-0.04, WALL_HALF), (0.05, 0.15)],
+                         ids=["thin-straddler-lit", "thin-straddler-dark", "thick-wall-foot"])
+def test_no_leak_through_a_wall_off_the_texel_grid(wall_x, wall_half):
+    """The leak room with its wall elsewhere on the texel grid (12 cm texels): 2 cm walls whose
+    straddling texels (jittered points on both sides) have their centre on the lit side (gather hits
+    on their dark part must not read their light: measured 0.0033 at 1-2 texels without that) or on
+    the dark side (the denoise must not average them: 0.0086), and a wall 30 cm thick standing on the
+    floor, whose chart runs under its foot (texels there are inside geometry): no light on the dark
+    side with bounces (the bake before these fixes: 0.042, 0.047, 0.032)."""
+    from viewer.scene.builtin import scene_from_objects
+
+    scene = scene_from_objects("leak-room", leak_room_objects(wall_x, wall_half), source="test:leak-room")
+    bounced = _bake(scene, BOUNCES)
+    texel = 1.0 / bounced.stats.texels_per_metre
+    failure = _dark_side_failure("bounces", bounced, wall_x - wall_half, texel)
+    assert failure is None, failure
+    lit = bounced.arrays["mask"] & (bounced.arrays["position"][..., 0] > wall_x + wall_half + texel)
+    assert decode_u8(bounced.arrays["samples"][:, lit]).mean() > 0.01
 
 
 def test_leak_room_bounce_matches_reference(leak_room):
@@ -393,3 +419,37 @@ def test_leak_room_bounce_matches_reference(leak_room):
             failures.append(report[-1])
     print("\n".join(report))
     assert not failures, "bounce light differs from the reference:\n" + "\n".join(failures)
+
+
+def test_leak_room_bake_on_helper_processes_is_the_same(monkeypatch):
+    """The straddling texels' tables travel to the tracing processes in shared memory: a bounce bake
+    traced there is byte for byte the one traced in this process (and the tables change it)."""
+    import viewer.bake as bake_module
+    from viewer.bake import bounce
+    from viewer.bake.parallel import TracePool
+    from viewer.scene.builtin import scene_from_objects
+
+    scene = scene_from_objects("leak-room", leak_room_objects(0.03), source="test:leak-room")
+    alone = _bake(scene, BOUNCES, samples=4)
+    workers = []
+
+    class Counted(TracePool):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            workers.append(self.workers)
+
+    monkeypatch.setattr(bake_module, "TracePool", Counted)
+    monkeypatch.setattr(bake_module, "POOL_MIN_RAYS", 0)
+    monkeypatch.setattr(bake_module, "cores", lambda: 2)
+    pooled = _bake(scene, BOUNCES, samples=4)
+    assert workers == [2]
+    assert np.array_equal(alone.arrays["samples"], pooled.arrays["samples"])
+    real = bounce.resolve_tables
+
+    def none_straddling(links, *args):  # the hits as before, the denoise as it is
+        import dataclasses
+
+        return real(dataclasses.replace(links, straddle=np.zeros_like(links.straddle)), *args)
+
+    monkeypatch.setattr(bounce, "resolve_tables", none_straddling)
+    assert not np.array_equal(_bake(scene, BOUNCES, samples=4).arrays["samples"], pooled.arrays["samples"])

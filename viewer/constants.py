@@ -29,6 +29,9 @@ BOUNCE_BLUR = 5  # texels, the chart-aware box that denoises the indirect light,
 BOUNCE_BLUR_PASSES = 2  # times (a 9-texel tent). Measured on thesis-room at 512^2, RMS difference of two
 #                         seeds' bounce light: 8.8 % unfiltered, 1.9 % one box, 1.2 % a 9-texel box
 BACKFACE_INVALID = 0.25  # a texel with more of its gather rays on back faces is inside geometry
+STRADDLE_WINDOW = 2  # texels: a gather hit on a texel that straddles a wall takes its light from the
+#                      nearest texel it sees within this radius (a (2r+1)^2 window): a wall thinner than
+#                      a texel leaves a clean texel on each side within 1, one up to 2 texels thick within 2
 
 # --- Lighting model (linear light; 1.0 is the brightest storable value) -----------------
 # L(texel, p) = SUN_RGB * max(N . toward_sun(p), 0) * visibility
@@ -42,7 +45,7 @@ SKY_NIGHT_FRACTION = 0.35  # sky_scale at the horizon (sunrise, sunset) relative
 SAMPLE_ENCODING = "srgb8"  # uint8 = round(255 * sRGB_OETF(clip(L, 0, 1))), IEC 61966-2-1 curve
 
 # --- Files ------------------------------------------------------------------------------
-BAKE_ALGORITHM = 5  # bump whenever the bake's output changes for the same inputs (cache key)
+BAKE_ALGORITHM = 6  # bump whenever the bake's output changes for the same inputs (cache key)
 BAKE_FORMAT = "dynlight-bake"
 BAKE_VERSION = 1
 CACHE_ENV = "DYNLIGHT_CACHE_DIR"  # overrides the cache directory

@@ -118,6 +118,8 @@ class BakeStats:
     gather_rays: int = 0
     gather_embree_s: float = 0.0  # of gather_s, inside Embree's closest-hit queries
     bounce_s: float = 0.0  # the bounces on the coefficient layers, the denoise and the fill
+    links_s: float = 0.0  # the links between texels and the straddling texels (bounce.texel_links)
+    links_rays: int = 0
     encode_s: float = 0.0  # with bounce light: the samples encoded after the bounces
 
     def as_dict(self) -> dict:
@@ -322,13 +324,21 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
               "(x strength) alone", file=sys.stderr)
     gather = settings.bounces > 0 or emits  # bounce light or emission: the sky rays find what they hit
     plain = not gather and float(settings.sky_strength) == 1.0  # today's bake, byte for byte
-    tables = None
+    tables = links = None
     if gather:
         rank = np.empty(len(order), dtype=np.int64)
         rank[order] = np.arange(len(order))
         row_of_texel = rank[np.searchsorted(g.texels, nearest)]  # atlas texel -> nearest covered row
-        tables = bounce.gather_tables(scene, atlas.uv, res, row_of_texel, settings.sky_rays)
-    operator = None
+        resolve = None
+        if settings.bounces > 0:  # walls standing on charts, at texel scale: the denoise's links, straddlers
+            from viewer.bake.raytrace import OcclusionTracer
+
+            links = bounce.texel_links(OcclusionTracer(triangles), g, atlas.chart, face_normals, triangles, offset, res)
+            stats.links_s, stats.links_rays = links.seconds, links.rays
+            resolve = bounce.resolve_tables(links, g, rank, res)
+        tables = bounce.gather_tables(scene, atlas.uv, res, row_of_texel, settings.sky_rays, resolve, atlas.chart,
+                                      offset)
+    operator = guide = None
     with TracePool(triangles, origins, frame, workers=workers, gather=tables) as tracer:
         del origins  # the pool holds them (in shared memory when it has helpers)
         if tracer.note:
@@ -343,10 +353,14 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
                                              res)
             del traced
             stats.gather_s = time.perf_counter() - t0
+            if links is not None:  # the denoise averages neither across walls nor straddling or invalid texels
+                invalid = np.empty(len(order), dtype=bool)
+                invalid[order] = operator.invalid
+                guide = bounce.denoise_guide(links, g, invalid, res)
     indirect_meta = indirect_mean = None
     if not plain:
-        samples, indirect_meta, indirect_mean = _light(settings, g, samples, sky, albedo, order, nearest, phases, texel_chart,
-                                        operator, stats, progress)
+        samples, indirect_meta, indirect_mean = _light(settings, g, samples, sky, albedo, order, nearest, phases,
+                                                       texel_chart, operator, guide, stats, progress)
 
     meta = {
         "format": constants.BAKE_FORMAT,
@@ -395,7 +409,7 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
     return BakeResult(meta=meta, arrays=arrays, stats=stats, indirect_mean=indirect_mean)
 
 
-def _light(settings, g, direct, sky, albedo, order, nearest, phases, texel_chart, operator, stats, progress):
+def _light(settings, g, direct, sky, albedo, order, nearest, phases, texel_chart, operator, guide, stats, progress):
     """The samples with bounce light, emission or a sky strength other than 1: the bounces on the
     DCT coefficient layers, denoised within charts, then each sample = E0 + indirect, sRGB-encoded
     and dilated. direct (N, T) the sun scalar in group order; sky (T,) and albedo (T, 3) in
@@ -431,7 +445,11 @@ def _light(settings, g, direct, sky, albedo, order, nearest, phases, texel_chart
                         energy_fractions=[e / total if total > 0 else 0.0 for e in energy],
                         direct_fraction=direct_energy / total if total > 0 else 1.0)
             del c0
-            indirect = bounce.denoise(indirect, g.texels[order], texel_chart.reshape(res, res), constants.BOUNCE_BLUR)
+            indirect = bounce.denoise(indirect, g.texels[order], texel_chart.reshape(res, res), constants.BOUNCE_BLUR,
+                                      guide)
+            if guide is not None and operator.invalid.any():  # left out of the denoise: filled after it
+                bad = np.flatnonzero(operator.invalid)
+                indirect[bad] = indirect[operator.fill[bad]]
             stats.bounce_s = time.perf_counter() - t0
 
     t0 = time.perf_counter()

@@ -84,16 +84,23 @@ def fill_from_chart(valid: np.ndarray, xy: np.ndarray, chart: np.ndarray) -> np.
     return fill
 
 
-def gather_tables(scene, atlas_uv: np.ndarray, resolution: int, row_of_texel: np.ndarray, rays: int) -> dict:
+def gather_tables(scene, atlas_uv: np.ndarray, resolution: int, row_of_texel: np.ndarray, rays: int,
+                  resolve: dict | None = None, face_chart: np.ndarray | None = None, offset: float = 0.0) -> dict:
     """What the tracing processes need to turn a hit into a texel row (raytrace.gather_free_count):
     per face the affine map barycentrics (u, v) -> atlas texel coordinates, the row of every atlas
-    texel's nearest covered texel, and per face its emission (None where nothing emits)."""
+    texel's nearest covered texel, and per face its emission (None where nothing emits); with
+    ``resolve`` (resolve_tables) also what takes hits on straddling texels to the hit's side
+    (per face its chart, the ray offset)."""
     uvt = atlas_uv.astype(np.float64) * float(resolution)  # (F, 3, 2)
     e1, e2 = uvt[:, 1] - uvt[:, 0], uvt[:, 2] - uvt[:, 0]
     face_uv = np.stack([uvt[:, 0, 0], e1[:, 0], e2[:, 0], uvt[:, 0, 1], e1[:, 1], e2[:, 1]], axis=1)
     emit = emissive_faces(scene)
-    return {"face_uv": face_uv.astype(np.float32), "row_of_texel": row_of_texel.astype(np.int32),
-            "face_emit": emit if np.any(emit > 0) else None, "face_twin": face_twins(scene), "rays": int(rays)}
+    tables = {"face_uv": face_uv.astype(np.float32), "row_of_texel": row_of_texel.astype(np.int32),
+              "face_emit": emit if np.any(emit > 0) else None, "face_twin": face_twins(scene), "rays": int(rays)}
+    if resolve is not None and len(resolve["resolve_texel"]):
+        tables.update(resolve, face_chart=np.asarray(face_chart, dtype=np.int32),
+                      offset=np.array([offset], dtype=np.float32))
+    return tables
 
 
 def face_twins(scene) -> np.ndarray | None:
@@ -191,22 +198,174 @@ def bounce_coefficients(gather: Gather, c0: np.ndarray, albedo: np.ndarray, boun
     return total, energy
 
 
-def _chart_taps(chart: np.ndarray, size: int):
-    """The taps of a size x size box that fall in another chart than their texel's (or outside the
-    image), found once for every layer and pass: (count (H, W) float32 taps in the texel's own chart,
-    [(flat offset, texels (n,) whose tap at that offset is in another chart), ...])."""
+@dataclass
+class TexelLinks:
+    """Where geometry stands on a chart, seen at texel scale (texel_links), in g.texels order."""
+
+    centre: np.ndarray  # (T, 3) float32 each texel's centre point, inset and offset as the ray origins
+    chart: np.ndarray  # (T,) int64
+    straddle: np.ndarray  # (T,) bool: a jittered point is behind geometry seen from the centre
+    open_x: np.ndarray  # (H, W) bool: the link between texel (y, x) and (y, x + 1) is open
+    open_y: np.ndarray  # (H, W) bool: the link between texel (y, x) and (y + 1, x) is open
+    closed_links: int = 0
+    rays: int = 0
+    seconds: float = 0.0
+
+
+def texel_links(tracer, g, face_chart: np.ndarray, face_normals: np.ndarray, triangles: np.ndarray,
+                offset: float, resolution: int) -> TexelLinks:
+    """Trace, just above the surface, the segment from every covered texel's centre to each of its
+    jittered points (one blocked: the texel straddles a wall standing on its chart, its points lie
+    on both sides) and the links to its right and lower neighbours of the same chart (the segment
+    between the two centres; blocked: a wall stands between them). Blocked means: a face of
+    another chart is in the way (raytrace.segments_blocked). The centre moves ``offset`` toward its
+    triangle's centroid, then along its face normal, as the jittered points do (rasterize)."""
+    from viewer.bake.raytrace import segments_blocked
+
+    t0 = time.perf_counter()
+    res = int(resolution)
+    texels = g.texels
+    t, m = len(texels), g.points.shape[0]
+    face = g.face.reshape(-1)[texels]
+    chart = face_chart[face].astype(np.int64)
+    centre = g.position.reshape(-1, 3)[texels].astype(np.float64)
+    to_centroid = triangles[face].mean(axis=1) - centre
+    length = np.linalg.norm(to_centroid, axis=1, keepdims=True)
+    centre += to_centroid * (np.minimum(offset, 0.5 * length) / np.maximum(length, 1e-30))
+    centre += face_normals[face] * offset
+    centre = centre.astype(np.float32)
+    straddle = np.zeros(t, dtype=bool)
+    for j in range(m):
+        straddle |= segments_blocked(tracer, centre, g.points[j] + g.point_normals[j] * np.float32(offset), chart,
+                                     face_chart)
+    rays = m * t
+    row = np.full(res * res, -1, dtype=np.int64)
+    row[texels] = np.arange(t)
+    opened, closed = [], 0
+    for step, edge in ((1, texels % res < res - 1), (res, texels // res < res - 1)):
+        nb = np.full(t, -1, dtype=np.int64)
+        nb[edge] = row[texels[edge] + step]
+        pair = np.flatnonzero(nb >= 0)
+        pair = pair[chart[nb[pair]] == chart[pair]]
+        blocked = segments_blocked(tracer, centre[pair], centre[nb[pair]], chart[pair], face_chart)
+        rays += len(pair)
+        closed += int(blocked.sum())
+        image = np.zeros(res * res, dtype=bool)
+        image[texels[pair[~blocked]]] = True
+        opened.append(image.reshape(res, res))
+    return TexelLinks(centre=centre, chart=chart, straddle=straddle, open_x=opened[0], open_y=opened[1],
+                      closed_links=closed, rays=rays, seconds=time.perf_counter() - t0)
+
+
+def window_offsets(radius: int) -> np.ndarray:
+    """(C, 2) int (dy, dx): the offsets of a (2 radius + 1)^2 window without its centre."""
+    r = int(radius)
+    return np.array([(dy, dx) for dy in range(-r, r + 1) for dx in range(-r, r + 1) if dy or dx], dtype=np.int64)
+
+
+def resolve_tables(links: TexelLinks, g, rank: np.ndarray, resolution: int) -> dict:
+    """What the tracing processes need to take a gather hit on a straddling texel from a texel on
+    the hit's side of the wall instead (raytrace.resolve_straddling), in the tracer's row order
+    (rank: g.texels index -> row): "resolve" (T,) int32 index into the tables below or -1 (not
+    straddling); per straddling texel "resolve_texel" its flat atlas index and "resolve_cand" the
+    rows of the texels of its window (STRADDLE_WINDOW, window_offsets order) of the same chart
+    that do not straddle (-1 elsewhere); "centre" (T, 3) every row's centre point."""
+    res = int(resolution)
+    texels = g.texels
+    t = len(texels)
+    index = np.full(res * res, -1, dtype=np.int64)
+    index[texels] = np.arange(t)
+    s = np.flatnonzero(links.straddle)
+    offs = window_offsets(constants.STRADDLE_WINDOW)
+    sy, sx = texels[s] // res, texels[s] % res
+    ny, nx = sy[:, None] + offs[None, :, 0], sx[:, None] + offs[None, :, 1]
+    inside = (ny >= 0) & (ny < res) & (nx >= 0) & (nx < res)
+    nb = np.where(inside, index[np.clip(ny, 0, res - 1) * res + np.clip(nx, 0, res - 1)], -1)
+    ok = (nb >= 0) & (links.chart[np.maximum(nb, 0)] == links.chart[s][:, None]) & ~links.straddle[np.maximum(nb, 0)]
+    cand = np.where(ok, rank[np.maximum(nb, 0)], -1).astype(np.int32)
+    resolve = np.full(t, -1, dtype=np.int32)
+    resolve[rank[s]] = np.arange(len(s), dtype=np.int32)
+    centre = np.empty_like(links.centre)
+    centre[rank] = links.centre
+    return {"resolve": resolve, "resolve_cand": cand.reshape(len(s), len(offs)),
+            "resolve_texel": texels[s].astype(np.int32), "centre": centre}
+
+
+@dataclass
+class DenoiseGuide:
+    """Which texels the indirect light's denoise may average (denoise): the texels a texel's box
+    may take light from are those of its chart that it reaches through open links (TexelLinks: a
+    wall standing on the chart closes them) and that are ``clean``."""
+
+    clean: np.ndarray  # (H*W,) bool: covered, valid (not inside geometry) and not straddling a wall
+    open_x: np.ndarray  # (H, W) bool
+    open_y: np.ndarray  # (H, W) bool
+
+
+def denoise_guide(links: TexelLinks, g, invalid: np.ndarray, resolution: int) -> DenoiseGuide:
+    """invalid (T,) bool in g.texels order: inside geometry (Gather.invalid)."""
+    clean = np.zeros(int(resolution) ** 2, dtype=bool)
+    clean[g.texels] = ~links.straddle & ~invalid
+    return DenoiseGuide(clean=clean, open_x=links.open_x, open_y=links.open_y)
+
+
+def _reach(open_x: np.ndarray, open_y: np.ndarray, r: int) -> dict:
+    """{(dy, dx): (H, W) bool} for |dx|, |dy| <= r: texel (y, x) reaches (y + dy, x + dx) by a
+    staircase path (steps toward the target only) of open links."""
+    h, w = open_x.shape
+    p = r + 1
+    ox = np.zeros((h + 2 * p, w + 2 * p), dtype=bool)
+    oy = np.zeros_like(ox)
+    ox[p:p + h, p:p + w] = open_x
+    oy[p:p + h, p:p + w] = open_y
+
+    def at(image, dy, dx):  # image at (y + dy, x + dx) for every (y, x)
+        return image[p + dy:p + dy + h, p + dx:p + dx + w]
+
+    reach = {(0, 0): np.ones((h, w), dtype=bool)}
+    for dist in range(1, 2 * r + 1):
+        for dy in range(-r, r + 1):
+            dx_abs = dist - abs(dy)
+            if dx_abs < 0 or dx_abs > r:
+                continue
+            for dx in sorted({dx_abs, -dx_abs}):
+                v = np.zeros((h, w), dtype=bool)
+                if dx:
+                    sx = 1 if dx > 0 else -1
+                    # the link from (dy, dx - sx) to (dy, dx): open_x at the left one of the two
+                    v |= reach[(dy, dx - sx)] & at(ox, dy, min(dx, dx - sx))
+                if dy:
+                    sy = 1 if dy > 0 else -1
+                    v |= reach[(dy - sy, dx)] & at(oy, min(dy, dy - sy), dx)
+                reach[(dy, dx)] = v
+    return reach
+
+
+def _chart_taps(chart: np.ndarray, size: int, guide: DenoiseGuide | None = None):
+    """The taps of a size x size box that a texel does not average: those in another chart than its
+    own (or outside the image), and with a ``guide``, for covered texels also those it does not
+    reach through open links or that are not clean (the texel itself always counts). Found once
+    for every layer and pass: (count (H, W) float32 taps averaged, [(flat offset, texels (n,)
+    whose tap at that offset is left out), ...])."""
     h, w = chart.shape
     r = size // 2
     yy, xx = np.mgrid[0:h, 0:w]
     count = np.full((h, w), float(size * size), dtype=np.float32)
     flat_chart = chart.reshape(-1)
+    reach = None
+    if guide is not None:
+        reach = _reach(guide.open_x, guide.open_y, r)
+        covered = flat_chart >= 0
     taps = []
     for dy in range(-r, r + 1):
         for dx in range(-r, r + 1):
             inside = (yy + dy >= 0) & (yy + dy < h) & (xx + dx >= 0) & (xx + dx < w)
             count -= ~inside  # taps outside the image: zeros in the sum already
             t = np.flatnonzero(inside.reshape(-1))
-            t = t[flat_chart[t + dy * w + dx] != flat_chart[t]]
+            skip = flat_chart[t + dy * w + dx] != flat_chart[t]
+            if guide is not None and (dy, dx) != (0, 0):
+                skip |= covered[t] & (~guide.clean[t + dy * w + dx] | ~reach[(dy, dx)].reshape(-1)[t])
+            t = t[skip]
             if len(t):
                 count.reshape(-1)[t] -= 1
                 taps.append((dy * w + dx, t))
@@ -227,17 +386,19 @@ def _chart_box(layers: np.ndarray, count: np.ndarray, taps, size: int) -> np.nda
     return total
 
 
-def denoise(indirect: np.ndarray, texels: np.ndarray, chart_image: np.ndarray, size: int) -> np.ndarray:
+def denoise(indirect: np.ndarray, texels: np.ndarray, chart_image: np.ndarray, size: int,
+            guide: DenoiseGuide | None = None) -> np.ndarray:
     """Chart-aware size x size box (BOUNCE_BLUR_PASSES times: a tent) of the indirect coefficient
     layers (T, 3, K); texels (T,) the flat atlas index of each row. ``chart_image`` (H, W) int32
-    chart of each covered texel, -1 elsewhere (never averaged in). Each pass is
-    viewer.codec.prefilter.chart_box_blur (tested equal), its taps found once."""
+    chart of each covered texel, -1 elsewhere (never averaged in). Without a guide each pass is
+    viewer.codec.prefilter.chart_box_blur (tested equal), its taps found once; with one, a texel
+    averages only the clean texels it reaches through open links (DenoiseGuide)."""
     if size <= 1 or constants.BOUNCE_BLUR_PASSES <= 0:
         return indirect
     t, c, k = indirect.shape
     h, w = chart_image.shape
     out = np.empty_like(indirect)
-    count, taps = _chart_taps(chart_image, size)
+    count, taps = _chart_taps(chart_image, size, guide)
     step = 8
     for k0 in range(0, k, step):
         kk = min(step, k - k0)

@@ -48,11 +48,15 @@ class OcclusionTracer:
         self.rays += len(origins)
         return hit == 0  # embreex: 0 occluded, -1 free
 
-    def closest(self, origins: np.ndarray, directions: np.ndarray) -> dict:
+    def closest(self, origins: np.ndarray, directions: np.ndarray, dists: np.ndarray | None = None) -> dict:
         """Closest-hit query: dict of primID (n,) int32 (-1: miss), u, v (n,) float32 barycentrics
-        (P = (1-u-v) v0 + u v1 + v v2), Ng (n, 3) float32 geometric normal (the winding's)."""
+        (P = (1-u-v) v0 + u v1 + v v2), Ng (n, 3) float32 geometric normal (the winding's), tfar (n,)
+        float32 the hit's distance. ``dists`` (n,) float32: the rays end there (segments)."""
         start = time.perf_counter()
-        out = self._scene.run(origins, directions, output=1)
+        if dists is None:
+            out = self._scene.run(origins, directions, output=1)
+        else:
+            out = self._scene.run(origins, directions, dists=dists, output=1)
         self.embree_s += time.perf_counter() - start
         self.rays += len(origins)
         return out
@@ -132,6 +136,7 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
     free = np.zeros(t, dtype=np.int32)
     face_uv, row_of_texel, emit_face = gather["face_uv"], gather["row_of_texel"], gather.get("face_emit")
     twin = gather.get("face_twin")
+    resolve = gather.get("resolve")
     res = int(gather["resolution"])
     hits, back = gather["hits"], gather["back"]
     for k in range(len(local)):
@@ -151,16 +156,87 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
             is_back &= ~turn
         front = hit & ~is_back
         c = face_uv[p]
-        x = (c[:, 0] + c[:, 1] * u + c[:, 2] * v).astype(np.int32)
-        y = (c[:, 3] + c[:, 4] * u + c[:, 5] * v).astype(np.int32)
-        np.clip(x, 0, res - 1, out=x)
-        np.clip(y, 0, res - 1, out=y)
+        xf = c[:, 0] + c[:, 1] * u + c[:, 2] * v
+        yf = c[:, 3] + c[:, 4] * u + c[:, 5] * v
+        x = np.clip(xf.astype(np.int32), 0, res - 1)
+        y = np.clip(yf.astype(np.int32), 0, res - 1)
         row = row_of_texel[y * res + x]
+        if resolve is not None:  # a hit on a texel that straddles a wall: from a texel on the hit's side
+            fix = np.flatnonzero(front & (resolve[row] >= 0))
+            if len(fix):
+                n = out["Ng"][fix].astype(np.float64)
+                n *= -np.sign(np.einsum("ij,ij->i", d[fix], n))[:, None] / np.maximum(
+                    np.linalg.norm(n, axis=1), 1e-30)[:, None]
+                at = o[fix] + d[fix] * out["tfar"][fix, None] + n * float(gather["offset"][0])
+                row[fix] = resolve_straddling(tracer, gather, at.astype(np.float32), xf[fix], yf[fix],
+                                              resolve[row[fix]], gather["face_chart"][p[fix]])  # -1: no hit
         hits[first + k, a:a + t] = np.where(front, row, -1)
         back[a:a + t] += is_back
         if emit_face is not None:
             gather["emit"][a:a + t] += emit_face[p] * front[:, None]
     return free.astype(np.float32)
+
+
+def segments_blocked(tracer, a: np.ndarray, b: np.ndarray, chart: np.ndarray, face_chart: np.ndarray,
+                     passes: int = 4) -> np.ndarray:
+    """(n,) bool: the segment a -> b ((n, 3) float32 each) meets a face of another chart than
+    ``chart`` (n,). Faces of the segment's own chart are passed through (up to ``passes`` of them):
+    a chord between two points just above a convexly curved chart dips under its facets, and that
+    is no wall. tracer: OcclusionTracer."""
+    a = np.ascontiguousarray(a, dtype=np.float32)
+    d = np.asarray(b, dtype=np.float64) - a
+    length = np.linalg.norm(d, axis=1)
+    direction = np.ascontiguousarray(d / np.maximum(length, 1e-30)[:, None], dtype=np.float32)
+    blocked = np.zeros(len(a), dtype=bool)
+    todo = np.flatnonzero(length > 0)
+    start = np.zeros(len(a))
+    step = 1e-6 * max(float(length.max(initial=0.0)), 1e-30)  # past a face of the own chart
+    for _ in range(passes):
+        if not len(todo):
+            break
+        o = a[todo] + (direction[todo] * start[todo, None]).astype(np.float32)
+        rest = (length[todo] - start[todo]).astype(np.float32)
+        out = tracer.closest(np.ascontiguousarray(o), np.ascontiguousarray(direction[todo]), rest)
+        prim = out["primID"]
+        hit = prim >= 0
+        other = hit & (face_chart[np.maximum(prim, 0)] != chart[todo])
+        blocked[todo[other]] = True
+        again = hit & ~other
+        start[todo[again]] += out["tfar"][again].astype(np.float64) + step
+        todo = todo[again]
+    return blocked
+
+
+def resolve_straddling(tracer, gather: dict, points: np.ndarray, xf: np.ndarray, yf: np.ndarray,
+                       slot: np.ndarray, chart: np.ndarray) -> np.ndarray:
+    """Rows for gather hits that landed on straddling texels (bounce.resolve_tables): the texel of
+    the straddler's window nearest to the hit (in the atlas) whose centre the hit point sees
+    (segments_blocked), -1 where it sees none (the hit adds nothing). points (n, 3) float32 hit
+    points offset toward the ray's side; xf, yf (n,) the hits' atlas texel coordinates; slot (n,)
+    index into the straddlers' tables; chart (n,) the hit face's chart."""
+    from viewer.bake.bounce import window_offsets
+
+    cand = gather["resolve_cand"][slot]  # (n, C) rows or -1
+    radius = int(round((np.sqrt(cand.shape[1] + 1) - 1) / 2))
+    offs = window_offsets(radius)
+    res = int(gather["resolution"])
+    texel = gather["resolve_texel"][slot].astype(np.int64)
+    cx = (texel % res)[:, None] + offs[None, :, 1] + 0.5
+    cy = (texel // res)[:, None] + offs[None, :, 0] + 0.5
+    dist = (cx - xf[:, None]) ** 2 + (cy - yf[:, None]) ** 2
+    dist[cand < 0] = np.inf
+    order = np.argsort(dist, axis=1, kind="stable")
+    out = np.full(len(slot), -1, dtype=np.int32)
+    todo = np.arange(len(slot))
+    for j in range(cand.shape[1]):
+        c = cand[todo, order[todo, j]]
+        todo, c = todo[c >= 0], c[c >= 0]  # sorted: once a hit has no candidate left it has none after
+        if not len(todo):
+            break
+        blocked = segments_blocked(tracer, points[todo], gather["centre"][c], chart[todo], gather["face_chart"])
+        out[todo[~blocked]] = c[~blocked]
+        todo = todo[blocked]
+    return out
 
 
 def sky_visibility(tracer, origins: np.ndarray, normals: np.ndarray, rays: int, progress=None,

@@ -183,27 +183,30 @@ def segments_blocked(tracer, a: np.ndarray, b: np.ndarray, chart: np.ndarray, fa
     ``chart`` (n,). Faces of the segment's own chart are passed through (up to ``passes`` of them):
     a chord between two points just above a convexly curved chart dips under its facets, and that
     is no wall. tracer: OcclusionTracer."""
-    a = np.ascontiguousarray(a, dtype=np.float32)
-    d = np.asarray(b, dtype=np.float64) - a
-    length = np.linalg.norm(d, axis=1)
-    direction = np.ascontiguousarray(d / np.maximum(length, 1e-30)[:, None], dtype=np.float32)
-    blocked = np.zeros(len(a), dtype=bool)
-    todo = np.flatnonzero(length > 0)
-    start = np.zeros(len(a))
-    step = 1e-6 * max(float(length.max(initial=0.0)), 1e-30)  # past a face of the own chart
-    for _ in range(passes):
-        if not len(todo):
+    o = np.ascontiguousarray(a, dtype=np.float32)
+    d = np.asarray(b, dtype=np.float32) - o
+    rest = np.sqrt(np.einsum("ij,ij->i", d, d))
+    d /= np.maximum(rest, np.float32(1e-30))[:, None]
+    step = np.float32(1e-6) * max(float(rest.max(initial=0.0)), 1e-30)  # past a face of the own chart
+    blocked = np.zeros(len(o), dtype=bool)
+    rows = np.arange(len(o))
+    chart = np.asarray(chart)
+    for i in range(passes):
+        if not len(rows):
             break
-        o = a[todo] + (direction[todo] * start[todo, None]).astype(np.float32)
-        rest = (length[todo] - start[todo]).astype(np.float32)
-        out = tracer.closest(np.ascontiguousarray(o), np.ascontiguousarray(direction[todo]), rest)
+        out = tracer.closest(o, d, rest)
         prim = out["primID"]
-        hit = prim >= 0
-        other = hit & (face_chart[np.maximum(prim, 0)] != chart[todo])
-        blocked[todo[other]] = True
-        again = hit & ~other
-        start[todo[again]] += out["tfar"][again].astype(np.float64) + step
-        todo = todo[again]
+        hit = (prim >= 0) & (rest > 0)
+        other = hit & (face_chart[prim] != chart)
+        blocked[rows[other]] = True
+        again = np.flatnonzero(hit & ~other)  # through a face of the own chart: on from just past it
+        if i + 1 == passes or not len(again):
+            break
+        t = out["tfar"][again] + step
+        rows, chart = rows[again], chart[again]
+        d = np.ascontiguousarray(d[again])
+        o = np.ascontiguousarray(o[again] + d * t[:, None])
+        rest = rest[again] - t
     return blocked
 
 

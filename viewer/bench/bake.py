@@ -48,7 +48,7 @@ def run_bake_benchmark(scene_spec: str, settings, json_path: Path | None, progre
                     "processor": platform.processor()},
         "scene": scene.name,
         "settings": settings.as_meta(),
-        "stages_s": {"atlas": s.atlas_s, "gbuffer": s.gbuffer_s, "sky": s.sky_s, "sun": s.sun_s,
+        "stages_s": {"atlas": s.atlas_s, "gbuffer": s.gbuffer_s, "links": s.links_s, "sky": s.sky_s, "sun": s.sun_s,
                      "gather": s.gather_s, "bounce": s.bounce_s, "encode": s.encode_s, "write": write_s},
         # with bounces the sky rays are closest-hit rays that are the gather too (their stage is "sky";
         # "gather" is the operator built from their hits)
@@ -94,7 +94,8 @@ def run_bake_benchmark(scene_spec: str, settings, json_path: Path | None, progre
         ("gather", (f"{s.gather_rays / 1e6:.1f} M closest-hit rays (the sky rays), "
                     f"{report['gather']['rays_per_s'] / 1e6:.1f} M/s with the operator, "
                     f"{report['gather']['inside_run_rays_per_s'] / 1e6:.1f} M/s inside run(); bounces "
-                    f"{settings.bounces} in {s.bounce_s:.1f} s, encode {s.encode_s:.1f} s")
+                    f"{settings.bounces} in {s.bounce_s:.1f} s, encode {s.encode_s:.1f} s; links "
+                    f"{s.links_rays / 1e6:.1f} M segments in {s.links_s:.1f} s")
                    if s.gather_rays else "none (--bounces 0, no emission)"),
         ("ratio", f"{report['throughput_ratio']:.0%} (sun {report['sun_throughput_ratio']:.0%}, "
                   f"sky {report['sky_throughput_ratio']:.0%}); goal >= 70%"),

@@ -442,6 +442,8 @@ def _light(settings, g, direct, sky, albedo, order, nearest, phases, texel_chart
             direct_energy = float(c0[:, :, 0].sum(dtype=np.float64))
             total = direct_energy + sum(energy)
             info.update(bounce_coeffs=keep, denoise_box=constants.BOUNCE_BLUR,
+                        straddling_texels=guide.straddling,
+                        closed_links=guide.closed_links,
                         energy_fractions=[e / total if total > 0 else 0.0 for e in energy],
                         direct_fraction=direct_energy / total if total > 0 else 1.0)
             del c0

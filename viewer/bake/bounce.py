@@ -300,13 +300,16 @@ class DenoiseGuide:
     clean: np.ndarray  # (H*W,) bool: covered, valid (not inside geometry) and not straddling a wall
     open_x: np.ndarray  # (H, W) bool
     open_y: np.ndarray  # (H, W) bool
+    straddling: int = 0  # texels
+    closed_links: int = 0
 
 
 def denoise_guide(links: TexelLinks, g, invalid: np.ndarray, resolution: int) -> DenoiseGuide:
     """invalid (T,) bool in g.texels order: inside geometry (Gather.invalid)."""
     clean = np.zeros(int(resolution) ** 2, dtype=bool)
     clean[g.texels] = ~links.straddle & ~invalid
-    return DenoiseGuide(clean=clean, open_x=links.open_x, open_y=links.open_y)
+    return DenoiseGuide(clean=clean, open_x=links.open_x, open_y=links.open_y, straddling=int(links.straddle.sum()),
+                        closed_links=links.closed_links)
 
 
 def _reach(open_x: np.ndarray, open_y: np.ndarray, r: int) -> dict:

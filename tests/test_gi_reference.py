@@ -262,7 +262,8 @@ LEAK_BOUND = 1e-3  # linear light: ~ sRGB code 3; the exact answer on the dark s
 def leak_room_objects(wall_x: float = 0.0, wall_half: float = WALL_HALF):
     """A sealed room, every face facing inward, split at x = wall_x by a wall 2 wall_half thick (two
     faces, its ends and top closed by the room's walls and ceiling, standing on the floor, whose
-    one chart runs under it), a roof opening over x > wall_x + wall_half only."""
+    one chart runs under it; wall_half 0: one quad facing the lit side, for a double-sided
+    material), a roof opening over x > wall_x + wall_half only."""
     from viewer.scene.builtin import _object_from_quads
 
     x0, y0, z0 = ROOM_LO
@@ -293,8 +294,8 @@ def leak_room_objects(wall_x: float = 0.0, wall_half: float = WALL_HALF):
         _object_from_quads("ceiling", [rect_z(x0, hx0, y0, y1, z1), rect_z(hx1, x1, y0, y1, z1),
                                        rect_z(hx0, hx1, y0, hy0, z1), rect_z(hx0, hx1, hy1, y1, z1)], white),
         _object_from_quads("walls", [rect_x(x0, centre), rect_x(x1, centre), rect_y(y0), rect_y(y1)], white),
-        _object_from_quads("thin-wall", [rect_x(wall_x - w, (-2.0, 0.0, 1.5)), rect_x(wall_x + w, (2.0, 0.0, 1.5))],
-                           white),
+        _object_from_quads("thin-wall", [rect_x(wall_x + w, (2.0, 0.0, 1.5))] if w == 0 else
+                           [rect_x(wall_x - w, (-2.0, 0.0, 1.5)), rect_x(wall_x + w, (2.0, 0.0, 1.5))], white),
     ]
 
 
@@ -362,18 +363,30 @@ def test_no_leak_through_thin_wall(leak_room):
     assert gain[3:14].mean() > 0.01
 
 
-@pytest.mark.parametrize("wall_x, wall_half", [(0.03, WALL_HALF), (-0.04, WALL_HALF), (0.05, 0.15)],
-                         ids=["thin-straddler-lit", "thin-straddler-dark", "thick-wall-foot"])
+def _leak_scene(wall_x: float, wall_half: float):
+    """The leak room as a Scene; wall_half 0: the wall is one double-sided quad (zero thickness)."""
+    from viewer.scene.model import Material, ObjectInfo, SceneBuilder
+
+    builder = SceneBuilder("leak-room", "test:leak-room", up="z", options={"format": "test", "name": "leak-room"})
+    for obj in leak_room_objects(wall_x, wall_half):
+        index = builder.add_object(ObjectInfo(name=obj.name, mesh=obj.name))
+        material = builder.add_material(Material(name=obj.name, base_color=(*obj.albedo, 1.0),
+                                                 double_sided=obj.name == "thin-wall" and wall_half == 0))
+        builder.add_triangles(index, material, obj.positions, obj.faces, obj.normals)
+    return builder.build()
+
+
+@pytest.mark.parametrize("wall_x, wall_half", [(0.03, WALL_HALF), (-0.04, WALL_HALF), (0.05, 0.15), (0.03, 0.0)],
+                         ids=["thin-straddler-lit", "thin-straddler-dark", "thick-wall-foot", "double-sided-plane"])
 def test_no_leak_through_a_wall_off_the_texel_grid(wall_x, wall_half):
     """The leak room with its wall elsewhere on the texel grid (12 cm texels): 2 cm walls whose
     straddling texels (jittered points on both sides) have their centre on the lit side (gather hits
     on their dark part must not read their light: measured 0.0033 at 1-2 texels without that) or on
-    the dark side (the denoise must not average them: 0.0086), and a wall 30 cm thick standing on the
-    floor, whose chart runs under its foot (texels there are inside geometry): no light on the dark
-    side with bounces (the bake before these fixes: 0.042, 0.047, 0.032)."""
-    from viewer.scene.builtin import scene_from_objects
-
-    scene = scene_from_objects("leak-room", leak_room_objects(wall_x, wall_half), source="test:leak-room")
+    the dark side (the denoise must not average them: 0.0086), a wall 30 cm thick standing on the
+    floor, whose chart runs under its foot (texels there are inside geometry), and a wall of zero
+    thickness (one double-sided quad): no light on the dark side with bounces (the bake before
+    these fixes: 0.042, 0.047, 0.032, 0.047)."""
+    scene = _leak_scene(wall_x, wall_half)
     bounced = _bake(scene, BOUNCES)
     texel = 1.0 / bounced.stats.texels_per_metre
     failure = _dark_side_failure("bounces", bounced, wall_x - wall_half, texel)
@@ -419,6 +432,38 @@ def test_leak_room_bounce_matches_reference(leak_room):
             failures.append(report[-1])
     print("\n".join(report))
     assert not failures, "bounce light differs from the reference:\n" + "\n".join(failures)
+
+
+def test_segments_pass_their_own_chart_and_its_back_copy_but_not_a_wall():
+    """raytrace.segments_blocked: a floor (chart 0) bent down by 20 degrees along x = 0 (a convex
+    ridge), its double-sided back copy (chart 1, the twin of chart 0), a wall (chart 2) at x = 2.
+    A segment between points 1 mm above the two facets dips under the ridge: it crosses faces of
+    charts 0 and 1 and is not blocked; one across the wall is. With only the back copy in place
+    (the front moved away), the twin rule alone keeps the segment open."""
+    from viewer.bake.bounce import face_charts
+    from viewer.bake.raytrace import OcclusionTracer, segments_blocked
+
+    bend = np.radians(20.0)
+    far = np.array([-np.cos(bend), 0.0, -np.sin(bend)])  # the left facet falls toward x < 0
+    up_left = np.array([-np.sin(bend), 0.0, np.cos(bend)])
+    floor = quad_triangles([(0, -1, 0), (3, -1, 0), (3, 1, 0), (0, 1, 0)])
+    left = quad_triangles([(far[0], -1, far[2]), (0, -1, 0), (0, 1, 0), (far[0], 1, far[2])])
+    front = np.concatenate([floor, left])  # (4, 3, 3), facing up
+    assert np.cross(front[2, 1] - front[2, 0], front[2, 2] - front[2, 0]) @ up_left > 0
+    back = front[:, [0, 2, 1]]
+    wall = quad_triangles([(2, -1, 0), (2, 1, 0), (2, 1, 1), (2, -1, 1)])
+    chart = np.array([0] * 4 + [1] * 4 + [2] * 2)
+    twin = np.array([4, 5, 6, 7, 0, 1, 2, 3, -1, -1])
+    a = np.array([[0.5, 0, 0.001], [1.5, 0, 0.001]], dtype=np.float32)
+    b = np.array([0.5 * far + 0.001 * up_left, [2.5, 0, 0.001]], dtype=np.float32)
+    assert 0.5 * (a[0, 2] + b[0, 2]) < -0.05  # the chord dips under the ridge
+    own = np.zeros(2, dtype=np.int64)
+    tracer = OcclusionTracer(np.concatenate([front, back, wall]).astype(np.float32))
+    assert segments_blocked(tracer, a, b, own, face_charts(chart, twin)).tolist() == [False, True]
+    away = front + np.array([0.0, 0.0, -100.0])
+    tracer = OcclusionTracer(np.concatenate([away, back, wall]).astype(np.float32))
+    assert segments_blocked(tracer, a, b, own, face_charts(chart, twin)).tolist() == [False, True]
+    assert segments_blocked(tracer, a, b, own, face_charts(chart, None)).tolist() == [True, True]
 
 
 def test_leak_room_bake_on_helper_processes_is_the_same(monkeypatch):

@@ -329,15 +329,14 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
         rank = np.empty(len(order), dtype=np.int64)
         rank[order] = np.arange(len(order))
         row_of_texel = rank[np.searchsorted(g.texels, nearest)]  # atlas texel -> nearest covered row
-        resolve = None
+        tables = bounce.gather_tables(scene, atlas.uv, res, row_of_texel, settings.sky_rays)
         if settings.bounces > 0:  # walls standing on charts, at texel scale: the denoise's links, straddlers
             from viewer.bake.raytrace import OcclusionTracer
 
-            links = bounce.texel_links(OcclusionTracer(triangles), g, atlas.chart, face_normals, triangles, offset, res)
+            charts = bounce.face_charts(atlas.chart, tables["face_twin"])
+            links = bounce.texel_links(OcclusionTracer(triangles), g, charts, face_normals, triangles, offset, res)
             stats.links_s, stats.links_rays = links.seconds, links.rays
-            resolve = bounce.resolve_tables(links, g, rank, res)
-        tables = bounce.gather_tables(scene, atlas.uv, res, row_of_texel, settings.sky_rays, resolve, atlas.chart,
-                                      offset)
+            tables.update(bounce.resolve_tables(links, g, rank, res, charts, offset))
     operator = guide = None
     with TracePool(triangles, origins, frame, workers=workers, gather=tables) as tracer:
         del origins  # the pool holds them (in shared memory when it has helpers)

@@ -84,23 +84,29 @@ def fill_from_chart(valid: np.ndarray, xy: np.ndarray, chart: np.ndarray) -> np.
     return fill
 
 
-def gather_tables(scene, atlas_uv: np.ndarray, resolution: int, row_of_texel: np.ndarray, rays: int,
-                  resolve: dict | None = None, face_chart: np.ndarray | None = None, offset: float = 0.0) -> dict:
+def gather_tables(scene, atlas_uv: np.ndarray, resolution: int, row_of_texel: np.ndarray, rays: int) -> dict:
     """What the tracing processes need to turn a hit into a texel row (raytrace.gather_free_count):
     per face the affine map barycentrics (u, v) -> atlas texel coordinates, the row of every atlas
-    texel's nearest covered texel, and per face its emission (None where nothing emits); with
-    ``resolve`` (resolve_tables) also what takes hits on straddling texels to the hit's side
-    (per face its chart, the ray offset)."""
+    texel's nearest covered texel, and per face its emission (None where nothing emits) and its
+    double-sided twin (face_twins). resolve_tables adds what takes hits on straddling texels to
+    the hit's side."""
     uvt = atlas_uv.astype(np.float64) * float(resolution)  # (F, 3, 2)
     e1, e2 = uvt[:, 1] - uvt[:, 0], uvt[:, 2] - uvt[:, 0]
     face_uv = np.stack([uvt[:, 0, 0], e1[:, 0], e2[:, 0], uvt[:, 0, 1], e1[:, 1], e2[:, 1]], axis=1)
     emit = emissive_faces(scene)
-    tables = {"face_uv": face_uv.astype(np.float32), "row_of_texel": row_of_texel.astype(np.int32),
-              "face_emit": emit if np.any(emit > 0) else None, "face_twin": face_twins(scene), "rays": int(rays)}
-    if resolve is not None and len(resolve["resolve_texel"]):
-        tables.update(resolve, face_chart=np.asarray(face_chart, dtype=np.int32),
-                      offset=np.array([offset], dtype=np.float32))
-    return tables
+    return {"face_uv": face_uv.astype(np.float32), "row_of_texel": row_of_texel.astype(np.int32),
+            "face_emit": emit if np.any(emit > 0) else None, "face_twin": face_twins(scene), "rays": int(rays)}
+
+
+def face_charts(face_chart: np.ndarray, twin: np.ndarray | None) -> np.ndarray:
+    """(F, 2) int32: each face's chart and the chart of its double-sided twin (face_twins; its own
+    where it has none): a segment above a chart passes through the faces of either."""
+    own = np.asarray(face_chart, dtype=np.int32)
+    other = own.copy()
+    if twin is not None:
+        has = twin >= 0
+        other[has] = own[twin[has]]
+    return np.ascontiguousarray(np.stack([own, other], axis=1))
 
 
 def face_twins(scene) -> np.ndarray | None:
@@ -212,14 +218,15 @@ class TexelLinks:
     seconds: float = 0.0
 
 
-def texel_links(tracer, g, face_chart: np.ndarray, face_normals: np.ndarray, triangles: np.ndarray,
+def texel_links(tracer, g, charts: np.ndarray, face_normals: np.ndarray, triangles: np.ndarray,
                 offset: float, resolution: int) -> TexelLinks:
     """Trace, just above the surface, the segment from every covered texel's centre to each of its
     jittered points (one blocked: the texel straddles a wall standing on its chart, its points lie
     on both sides) and the links to its right and lower neighbours of the same chart (the segment
     between the two centres; blocked: a wall stands between them). Blocked means: a face of
     another chart is in the way (raytrace.segments_blocked). The centre moves ``offset`` toward its
-    triangle's centroid, then along its face normal, as the jittered points do (rasterize)."""
+    triangle's centroid, then along its face normal, as the jittered points do (rasterize).
+    charts (F, 2): face_charts."""
     from viewer.bake.raytrace import segments_blocked
 
     t0 = time.perf_counter()
@@ -227,7 +234,7 @@ def texel_links(tracer, g, face_chart: np.ndarray, face_normals: np.ndarray, tri
     texels = g.texels
     t, m = len(texels), g.points.shape[0]
     face = g.face.reshape(-1)[texels]
-    chart = face_chart[face].astype(np.int64)
+    chart = charts[face, 0].astype(np.int64)
     centre = g.position.reshape(-1, 3)[texels].astype(np.float64)
     to_centroid = triangles[face].mean(axis=1) - centre
     length = np.linalg.norm(to_centroid, axis=1, keepdims=True)
@@ -237,7 +244,7 @@ def texel_links(tracer, g, face_chart: np.ndarray, face_normals: np.ndarray, tri
     straddle = np.zeros(t, dtype=bool)
     for j in range(m):
         straddle |= segments_blocked(tracer, centre, g.points[j] + g.point_normals[j] * np.float32(offset), chart,
-                                     face_chart)
+                                     charts)
     rays = m * t
     row = np.full(res * res, -1, dtype=np.int64)
     row[texels] = np.arange(t)
@@ -247,7 +254,7 @@ def texel_links(tracer, g, face_chart: np.ndarray, face_normals: np.ndarray, tri
         nb[edge] = row[texels[edge] + step]
         pair = np.flatnonzero(nb >= 0)
         pair = pair[chart[nb[pair]] == chart[pair]]
-        blocked = segments_blocked(tracer, centre[pair], centre[nb[pair]], chart[pair], face_chart)
+        blocked = segments_blocked(tracer, centre[pair], centre[nb[pair]], chart[pair], charts)
         rays += len(pair)
         closed += int(blocked.sum())
         image = np.zeros(res * res, dtype=bool)
@@ -263,19 +270,23 @@ def window_offsets(radius: int) -> np.ndarray:
     return np.array([(dy, dx) for dy in range(-r, r + 1) for dx in range(-r, r + 1) if dy or dx], dtype=np.int64)
 
 
-def resolve_tables(links: TexelLinks, g, rank: np.ndarray, resolution: int) -> dict:
+def resolve_tables(links: TexelLinks, g, rank: np.ndarray, resolution: int, charts: np.ndarray,
+                   offset: float) -> dict:
     """What the tracing processes need to take a gather hit on a straddling texel from a texel on
     the hit's side of the wall instead (raytrace.resolve_straddling), in the tracer's row order
     (rank: g.texels index -> row): "resolve" (T,) int32 index into the tables below or -1 (not
     straddling); per straddling texel "resolve_texel" its flat atlas index and "resolve_cand" the
     rows of the texels of its window (STRADDLE_WINDOW, window_offsets order) of the same chart
-    that do not straddle (-1 elsewhere); "centre" (T, 3) every row's centre point."""
+    that do not straddle (-1 elsewhere); "centre" (T, 3) every row's centre point; "face_charts"
+    (charts, face_charts) and "offset" (1,) the ray offset. Empty where no texel straddles."""
     res = int(resolution)
     texels = g.texels
     t = len(texels)
+    s = np.flatnonzero(links.straddle)
+    if not len(s):
+        return {}
     index = np.full(res * res, -1, dtype=np.int64)
     index[texels] = np.arange(t)
-    s = np.flatnonzero(links.straddle)
     offs = window_offsets(constants.STRADDLE_WINDOW)
     sy, sx = texels[s] // res, texels[s] % res
     ny, nx = sy[:, None] + offs[None, :, 0], sx[:, None] + offs[None, :, 1]
@@ -288,7 +299,8 @@ def resolve_tables(links: TexelLinks, g, rank: np.ndarray, resolution: int) -> d
     centre = np.empty_like(links.centre)
     centre[rank] = links.centre
     return {"resolve": resolve, "resolve_cand": cand.reshape(len(s), len(offs)),
-            "resolve_texel": texels[s].astype(np.int32), "centre": centre}
+            "resolve_texel": texels[s].astype(np.int32), "centre": centre,
+            "face_charts": np.ascontiguousarray(charts, dtype=np.int32), "offset": np.array([offset], dtype=np.float32)}
 
 
 @dataclass

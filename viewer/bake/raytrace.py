@@ -169,7 +169,7 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
                     np.linalg.norm(n, axis=1), 1e-30)[:, None]
                 at = o[fix] + d[fix] * out["tfar"][fix, None] + n * float(gather["offset"][0])
                 row[fix] = resolve_straddling(tracer, gather, at.astype(np.float32), xf[fix], yf[fix],
-                                              resolve[row[fix]], gather["face_chart"][p[fix]])  # -1: no hit
+                                              resolve[row[fix]], gather["face_charts"][p[fix], 0])  # -1: no hit
         hits[first + k, a:a + t] = np.where(front, row, -1)
         back[a:a + t] += is_back
         if emit_face is not None:
@@ -177,12 +177,13 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
     return free.astype(np.float32)
 
 
-def segments_blocked(tracer, a: np.ndarray, b: np.ndarray, chart: np.ndarray, face_chart: np.ndarray,
+def segments_blocked(tracer, a: np.ndarray, b: np.ndarray, chart: np.ndarray, face_charts: np.ndarray,
                      passes: int = 4) -> np.ndarray:
     """(n,) bool: the segment a -> b ((n, 3) float32 each) meets a face of another chart than
     ``chart`` (n,). Faces of the segment's own chart are passed through (up to ``passes`` of them):
     a chord between two points just above a convexly curved chart dips under its facets, and that
-    is no wall. tracer: OcclusionTracer."""
+    is no wall. face_charts (F, 2): each face's chart and its double-sided twin's (bounce.face_charts;
+    the back copy of the own chart is no wall either). tracer: OcclusionTracer."""
     o = np.ascontiguousarray(a, dtype=np.float32)
     d = np.asarray(b, dtype=np.float32) - o
     rest = np.sqrt(np.einsum("ij,ij->i", d, d))
@@ -197,7 +198,7 @@ def segments_blocked(tracer, a: np.ndarray, b: np.ndarray, chart: np.ndarray, fa
         out = tracer.closest(o, d, rest)
         prim = out["primID"]
         hit = (prim >= 0) & (rest > 0)
-        other = hit & (face_chart[prim] != chart)
+        other = hit & (face_charts[prim, 0] != chart) & (face_charts[prim, 1] != chart)
         blocked[rows[other]] = True
         again = np.flatnonzero(hit & ~other)  # through a face of the own chart: on from just past it
         if i + 1 == passes or not len(again):
@@ -236,7 +237,7 @@ def resolve_straddling(tracer, gather: dict, points: np.ndarray, xf: np.ndarray,
         todo, c = todo[c >= 0], c[c >= 0]  # sorted: once a hit has no candidate left it has none after
         if not len(todo):
             break
-        blocked = segments_blocked(tracer, points[todo], gather["centre"][c], chart[todo], gather["face_chart"])
+        blocked = segments_blocked(tracer, points[todo], gather["centre"][c], chart[todo], gather["face_charts"])
         out[todo[~blocked]] = c[~blocked]
         todo = todo[blocked]
     return out

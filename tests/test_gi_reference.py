@@ -385,7 +385,7 @@ def test_no_leak_through_a_wall_off_the_texel_grid(wall_x, wall_half):
     the dark side (the denoise must not average them: 0.0086), a wall 30 cm thick standing on the
     floor, whose chart runs under its foot (texels there are inside geometry), and a wall of zero
     thickness (one double-sided quad): no light on the dark side with bounces (the bake before
-    these fixes: 0.042, 0.047, 0.032, 0.047)."""
+    these fixes: 0.042, 0.047, 0.032, 0.060)."""
     scene = _leak_scene(wall_x, wall_half)
     bounced = _bake(scene, BOUNCES)
     texel = 1.0 / bounced.stats.texels_per_metre

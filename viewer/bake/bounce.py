@@ -236,15 +236,15 @@ def texel_links(tracer, g, charts: np.ndarray, face_normals: np.ndarray, triangl
     face = g.face.reshape(-1)[texels]
     chart = charts[face, 0].astype(np.int64)
     centre = g.position.reshape(-1, 3)[texels].astype(np.float64)
-    to_centroid = triangles[face].mean(axis=1) - centre
-    length = np.linalg.norm(to_centroid, axis=1, keepdims=True)
+    to_centroid = np.asarray(triangles, dtype=np.float64).mean(axis=1)[face] - centre
+    length = np.sqrt(np.einsum("ij,ij->i", to_centroid, to_centroid))[:, None]
     centre += to_centroid * (np.minimum(offset, 0.5 * length) / np.maximum(length, 1e-30))
     centre += face_normals[face] * offset
     centre = centre.astype(np.float32)
     straddle = np.zeros(t, dtype=bool)
+    lift = np.float32(offset)
     for j in range(m):
-        straddle |= segments_blocked(tracer, centre, g.points[j] + g.point_normals[j] * np.float32(offset), chart,
-                                     charts)
+        straddle |= segments_blocked(tracer, centre, g.points[j] + g.point_normals[j] * lift, chart, charts)
     rays = m * t
     row = np.full(res * res, -1, dtype=np.int64)
     row[texels] = np.arange(t)

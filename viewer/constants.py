@@ -29,6 +29,9 @@ BOUNCE_BLUR = 5  # texels, the chart-aware box that denoises the indirect light,
 BOUNCE_BLUR_PASSES = 2  # times (a 9-texel tent). Measured on thesis-room at 512^2, RMS difference of two
 #                         seeds' bounce light: 8.8 % unfiltered, 1.9 % one box, 1.2 % a 9-texel box
 BACKFACE_INVALID = 0.25  # a texel with more of its gather rays on back faces is inside geometry
+SEGMENT_OWN_CHART_PASSES = 4  # faces of its own chart a segment just above a chart may pass through
+#                               (a chord dipping under a convex bend, and its double-sided back copy)
+#                               before the rest of it counts as unblocked; a wall is another chart
 STRADDLE_WINDOW = 2  # texels: a gather hit on a texel that straddles a wall takes its light from the
 #                      nearest texel it sees within this radius (a (2r+1)^2 window): a wall thinner than
 #                      a texel leaves a clean texel on each side within 1, one up to 2 texels thick within 2

@@ -178,7 +178,7 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
 
 
 def segments_blocked(tracer, a: np.ndarray, b: np.ndarray, chart: np.ndarray, face_charts: np.ndarray,
-                     passes: int = 4) -> np.ndarray:
+                     passes: int = constants.SEGMENT_OWN_CHART_PASSES) -> np.ndarray:
     """(n,) bool: the segment a -> b ((n, 3) float32 each) meets a face of another chart than
     ``chart`` (n,). Faces of the segment's own chart are passed through (up to ``passes`` of them):
     a chord between two points just above a convexly curved chart dips under its facets, and that

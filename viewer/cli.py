@@ -82,6 +82,9 @@ def _add_bake_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sky-strength", type=_float, default=constants.SKY_STRENGTH,
                    help=f"multiplier of the sky term, finite and >= 0 (0: the sun alone) "
                         f"(default: {constants.SKY_STRENGTH:g})")
+    p.add_argument("--emission-scale", type=_float, default=constants.EMISSION_SCALE,
+                   help="multiplier of the scene's emissive materials (emissiveFactor x strength x texture), "
+                        f"finite and >= 0 (0: no emission) (default: {constants.EMISSION_SCALE:g})")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
@@ -147,7 +150,8 @@ def _settings(args):
     s = BakeSettings(resolution=args.resolution, samples=args.samples, shadow_rays=args.shadow_rays,
                      sky_rays=args.sky_rays, yaw_deg=args.yaw_deg, lightmap_uv=args.lightmap_uv,
                      lightmap_scale=tuple(parse_lightmap_scale(t) for t in args.lightmap_scale),
-                     bounces=args.bounces, sky_strength=args.sky_strength)
+                     bounces=args.bounces, sky_strength=args.sky_strength,
+                     emission_scale=args.emission_scale)
     s.validate()
     s.check_memory()  # before the scene loads: a bake (or its file) that cannot fit is refused up front
     return s

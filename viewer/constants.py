@@ -29,6 +29,11 @@ BOUNCE_BLUR = 5  # texels, the chart-aware box that denoises the indirect light,
 BOUNCE_BLUR_PASSES = 2  # times (a 9-texel tent). Measured on thesis-room at 512^2, RMS difference of two
 #                         seeds' bounce light: 8.8 % unfiltered, 1.9 % one box, 1.2 % a 9-texel box
 BACKFACE_INVALID = 0.25  # a texel with more of its gather rays on back faces is inside geometry
+EMISSION_SCALE = 1.0  # multiplier of the scene's emission (--emission-scale; 1: the file's own values)
+EMISSION_LIGHT_SAMPLES = 16  # S, next-event-estimation samples per texel toward the emitters, combined
+#                              with the gather's hits by MIS (viewer/bake/emission.py); 0: the gather alone
+EMISSION_NEAR_TEXELS = 2.0  # texel sizes (receiver's + emitter's): the light samples' MIS weight is tapered by
+#                             q^2 / (q^2 + this^2), q = distance / sizes, leaving the near field to the gather
 
 # --- Lighting model (linear light; 1.0 is the brightest storable value) -----------------
 # L(texel, p) = SUN_RGB * max(N . toward_sun(p), 0) * visibility
@@ -42,7 +47,7 @@ SKY_NIGHT_FRACTION = 0.35  # sky_scale at the horizon (sunrise, sunset) relative
 SAMPLE_ENCODING = "srgb8"  # uint8 = round(255 * sRGB_OETF(clip(L, 0, 1))), IEC 61966-2-1 curve
 
 # --- Files ------------------------------------------------------------------------------
-BAKE_ALGORITHM = 5  # bump whenever the bake's output changes for the same inputs (cache key)
+BAKE_ALGORITHM = 6  # bump whenever the bake's output changes for the same inputs (cache key)
 BAKE_FORMAT = "dynlight-bake"
 BAKE_VERSION = 1
 CACHE_ENV = "DYNLIGHT_CACHE_DIR"  # overrides the cache directory

@@ -38,6 +38,7 @@ class BakeSettings:
     lightmap_scale: tuple = ()  # ((glob pattern, texel-density multiplier), ...), later ones win
     bounces: int = constants.BOUNCES  # diffuse bounces of the sun's, the sky's and emitted light
     sky_strength: float = constants.SKY_STRENGTH  # multiplier of the sky term
+    emission_scale: float = constants.EMISSION_SCALE  # multiplier of the scene's emission
 
     def validate(self) -> None:
         if not isinstance(self.resolution, int) or self.resolution < 8 or self.resolution > BAKE_MAX_SIDE:
@@ -59,6 +60,12 @@ class BakeSettings:
             raise UserError(f"--sky-strength must be a finite number >= 0, got {self.sky_strength!r}") from None
         if not np.isfinite(strength) or strength < 0:
             raise UserError(f"--sky-strength must be a finite number >= 0, got {self.sky_strength}")
+        try:
+            scale = float(self.emission_scale)
+        except (TypeError, ValueError):
+            raise UserError(f"--emission-scale must be a finite number >= 0, got {self.emission_scale!r}") from None
+        if not np.isfinite(scale) or scale < 0:
+            raise UserError(f"--emission-scale must be a finite number >= 0, got {self.emission_scale}")
         if self.lightmap_uv not in LIGHTMAP_UV_MODES:
             raise UserError(f"--lightmap-uv must be one of {', '.join(LIGHTMAP_UV_MODES)}, got {self.lightmap_uv!r}")
 
@@ -86,7 +93,8 @@ class BakeSettings:
         return {"resolution": self.resolution, "N": self.samples, "shadow_rays": self.shadow_rays,
                 "sky_rays": self.sky_rays, "yaw_deg": float(self.yaw_deg), "lightmap_uv": self.lightmap_uv,
                 "lightmap_scale": [[p, float(v)] for p, v in self.lightmap_scale],
-                "bounces": int(self.bounces), "sky_strength": float(self.sky_strength)}
+                "bounces": int(self.bounces), "sky_strength": float(self.sky_strength),
+                "emission_scale": float(self.emission_scale)}
 
 
 @dataclass
@@ -119,6 +127,10 @@ class BakeStats:
     gather_embree_s: float = 0.0  # of gather_s, inside Embree's closest-hit queries
     bounce_s: float = 0.0  # the bounces on the coefficient layers, the denoise and the fill
     encode_s: float = 0.0  # with bounce light: the samples encoded after the bounces
+    emission_s: float = 0.0  # the emission: its texel map and areas, the gather's MIS weights, the light samples
+    light_rays: int = 0  # the emission's light samples (occlusion rays toward emitter points)
+    light_s: float = 0.0  # of emission_s, the light samples (set up, traced, added)
+    light_embree_s: float = 0.0  # of light_s, inside Embree's occlusion queries
 
     def as_dict(self) -> dict:
         d = dict(self.__dict__)
@@ -136,6 +148,8 @@ class BakeResult:
     stats: BakeStats
     indirect_mean: np.ndarray | None = None  # (H, W, 3) float32 the bounce light's mean over the cycle
     #                                          (linear, dilated; not written to the file); None: no bounces
+    emission: np.ndarray | None = None  # (H, W, 3) float32 G_emit, the irradiance from emitters before
+    #                                     bounces (linear, dilated; not written); None: nothing emits
 
 
 _NORMAL_CELLS = 16  # octahedral cells per side for grouping texels by normal (~11 deg each)
@@ -156,6 +170,26 @@ def _group_by_normal(normals: np.ndarray):
     order = np.argsort(key, kind="stable")
     _, starts = np.unique(key[order], return_index=True)
     return order, starts
+
+
+def texel_emission(scene: Scene, g, lightmap_uv: np.ndarray, resolution: int, scale: float) -> np.ndarray | None:
+    """(T,) texels -> (T, 3) float32 linear exitance: the mean over each texel's jittered points of
+    emissiveFactor x KHR_materials_emissive_strength x emissiveTexture (sRGB-decoded, at the mip
+    level of the point's footprint) x ``scale``; None where nothing emits (no work then)."""
+    from viewer.scene import texture
+
+    factor = texture.emissive_factors(scene, scale)
+    if not np.any(factor > 0):
+        return None
+    m = g.point_face.shape[0]
+    footprint = None
+    if any(mat.emissive_texture is not None for mat in scene.materials):
+        footprint = texture.texture_footprint(scene, lightmap_uv, resolution, m, which="emissive")
+    emission = texture.texel_emission(scene, g.point_face, g.point_bary, footprint, scale)
+    if not np.all(np.isfinite(emission)):
+        raise UserError(f"scene {scene.name!r}: the emission (emissive x strength x --emission-scale "
+                        f"{float(scale):g}) overflows a float32")
+    return emission if np.any(emission > 0) else None
 
 
 def texel_albedo(scene: Scene, g, lightmap_uv: np.ndarray, resolution: int) -> np.ndarray:
@@ -263,8 +297,13 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
     also measure Embree's raw throughput on the bake's rays (stats.raw_*; bench-bake)."""
     settings.validate()
     for m in scene.materials:
-        if not np.all(np.isfinite(np.asarray(m.emissive, dtype=np.float64))):
-            raise UserError(f"material {m.name!r} of scene {scene.name!r}: emissive {tuple(m.emissive)} is not finite")
+        e = np.asarray(m.emissive, dtype=np.float64)
+        if not np.all(np.isfinite(e)):
+            raise UserError(f"material {m.name!r} of scene {scene.name!r}: emissive {tuple(m.emissive)} "
+                            "(emissiveFactor x KHR_materials_emissive_strength) is not finite")
+        if np.any(e < 0):
+            raise UserError(f"material {m.name!r} of scene {scene.name!r}: emissive {tuple(m.emissive)} "
+                            "(emissiveFactor x KHR_materials_emissive_strength) is negative")
     settings.check_memory()
     stats = BakeStats()
     res, n = settings.resolution, settings.samples
@@ -296,6 +335,9 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
     t0 = time.perf_counter()
     albedo = texel_albedo(scene, g, atlas.uv, res)
     stats.albedo_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    exitance = texel_emission(scene, g, atlas.uv, res, settings.emission_scale)  # None: nothing emits
+    stats.emission_s = time.perf_counter() - t0
 
     centre_normal = g.normal.reshape(-1, 3)[g.texels]
     # Texels sorted by the direction of their normal, so that the texels that face the sun
@@ -316,10 +358,7 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
 
     texel_chart = np.full(res * res, -1, dtype=np.int32)
     texel_chart[g.texels] = atlas.chart[g.face.reshape(-1)[g.texels]]
-    emits = bool(np.any(bounce.emissive_faces(scene) > 0))
-    if any(m.emissive_texture is not None for m in scene.materials):
-        print("dynlight: warning: emissive textures are not sampled: their materials emit emissiveFactor "
-              "(x strength) alone", file=sys.stderr)
+    emits = exitance is not None
     gather = settings.bounces > 0 or emits  # bounce light or emission: the sky rays find what they hit
     plain = not gather and float(settings.sky_strength) == 1.0  # today's bake, byte for byte
     tables = None
@@ -343,7 +382,15 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
                                              res)
             del traced
             stats.gather_s = time.perf_counter() - t0
+            if emits:
+                operator.emission, emission_info = _emission(tracer, operator, scene, atlas, g, exitance, order,
+                                                             normal_sorted, settings, offset, stats, progress)
     indirect_meta = indirect_mean = None
+    emission_image = None
+    if emits:
+        rank_of = np.empty(len(order), dtype=np.int64)
+        rank_of[order] = np.arange(len(order))
+        emission_image = operator.emission[rank_of[np.searchsorted(g.texels, nearest)]].reshape(res, res, 3)
     if not plain:
         samples, indirect_meta, indirect_mean = _light(settings, g, samples, sky, albedo, order, nearest, phases, texel_chart,
                                         operator, stats, progress)
@@ -375,6 +422,8 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
     }
     if indirect_meta is not None:
         meta["indirect"] = indirect_meta
+        if emits:
+            meta["indirect"]["emission_sampling"] = {k: v for k, v in emission_info.items() if not k.endswith("_s")}
     sky_image = np.zeros(res * res, dtype=np.float32)
     sky_image[g.texels] = sky
     # per-texel albedo and chart, dilated like the samples (from the nearest covered texel)
@@ -392,7 +441,27 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
         "chart": texel_chart[nearest].reshape(res, res),
         "uv": atlas.uv,
     }
-    return BakeResult(meta=meta, arrays=arrays, stats=stats, indirect_mean=indirect_mean)
+    return BakeResult(meta=meta, arrays=arrays, stats=stats, indirect_mean=indirect_mean, emission=emission_image)
+
+
+def _emission(tracer, operator, scene, atlas, g, exitance, order, normal_sorted, settings, offset, stats, progress):
+    """G_emit in the tracer's row order, (T, 3) float32: the gather's hits on emitter texels and the
+    light samples toward them, combined by MIS (viewer/bake/emission.py)."""
+    from viewer.bake import emission
+
+    t0 = time.perf_counter()
+    emitters = emission.find_emitters(scene, atlas.uv, atlas.chart, settings.resolution, g, exitance)
+    if emitters is None:
+        stats.emission_s += time.perf_counter() - t0
+        return np.zeros((len(order), 3), dtype=np.float32), {"light_samples": 0, "emitter_texels": 0}
+    samples = constants.EMISSION_LIGHT_SAMPLES
+    receivers = int((~operator.invalid).sum())
+    with progress_bar(receivers if samples > 0 else 0, "light samples", progress, unit="texel") as bar:
+        total, info = emission.emission(tracer, operator, emitters, scene, atlas.uv, g, order, normal_sorted,
+                                        settings.sky_rays, samples, offset, progress=bar.update)
+    stats.emission_s += time.perf_counter() - t0
+    stats.light_rays, stats.light_s, stats.light_embree_s = info["light_rays"], info["light_s"], info["light_embree_s"]
+    return total, info
 
 
 def _light(settings, g, direct, sky, albedo, order, nearest, phases, texel_chart, operator, stats, progress):

@@ -11,8 +11,10 @@ Rays that miss add nothing (the sky is already in the direct term); rays that hi
 add nothing and count toward the texel's back-face share: a texel with more than
 BACKFACE_INVALID of its rays on back faces is inside geometry (under a wall's foot) and takes
 its bounce light from the nearest valid texel of its own chart (as ands/lightmapper and Bakery
-do). Emission (Material.emissive, an exitance in display units) is gathered on the same rays as
-G_emit(x) = (1/M) sum_j M_e(y_j): a constant part of the direct term that bounces with the rest.
+do). Emission (an exitance M_e per texel, display units) gives G_emit(x) = (1/M) sum_j M_e(y_j) on
+the same rays, i.e. T @ M_e, combined with light samples toward the emitters by multiple
+importance sampling (viewer/bake/emission.py): a constant part of the direct term that bounces
+with the rest.
 
 The gather rays are the sky rays (SKY_RAYS per texel, a Halton set mapped to the cosine-weighted
 hemisphere, turned per texel by sky_frames, leaving from the texel's jittered, offset points),
@@ -44,7 +46,7 @@ class Gather:
     """The traced gather: the operator and what came with it, in the tracer's row order."""
 
     operator: scipy.sparse.csr_matrix  # (T, T) float32, T[x, y] = hits of x's rays in y / M
-    emission: np.ndarray  # (T, 3) float32 G_emit (zeros when the scene has no emission)
+    emission: np.ndarray  # (T, 3) float32 G_emit (zeros until emission.py fills it, and where nothing emits)
     backface: np.ndarray  # (T,) float32 share of each texel's rays that hit a back face
     invalid: np.ndarray  # (T,) bool: inside geometry
     fill: np.ndarray  # (T,) int64: the texel whose bounce light each texel uses (itself if valid)
@@ -52,14 +54,6 @@ class Gather:
     embree_s: float = 0.0
     seconds: float = 0.0
     notes: list = field(default_factory=list)
-
-
-def emissive_faces(scene) -> np.ndarray:
-    """(F, 3) float32 exitance of each face (its material's emissive; the texture is not sampled)."""
-    e = np.asarray([m.emissive for m in scene.materials], dtype=np.float64).reshape(-1, 3)
-    if e.size == 0:
-        return np.zeros((len(scene.faces), 3), dtype=np.float32)
-    return e[scene.face_material].astype(np.float32)
 
 
 def fill_from_chart(valid: np.ndarray, xy: np.ndarray, chart: np.ndarray) -> np.ndarray:
@@ -87,13 +81,14 @@ def fill_from_chart(valid: np.ndarray, xy: np.ndarray, chart: np.ndarray) -> np.
 def gather_tables(scene, atlas_uv: np.ndarray, resolution: int, row_of_texel: np.ndarray, rays: int) -> dict:
     """What the tracing processes need to turn a hit into a texel row (raytrace.gather_free_count):
     per face the affine map barycentrics (u, v) -> atlas texel coordinates, the row of every atlas
-    texel's nearest covered texel, and per face its emission (None where nothing emits)."""
+    texel's nearest covered texel and the double-sided twins. No per-face emission ("face_emit" is
+    None): the operator's columns name the hit texels, and emission.py weighs the emitter texels
+    among them."""
     uvt = atlas_uv.astype(np.float64) * float(resolution)  # (F, 3, 2)
     e1, e2 = uvt[:, 1] - uvt[:, 0], uvt[:, 2] - uvt[:, 0]
     face_uv = np.stack([uvt[:, 0, 0], e1[:, 0], e2[:, 0], uvt[:, 0, 1], e1[:, 1], e2[:, 1]], axis=1)
-    emit = emissive_faces(scene)
     return {"face_uv": face_uv.astype(np.float32), "row_of_texel": row_of_texel.astype(np.int32),
-            "face_emit": emit if np.any(emit > 0) else None, "face_twin": face_twins(scene), "rays": int(rays)}
+            "face_emit": None, "face_twin": face_twins(scene), "rays": int(rays)}
 
 
 def face_twins(scene) -> np.ndarray | None:

@@ -90,6 +90,14 @@ def _gather_rows(tracer, origins, frame, a, b, local, first, out, gather):
     out[a:b] = gather_free_count(tracer, origins[a:b], frame[3 * a:3 * b], local, first, gather, a)
 
 
+def _segment_rows(tracer, block, a, b, out):
+    """out[a:b] = 1 where the segment of row r of ``block`` (n, 7) float32 (origin, unit direction,
+    length) is occluded, for rows a..b."""
+    rows = block[a:b]
+    out[a:b] = tracer.segments_occluded(np.ascontiguousarray(rows[:, 0:3]), np.ascontiguousarray(rows[:, 3:6]),
+                                        np.ascontiguousarray(rows[:, 6]))
+
+
 @contextlib.contextmanager
 def _sigint_ignored():
     """SIGINT ignored while helpers start: Ctrl-C reaches the whole process group, and the bake's
@@ -126,6 +134,14 @@ def _worker(conn, specs):
             if task[0] == "sun":
                 _, rows, direction, slot = task
                 _sun_rows(tracer, origins, rows, direction, out[slot])
+            elif task[0] == "segments":  # arrays of this task only, in shared memory of their own
+                _, block_spec, out_spec, a, b = task
+                block, seg_out = _Shared(*block_spec[1:], name=block_spec[0]), _Shared(*out_spec[1:], name=out_spec[0])
+                try:
+                    _segment_rows(tracer, block.array, a, b, seg_out.array)
+                finally:
+                    block.close()
+                    seg_out.close()
             elif task[0] == "gather":
                 _, a, b, local, first, slot = task
                 gather = {key[7:]: s.array for key, s in shared.items() if key.startswith("gather_")}
@@ -310,6 +326,52 @@ class TracePool:
             conn.send((kind, int(a), int(b), local, first, 0))
         self._gather()
         return self.out[0].copy()
+
+    def submit_segments(self, origins: np.ndarray, directions: np.ndarray, lengths: np.ndarray):
+        """Start tracing the occlusion of segments (origin, unit direction, length), split over the
+        processes; returns a handle for collect_segments. One batch at a time is in flight; in this
+        process alone it is traced at once."""
+        n = len(origins)
+        if not self._conns:
+            tracer = self.tracer
+            tracer.rays, tracer.embree_s = 0, 0.0
+            blocked = tracer.segments_occluded(np.ascontiguousarray(origins, dtype=np.float32),
+                                               np.ascontiguousarray(directions, dtype=np.float32),
+                                               np.ascontiguousarray(lengths, dtype=np.float32))
+            self._count(tracer.rays, tracer.embree_s, 1)
+            return blocked
+        if self._pending.get("segments"):
+            raise RuntimeError("a batch of segments is still being traced")
+        block = _Shared((max(n, 1), 7), np.float32)
+        out = _Shared((max(n, 1),), np.uint8)
+        try:
+            block.array[:n, 0:3], block.array[:n, 3:6], block.array[:n, 6] = origins, directions, lengths
+            bounds = np.linspace(0, n, len(self._conns) + 1).astype(int)
+            for conn, a, b in zip(self._conns, bounds[:-1], bounds[1:]):
+                conn.send(("segments", block.spec, out.spec, int(a), int(b)))
+        except BaseException:
+            block.close(unlink=True)
+            out.close(unlink=True)
+            raise
+        self._pending["segments"] = True
+        return (block, out, n)
+
+    def collect_segments(self, handle) -> np.ndarray:
+        """(n,) bool of a submit_segments batch: True where the segment is occluded."""
+        if isinstance(handle, np.ndarray):
+            return handle
+        block, out, n = handle
+        try:
+            self._pending.pop("segments", None)
+            self._gather()
+            return out.array[:n].astype(bool)
+        finally:
+            block.close(unlink=True)
+            out.close(unlink=True)
+
+    def segments_occluded(self, origins: np.ndarray, directions: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+        """(n,) bool: is each segment (origin, unit direction, length) occluded."""
+        return self.collect_segments(self.submit_segments(origins, directions, lengths))
 
     def gather_result(self) -> dict:
         """Copies of the gather's outputs (hits (M, T), back (T,), emit (T, 3) where there is emission)."""

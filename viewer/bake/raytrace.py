@@ -48,6 +48,15 @@ class OcclusionTracer:
         self.rays += len(origins)
         return hit == 0  # embreex: 0 occluded, -1 free
 
+    def segments_occluded(self, origins: np.ndarray, directions: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+        """Occlusion of segments: (n, 3) float32 C-contiguous origins, unit directions and (n,) float32
+        lengths (the rays' tfar) -> (n,) bool, True if something lies on the segment."""
+        start = time.perf_counter()
+        hit = self._scene.run(origins, directions, dists=lengths, query="OCCLUDED")
+        self.embree_s += time.perf_counter() - start
+        self.rays += len(origins)
+        return hit == 0
+
     def closest(self, origins: np.ndarray, directions: np.ndarray) -> dict:
         """Closest-hit query: dict of primID (n,) int32 (-1: miss), u, v (n,) float32 barycentrics
         (P = (1-u-v) v0 + u v1 + v v2), Ng (n, 3) float32 geometric normal (the winding's)."""

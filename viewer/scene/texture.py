@@ -3,7 +3,8 @@ applied to texel indices, bilinear filtering from a box-filtered mip chain.
 
 Used by the bake for the per-texel albedo of the lightmap atlas (each lightmap texel averages
 the base colour over its jittered surface points, texel_albedo), so the bake sees the same albedo
-as the viewer's fragments.
+as the viewer's fragments, and for the per-texel emission (emissiveFactor x emissiveTexture,
+texel_emission; glTF's emissive textures are sRGB-encoded too).
 """
 
 from __future__ import annotations
@@ -81,7 +82,7 @@ def base_albedo(scene, faces: np.ndarray, bary: np.ndarray) -> np.ndarray:
 
 def texture_rgb(scene, ref, chain: MipChain, faces: np.ndarray, bary: np.ndarray,
                 footprint_texels: np.ndarray | None = None) -> np.ndarray:
-    """The base-colour texture ``ref`` (linear RGB) at surface points on faces that use it, (n, 3).
+    """The texture ``ref`` (linear RGB) at surface points on faces that use it, (n, 3).
 
     ``footprint_texels`` (F,) optional: per face, how many texels of the image one sample stands
     for along each axis (the mip level is its log2; texture_footprint)."""
@@ -92,18 +93,22 @@ def texture_rgb(scene, ref, chain: MipChain, faces: np.ndarray, bary: np.ndarray
     return chain.sample(uv, ref.wrap, lod, nearest=ref.nearest)
 
 
-def texel_albedo(scene, point_face: np.ndarray, point_bary: np.ndarray, footprint_texels=None) -> np.ndarray:
-    """The mean over M sample points per texel of baseColorFactor x COLOR_0 x baseColorTexture.
+def _texture_of(material, which: str):
+    return material.base_color_texture if which == "base" else material.emissive_texture
 
-    point_face (M, T) int, point_bary (M, T, 3) -> (T, 3) float32 linear albedo. Images are
-    decoded one at a time (MipChain), each point looked up through its material once.
-    """
+
+def _texel_mean(scene, point_face: np.ndarray, point_bary: np.ndarray, factors: list, which: str,
+                footprint_texels, clip: bool) -> np.ndarray:
+    """The mean over M sample points per texel of factors[j] (n, 3) x the material's ``which``
+    texture ("base" or "emissive"). Images are decoded one at a time (MipChain), each point looked
+    up through its material once."""
     m = point_face.shape[0]
-    albedo = [base_albedo(scene, point_face[j], point_bary[j]) for j in range(m)]
+    values = factors
     by_image: dict[int, list[int]] = {}
     for index, material in enumerate(scene.materials):
-        if material.base_color_texture is not None:
-            by_image.setdefault(material.base_color_texture.image, []).append(index)
+        ref = _texture_of(material, which)
+        if ref is not None:
+            by_image.setdefault(ref.image, []).append(index)
     if by_image:
         # per sample set: its points grouped by material (one sort), to pick each material's points
         groups = []
@@ -118,22 +123,50 @@ def texel_albedo(scene, point_face: np.ndarray, point_bary: np.ndarray, footprin
                 for index in materials:
                     sel = order[bounds[index]:bounds[index + 1]]
                     if len(sel):
-                        ref = scene.materials[index].base_color_texture
-                        albedo[j][sel] *= texture_rgb(scene, ref, chain, point_face[j][sel], point_bary[j][sel],
+                        ref = _texture_of(scene.materials[index], which)
+                        values[j][sel] *= texture_rgb(scene, ref, chain, point_face[j][sel], point_bary[j][sel],
                                                       footprint_texels)
             del chain
-    total = np.zeros_like(albedo[0], dtype=np.float64)
-    for a in albedo:
-        total += np.clip(a, 0.0, 1.0)
+    total = np.zeros_like(values[0], dtype=np.float64)
+    for v in values:
+        total += np.clip(v, 0.0, 1.0) if clip else v
     return (total / m).astype(np.float32)
 
 
-def texture_footprint(scene, lightmap_uv: np.ndarray, resolution: int, samples_per_texel: int) -> np.ndarray:
-    """Per face: base-colour image texels per bake sample along each axis, (F,) float64.
+def texel_albedo(scene, point_face: np.ndarray, point_bary: np.ndarray, footprint_texels=None) -> np.ndarray:
+    """The mean over M sample points per texel of baseColorFactor x COLOR_0 x baseColorTexture.
+
+    point_face (M, T) int, point_bary (M, T, 3) -> (T, 3) float32 linear albedo, each point's
+    clipped to [0, 1]."""
+    m = point_face.shape[0]
+    factors = [base_albedo(scene, point_face[j], point_bary[j]) for j in range(m)]
+    return _texel_mean(scene, point_face, point_bary, factors, "base", footprint_texels, clip=True)
+
+
+def emissive_factors(scene, scale: float = 1.0) -> np.ndarray:
+    """(materials, 3) float64: each material's emissiveFactor x KHR_materials_emissive_strength x ``scale``."""
+    e = np.asarray([m.emissive for m in scene.materials], dtype=np.float64).reshape(-1, 3)
+    return e * float(scale)
+
+
+def texel_emission(scene, point_face: np.ndarray, point_bary: np.ndarray, footprint_texels=None,
+                   scale: float = 1.0) -> np.ndarray:
+    """The mean over M sample points per texel of emissiveFactor (x strength x ``scale``) x
+    emissiveTexture, (T, 3) float32 linear exitance (not clipped: an emitter may exceed 1)."""
+    m = point_face.shape[0]
+    factor = emissive_factors(scene, scale)
+    factors = [factor[scene.face_material[point_face[j]]] for j in range(m)]
+    return _texel_mean(scene, point_face, point_bary, factors, "emissive", footprint_texels, clip=False)
+
+
+def texture_footprint(scene, lightmap_uv: np.ndarray, resolution: int, samples_per_texel: int,
+                      which: str = "base") -> np.ndarray:
+    """Per face: image texels of its material's ``which`` texture ("base" or "emissive") per bake
+    sample along each axis, (F,) float64.
 
     A lightmap texel of a face covers area(texture UVs) / area(lightmap UVs) of its image's texels;
     ``samples_per_texel`` points share it, so each stands for that divided by the sample count.
-    Untextured faces get 1.
+    Faces without that texture get 1.
     """
     out = np.ones(len(scene.faces))
 
@@ -143,7 +176,7 @@ def texture_footprint(scene, lightmap_uv: np.ndarray, resolution: int, samples_p
 
     lm = area2(lightmap_uv.astype(np.float64) * resolution)
     for index, m in enumerate(scene.materials):
-        ref = m.base_color_texture
+        ref = _texture_of(m, which)
         if ref is None:
             continue
         sel = np.flatnonzero(scene.face_material == index)

@@ -1,0 +1,360 @@
+"""Emissive surfaces in the bake: the per-texel exitance map, the light it casts (gathered and
+sampled toward the emitters, combined by multiple importance sampling) as a constant part of the
+direct term that bounces with the rest.
+
+Units: an emitter's exitance M_e (emissiveFactor x KHR_materials_emissive_strength x
+emissiveTexture x --emission-scale, linear, display units: 1 is the brightest storable value) is
+a Lambertian radiance L_e = M_e / pi. The irradiance it gives a texel x is
+
+    G_emit(x) = integral over the hemisphere of x of L_e(y(w)) cos(theta_x) dw.
+
+Two estimators of it, both per texel of the atlas (the emitter is the piecewise constant
+M_e(texel) of the map, texel_emission, as the bounces see every surface):
+
+* the gather (bounce.py): M cosine-weighted rays, pdf p_b = cos(theta_x) / pi per solid angle; a
+  ray that lands on emitter texel t adds w_b(x, t) M_e(t) / M. The operator's columns name the
+  hit texels, so this part is (T o W_b) @ M_e, no per-ray work.
+* next-event estimation: S points per texel, each one of the emitter texels' jittered G-buffer
+  points, chosen with probability proportional to the texel's area x luminance (p_A = lum(t) / Phi
+  per unit area, Phi = sum A lum), one occlusion ray toward it (a segment, tfar = its length);
+  an unoccluded one adds w_l(x, t) L_e cos_x cos_y / r^2 / p_A / S. As a density per solid angle
+  that is p_l = p_A r^2 / cos_y.
+
+The weights are Veach's balance heuristic, w_b = M p_b / (M p_b + S p_l), w_l = S p_l / (M p_b + S p_l),
+evaluated from the texel centres' positions and normals: the same function of (x, t) in both
+estimators, so w_b + w_l = 1 for every pair and the sum is unbiased whatever the geometry inside a
+texel; a small, bright light gets its light from the samples toward it (few gather rays find it),
+a big or near one (a furnace, the wall beside a lamp) from the gather.
+
+A texel's area is the world area of the surface its square covers (each overlapping triangle
+clipped to the square in UV space, Sutherland-Hodgman, times the triangle's world-to-UV area
+ratio): the same surface the gather maps onto the texel.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from viewer import constants
+
+LUMINANCE = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709 / sRGB primaries, linear light
+_CHUNK_RAYS = 1 << 20  # light rays set up and traced at once (~150 MB of temporaries)
+_COS_MIN = 1e-6  # cosines below this count as this in the MIS weights (grazing texel centres)
+
+
+@dataclass
+class Emitters:
+    """The emitter texels (lum(M_e) > 0 and area > 0), in g.texels order."""
+
+    index: np.ndarray  # (E,) int64 index into g.texels of each emitter texel
+    exitance: np.ndarray  # (E, 3) float64 M_e
+    area: np.ndarray  # (E,) float64 m^2 of surface under the texel's square
+    density: np.ndarray  # (E,) float64 p_A = lum / Phi, per m^2
+    cdf: np.ndarray  # (E,) float64 cumulative selection probability (A lum / Phi)
+    centre: np.ndarray  # (E, 3) float64 the texel centre's surface point
+    normal: np.ndarray  # (E, 3) float64 its unit normal
+    size: np.ndarray  # (E,) float64 the texel's side in metres (its face's world-per-atlas scale)
+    power: float  # Phi = sum A lum, luminance x m^2
+
+
+def _clip_polygons(poly: np.ndarray, count: np.ndarray, axis: int, keep_above: bool, bound: float):
+    """Sutherland-Hodgman: clip convex polygons (n, K, 2) with ``count`` (n,) vertices to the half
+    plane p[axis] >= bound (keep_above) or <= bound. Returns (poly (n, K', 2), count)."""
+    n, k = poly.shape[:2]
+    idx = np.arange(k)
+    valid = idx[None, :] < count[:, None]
+    nxt_i = np.where(idx[None, :] + 1 < count[:, None], idx[None, :] + 1, 0)
+    cur = poly
+    nxt = np.take_along_axis(poly, nxt_i[:, :, None], axis=1)
+    dc = cur[:, :, axis] - bound
+    dn = nxt[:, :, axis] - bound
+    if not keep_above:
+        dc, dn = -dc, -dn
+    in_c, in_n = dc >= 0, dn >= 0
+    denom = np.where(dc - dn == 0, 1.0, dc - dn)
+    t = (dc / denom)[:, :, None]
+    cross = cur + t * (nxt - cur)
+    cand = np.stack([cur, cross], axis=2).reshape(n, 2 * k, 2)
+    ok = np.stack([valid & in_c, valid & (in_c != in_n)], axis=2).reshape(n, 2 * k)
+    order = np.argsort(~ok, axis=1, kind="stable")
+    new_count = ok.sum(axis=1)
+    width = max(int(new_count.max(initial=0)), 1)
+    return np.take_along_axis(cand, order[:, :width, None], axis=1), new_count
+
+
+def _polygon_area(poly: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """|area| of polygons (n, K, 2) with ``count`` (n,) vertices (shoelace)."""
+    k = poly.shape[1]
+    idx = np.arange(k)
+    valid = idx[None, :] < count[:, None]
+    nxt_i = np.where(idx[None, :] + 1 < count[:, None], idx[None, :] + 1, 0)
+    nxt = np.take_along_axis(poly, nxt_i[:, :, None], axis=1)
+    cross = poly[:, :, 0] * nxt[:, :, 1] - nxt[:, :, 0] * poly[:, :, 1]
+    return 0.5 * np.abs(np.where(valid, cross, 0.0).sum(axis=1))
+
+
+def triangle_square_areas(uv_texels: np.ndarray, texel_xy: np.ndarray) -> np.ndarray:
+    """Area (texel^2) of each triangle (n, 3, 2), in texel units, inside the unit square whose
+    lower corner is texel_xy (n, 2)."""
+    poly = uv_texels.astype(np.float64) - texel_xy[:, None, :].astype(np.float64)
+    count = np.full(len(poly), 3, dtype=np.int64)
+    for axis, above, bound in ((0, True, 0.0), (0, False, 1.0), (1, True, 0.0), (1, False, 1.0)):
+        poly, count = _clip_polygons(poly, count, axis, above, bound)
+    return _polygon_area(poly, count)
+
+
+def texel_areas(scene, atlas_uv: np.ndarray, face_chart: np.ndarray, resolution: int, texels: np.ndarray,
+                wanted: np.ndarray) -> np.ndarray:
+    """World area (m^2) of the surface under the squares of the texels ``texels[wanted]`` (flat atlas
+    indices): every triangle of their charts clipped to each square. (len(wanted),) float64."""
+    from viewer.bake.gbuffer import _candidates
+
+    res = int(resolution)
+    want = texels[wanted]
+    slot = np.full(res * res, -1, dtype=np.int64)
+    slot[want] = np.arange(len(want))
+    uv_texels = atlas_uv.astype(np.float64) * float(res)
+    # the triangles that can overlap these texels: those of the charts the texels belong to
+    charts = np.unique(face_chart[_texel_faces(want, uv_texels, res)])
+    faces = np.flatnonzero(np.isin(face_chart, charts))
+    cand_t, cand_tri, _ = _candidates(uv_texels[faces], res, res)
+    cand_tri = faces[cand_tri]
+    keep = slot[cand_t] >= 0
+    cand_t, cand_tri = cand_t[keep], cand_tri[keep]
+    tri_uv = uv_texels[cand_tri]
+    e1, e2 = tri_uv[:, 1] - tri_uv[:, 0], tri_uv[:, 2] - tri_uv[:, 0]
+    uv_area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    xy = np.stack([cand_t % res, cand_t // res], axis=1)
+    inside = np.zeros(len(cand_t))
+    for a in range(0, len(cand_t), _CHUNK_RAYS):
+        inside[a:a + _CHUNK_RAYS] = triangle_square_areas(tri_uv[a:a + _CHUNK_RAYS], xy[a:a + _CHUNK_RAYS])
+    world = scene.face_areas.astype(np.float64)[cand_tri]
+    area = np.where(uv_area > 1e-12, inside * world / np.maximum(uv_area, 1e-12), 0.0)
+    return np.bincount(slot[cand_t], weights=area, minlength=len(want))
+
+
+def _texel_faces(flat: np.ndarray, uv_texels: np.ndarray, res: int) -> np.ndarray:
+    """Faces whose UV bounding box holds one of the texels ``flat``: a superset of the faces that
+    overlap them (used to find their charts)."""
+    lo = np.floor(uv_texels.min(axis=1)).astype(np.int64)
+    hi = np.ceil(uv_texels.max(axis=1)).astype(np.int64)
+    marked = np.zeros((res + 1, res + 1), dtype=np.int64)
+    marked[flat // res + 1, flat % res + 1] = 1
+    csum = marked.cumsum(0).cumsum(1)  # 2D prefix sums: any marked texel inside a face's box
+    x0, y0 = np.clip(lo[:, 0], 0, res), np.clip(lo[:, 1], 0, res)
+    x1, y1 = np.clip(hi[:, 0], 0, res), np.clip(hi[:, 1], 0, res)
+    total = csum[y1, x1] - csum[y0, x1] - csum[y1, x0] + csum[y0, x0]
+    return np.flatnonzero(total > 0)
+
+
+def find_emitters(scene, atlas_uv: np.ndarray, face_chart: np.ndarray, resolution: int, g,
+                  exitance: np.ndarray) -> Emitters | None:
+    """The emitter texels of the exitance map (T, 3) (g.texels order); None where nothing emits."""
+    lum = exitance.astype(np.float64) @ LUMINANCE
+    wanted = np.flatnonzero(lum > 0)
+    if not len(wanted):
+        return None
+    area = texel_areas(scene, atlas_uv, face_chart, resolution, g.texels, wanted)
+    keep = area > 0
+    wanted, area = wanted[keep], area[keep]
+    if not len(wanted):
+        return None
+    lum = lum[wanted]
+    power = float(np.sum(area * lum))
+    if not np.isfinite(power) or power <= 0:
+        from viewer.errors import UserError
+
+        raise UserError(f"scene {scene.name!r}: the emissive surfaces' total power ({power}) is not a finite "
+                        "positive number (emission too large?)")
+    cdf = np.cumsum(area * lum) / power
+    cdf[-1] = 1.0
+    centre = g.position.reshape(-1, 3)[g.texels[wanted]].astype(np.float64)
+    normal = g.normal.reshape(-1, 3)[g.texels[wanted]].astype(np.float64)
+    size = texel_sizes(scene, atlas_uv, resolution, g.face.reshape(-1)[g.texels[wanted]])
+    return Emitters(index=wanted, exitance=exitance[wanted].astype(np.float64), area=area, density=lum / power,
+                    cdf=cdf, centre=centre, normal=normal, size=size, power=power)
+
+
+def texel_sizes(scene, atlas_uv: np.ndarray, resolution: int, faces: np.ndarray) -> np.ndarray:
+    """(n,) float64 metres per texel side on each of ``faces``: sqrt(world area / atlas area in texels)."""
+    uv = atlas_uv[faces].astype(np.float64) * float(resolution)
+    e1, e2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
+    uv_area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    return np.sqrt(scene.face_areas.astype(np.float64)[faces] / np.maximum(uv_area, 1e-12))
+
+
+def light_share(px: np.ndarray, nx: np.ndarray, sx: np.ndarray, py: np.ndarray, ny: np.ndarray, sy: np.ndarray,
+                density: np.ndarray, gather_rays: int, light_samples: int) -> np.ndarray:
+    """The light samples' MIS weight w_l(x, t) for receiver texels at px (n, 3) with normals nx and
+    sizes sx (n,) (metres) and emitter texels at py, ny, sy with area densities p_A ``density``
+    (n,); the gather's weight is 1 - w_l. The balance heuristic S p_l / (M p_b + S p_l), p_b =
+    cos_x / pi per solid angle, p_l = p_A r^2 / cos_y, tapered by q^2 / (q^2 + NEAR^2), q = r / (sx + sy):
+    within a few texels the light samples' points (a fixed quadrature of each emitter texel) cannot
+    resolve the 1 / r^2 of the near field, and texel centres on a chart's edge lie in the plane of the
+    face beside them (cos_y = 0), so near pairs are left to the gather, which sees them well."""
+    if light_samples <= 0:
+        return np.zeros(len(px))
+    d = py - px
+    r2 = np.maximum(np.einsum("ij,ij->i", d, d), 1e-30)
+    w = d / np.sqrt(r2)[:, None]
+    cos_x = np.maximum(np.einsum("ij,ij->i", nx, w), _COS_MIN)
+    cos_y = np.maximum(-np.einsum("ij,ij->i", ny, w), _COS_MIN)
+    p_b = float(gather_rays) * cos_x / np.pi
+    p_l = float(light_samples) * density * r2 / cos_y
+    q2 = r2 / (sx + sy) ** 2
+    return p_l / (p_b + p_l) * (q2 / (q2 + constants.EMISSION_NEAR_TEXELS ** 2))
+
+
+def gathered(operator, emitters: Emitters, column_emitter: np.ndarray, centre: np.ndarray, normal: np.ndarray,
+             size: np.ndarray, gather_rays: int, light_samples: int) -> np.ndarray:
+    """The gather's part of G_emit: sum over x's hits of (1/M) w_b(x, t) M_e(t), i.e. (T o W_b) @ M_e.
+    operator: CSR (T, T) in the tracer's row order; column_emitter (T,) each row's emitter index or
+    -1; centre, normal (T, 3), size (T,) each row's texel centre, normal and side. (T, 3) float64."""
+    t = operator.shape[0]
+    out = np.zeros((t, 3))
+    indptr, indices, data = operator.indptr, operator.indices, operator.data
+    step = max(1, _CHUNK_RAYS // max(1, int(gather_rays)))
+    for a in range(0, t, step):
+        b = min(t, a + step)
+        lo, hi = int(indptr[a]), int(indptr[b])
+        e = column_emitter[indices[lo:hi]]
+        hit = np.flatnonzero(e >= 0)
+        if not len(hit):
+            continue
+        rows = np.repeat(np.arange(a, b), np.diff(indptr[a:b + 1]))[hit]
+        e = e[hit]
+        w = 1.0 - light_share(centre[rows], normal[rows], size[rows], emitters.centre[e], emitters.normal[e],
+                              emitters.size[e], emitters.density[e], gather_rays, light_samples)
+        value = data[lo:hi][hit].astype(np.float64) * w
+        for c in range(3):
+            out[a:b, c] += np.bincount(rows - a, weights=value * emitters.exitance[e, c], minlength=b - a)
+    return out
+
+
+def _facing_receivers(receivers: np.ndarray, centre: np.ndarray, normal: np.ndarray, size: np.ndarray,
+                      points: np.ndarray) -> np.ndarray:
+    """The receivers whose hemisphere holds a corner of the emitter points' bounding box (grown by
+    the receiver's texel, whose jittered points spread that far): the others cannot see any emitter."""
+    lo, hi = points.min(axis=0).astype(np.float64), points.max(axis=0).astype(np.float64)
+    corners = np.array([[(lo, hi)[i][0], (lo, hi)[j][1], (lo, hi)[k][2]] for i in (0, 1) for j in (0, 1)
+                        for k in (0, 1)])
+    n, c = normal[receivers], centre[receivers]
+    reach = (n @ corners.T - np.einsum("ij,ij->i", n, c)[:, None]).max(axis=1)
+    return receivers[reach > -size[receivers]]
+
+
+def sampled(tracer, emitters: Emitters, g, receivers: np.ndarray, centre: np.ndarray, normal: np.ndarray,
+            size: np.ndarray, gather_rays: int, light_samples: int, offset: float, progress=None):
+    """Next-event estimation: the light samples' part of G_emit for the rows ``receivers`` (in the
+    tracer's row order; tracer.origins holds their jittered, offset points). centre, normal (T, 3)
+    each row's texel centre and shading normal (the gather's hemisphere). Returns ((T, 3) float64,
+    rays traced). Sample k of S of texel x: emitter texel by u1 = (k + xi_x) / S through the power
+    CDF (stratified), its jittered point by a golden-ratio sequence, the ray from x's jittered point
+    (k + o_x) mod M; xi_x, o_x and the sequence's start per texel from a fixed seed. The setup of a
+    chunk of rays runs while the helper processes trace the one before."""
+    t = len(centre)
+    out = np.zeros((t, 3))
+    s_count = int(light_samples)
+    if s_count <= 0 or not len(receivers):
+        return out, 0
+    origins = tracer.origins.reshape(-1, 3)  # (T * M, 3) float32
+    m_origin = tracer.origins.shape[1]
+    m_points = g.points.shape[0]
+    t_points = g.points.shape[1]
+    rng = np.random.default_rng(constants.JITTER_SEED + 2)
+    shift = rng.random((t, 2))  # per texel: the strata's rotation and the point sequence's start
+    first_origin = rng.integers(0, m_origin, size=t)
+    points = g.points.reshape(-1, 3)
+    point_normals = g.point_normals.reshape(-1, 3)
+    normal32 = normal.astype(np.float32)
+    emitter_points = g.points[:, emitters.index].reshape(-1, 3)
+    total = len(receivers)
+    receivers = _facing_receivers(receivers, centre, normal, size, emitter_points)
+    if progress is not None and total > len(receivers):
+        progress(total - len(receivers))
+    golden = (np.sqrt(5.0) - 1.0) / 2.0
+    step = max(1, _CHUNK_RAYS // s_count)
+    s = np.arange(s_count)
+
+    def setup(a):
+        x = np.repeat(receivers[a:a + step], s_count)
+        k = np.tile(s, len(x) // s_count)
+        u1 = (k + shift[x, 0]) / s_count  # stratified over the emitters' power
+        u2 = np.mod(shift[x, 1] + k * golden, 1.0)  # which of the texel's jittered points
+        e = np.minimum(np.searchsorted(emitters.cdf, u1, side="right"), len(emitters.cdf) - 1)
+        j = np.minimum((u2 * m_points).astype(np.int64), m_points - 1)
+        flat = j * t_points + emitters.index[e]
+        y, ny = points[flat], point_normals[flat]
+        o = origins[x * m_origin + (first_origin[x] + k) % m_origin]
+        d = y - o
+        cx = np.einsum("ij,ij->i", normal32[x], d)
+        cy = -np.einsum("ij,ij->i", ny, d)
+        ok = np.flatnonzero((cx > 0) & (cy > 0))
+        x, e, d, o = x[ok], e[ok], d[ok].astype(np.float64), o[ok]
+        r2 = np.einsum("ij,ij->i", d, d)
+        cos_cos = cx[ok].astype(np.float64) * cy[ok].astype(np.float64) / r2  # cos_x cos_y (d.d = r^2)
+        share = light_share(centre[x], normal[x], size[x], emitters.centre[e], emitters.normal[e],
+                            emitters.size[e], emitters.density[e], gather_rays, s_count)
+        value = share * cos_cos / (r2 * np.pi * emitters.density[e] * s_count)
+        # the segment ends `offset` in front of the emitter's surface: the emitter itself never occludes
+        seg = d + ny[ok].astype(np.float64) * offset
+        length = np.sqrt(np.einsum("ij,ij->i", seg, seg))
+        direction = (seg / np.maximum(length, 1e-30)[:, None]).astype(np.float32)
+        return x, e, value, (np.ascontiguousarray(o), direction, length.astype(np.float32)), len(ok), min(step, len(receivers) - a)
+
+    def add(x, e, value, blocked):
+        free = ~blocked
+        x, e, value = x[free], e[free], value[free]
+        for c in range(3):
+            out[:, c] += np.bincount(x, weights=value * emitters.exitance[e, c], minlength=t)
+
+    traced = 0
+    pending = None
+    for a in range(0, len(receivers), step):
+        x, e, value, rays, n_rays, done = setup(a)
+        handle = tracer.submit_segments(*rays)  # traced by the helpers while the next chunk is set up
+        traced += n_rays
+        if pending is not None:
+            add(*pending[0], tracer.collect_segments(pending[1]))
+            if progress is not None:
+                progress(pending[2])
+        pending = ((x, e, value), handle, done)
+    if pending is not None:
+        add(*pending[0], tracer.collect_segments(pending[1]))
+        if progress is not None:
+            progress(pending[2])
+    return out, traced
+
+
+def emission(tracer, gather, emitters: Emitters, scene, atlas_uv: np.ndarray, g, order: np.ndarray,
+             normal_sorted: np.ndarray, gather_rays: int, light_samples: int, offset: float,
+             progress=None) -> tuple[np.ndarray, dict]:
+    """G_emit (T, 3) float32 in the tracer's row order: the gather's MIS-weighted part plus the light
+    samples', texels inside geometry filled like their bounce light. gather: bounce.Gather; order:
+    the g.texels index of each row."""
+    t0 = time.perf_counter()
+    t = len(order)
+    rank = np.empty(t, dtype=np.int64)
+    rank[order] = np.arange(t)
+    column_emitter = np.full(t, -1, dtype=np.int64)
+    column_emitter[rank[emitters.index]] = np.arange(len(emitters.index))
+    centre = g.position.reshape(-1, 3)[g.texels[order]].astype(np.float64)
+    normal = normal_sorted.astype(np.float64)
+    size = texel_sizes(scene, atlas_uv, g.mask.shape[0], g.face.reshape(-1)[g.texels[order]])
+    part_b = gathered(gather.operator, emitters, column_emitter, centre, normal, size, gather_rays, light_samples)
+    gather_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    receivers = np.flatnonzero(~gather.invalid)
+    rays0, embree0 = tracer.rays, tracer.embree_s
+    part_l, traced = sampled(tracer, emitters, g, receivers, centre, normal, size, gather_rays, light_samples, offset,
+                             progress)
+    total = (part_b + part_l)[gather.fill].astype(np.float32)
+    info = {"light_samples": int(light_samples), "emitter_texels": int(len(emitters.index)),
+            "emitter_area_m2": float(emitters.area.sum()), "light_rays": int(traced),
+            "light_s": time.perf_counter() - t0, "light_embree_s": tracer.embree_s - embree0,
+            "gathered_s": gather_s, "mis": "balance heuristic, weights from the texel centres"}
+    tracer.rays, tracer.embree_s = rays0, embree0
+    return total, info

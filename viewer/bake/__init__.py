@@ -186,10 +186,10 @@ def texel_emission(scene: Scene, g, lightmap_uv: np.ndarray, resolution: int, sc
     if any(mat.emissive_texture is not None for mat in scene.materials):
         footprint = texture.texture_footprint(scene, lightmap_uv, resolution, m, which="emissive")
     emission = texture.texel_emission(scene, g.point_face, g.point_bary, footprint, scale)
-    if not np.all(np.isfinite(emission)):
+    if not np.all(np.isfinite(emission)) or emission.max(initial=0.0) > np.finfo(np.float32).max:
         raise UserError(f"scene {scene.name!r}: the emission (emissive x strength x --emission-scale "
                         f"{float(scale):g}) overflows a float32")
-    return emission if np.any(emission > 0) else None
+    return emission.astype(np.float32) if np.any(emission > 0) else None
 
 
 def texel_albedo(scene: Scene, g, lightmap_uv: np.ndarray, resolution: int) -> np.ndarray:

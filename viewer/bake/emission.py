@@ -353,7 +353,9 @@ def emission(tracer, gather, emitters: Emitters, scene, atlas_uv: np.ndarray, g,
                              progress)
     total = (part_b + part_l)[gather.fill].astype(np.float32)
     info = {"light_samples": int(light_samples), "emitter_texels": int(len(emitters.index)),
-            "emitter_area_m2": float(emitters.area.sum()), "light_rays": int(traced),
+            "emitter_area_m2": float(emitters.area.sum()),
+            "flux": [float(v) for v in (emitters.area[:, None] * emitters.exitance).sum(axis=0)],
+            "light_rays": int(traced),
             "light_s": time.perf_counter() - t0, "light_embree_s": tracer.embree_s - embree0,
             "gathered_s": gather_s, "mis": "balance heuristic, weights from the texel centres"}
     tracer.rays, tracer.embree_s = rays0, embree0

@@ -205,6 +205,7 @@ class TracePool:
         self._shared, self._conns, self._procs = {}, [], []
         self.out = np.zeros((self.SLOTS, len(origins)), dtype=np.float32)
         self._pending: dict[int, bool] = {}
+        self._segments: list = []  # submitted segment batches not yet collected (their shared memory)
         # the bounce light's gather (sky rays traced as closest-hit rays, raytrace.gather_free_count):
         # inputs face_uv, row_of_texel, face_emit (or None), rays; outputs hits, back, emit
         self.gather = None
@@ -329,8 +330,8 @@ class TracePool:
 
     def submit_segments(self, origins: np.ndarray, directions: np.ndarray, lengths: np.ndarray):
         """Start tracing the occlusion of segments (origin, unit direction, length), split over the
-        processes; returns a handle for collect_segments. One batch at a time is in flight; in this
-        process alone it is traced at once."""
+        processes; returns a handle for collect_segments. Batches are collected in the order they were
+        submitted (the helpers answer in order); in this process alone one is traced at once."""
         n = len(origins)
         if not self._conns:
             tracer = self.tracer
@@ -340,8 +341,6 @@ class TracePool:
                                                np.ascontiguousarray(lengths, dtype=np.float32))
             self._count(tracer.rays, tracer.embree_s, 1)
             return blocked
-        if self._pending.get("segments"):
-            raise RuntimeError("a batch of segments is still being traced")
         block = _Shared((max(n, 1), 7), np.float32)
         out = _Shared((max(n, 1),), np.uint8)
         try:
@@ -353,16 +352,19 @@ class TracePool:
             block.close(unlink=True)
             out.close(unlink=True)
             raise
-        self._pending["segments"] = True
-        return (block, out, n)
+        handle = (block, out, n)
+        self._segments.append(handle)
+        return handle
 
     def collect_segments(self, handle) -> np.ndarray:
         """(n,) bool of a submit_segments batch: True where the segment is occluded."""
         if isinstance(handle, np.ndarray):
             return handle
         block, out, n = handle
+        if not self._segments or self._segments[0] is not handle:
+            raise RuntimeError("segment batches must be collected in the order they were submitted")
+        self._segments.pop(0)
         try:
-            self._pending.pop("segments", None)
             self._gather()
             return out.array[:n].astype(bool)
         finally:
@@ -378,6 +380,10 @@ class TracePool:
         return {k: np.array(self.gather[k]) for k in ("hits", "back", "emit") if k in self.gather}
 
     def close(self) -> None:
+        for block, out, _ in self._segments:  # batches nobody collected (an error on the way)
+            block.close(unlink=True)
+            out.close(unlink=True)
+        self._segments = []
         for conn in self._conns:
             try:
                 conn.send(None)

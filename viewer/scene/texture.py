@@ -98,7 +98,7 @@ def _texture_of(material, which: str):
 
 
 def _texel_mean(scene, point_face: np.ndarray, point_bary: np.ndarray, factors: list, which: str,
-                footprint_texels, clip: bool) -> np.ndarray:
+                footprint_texels, clip: bool, dtype=np.float32) -> np.ndarray:
     """The mean over M sample points per texel of factors[j] (n, 3) x the material's ``which``
     texture ("base" or "emissive"). Images are decoded one at a time (MipChain), each point looked
     up through its material once."""
@@ -130,7 +130,7 @@ def _texel_mean(scene, point_face: np.ndarray, point_bary: np.ndarray, factors: 
     total = np.zeros_like(values[0], dtype=np.float64)
     for v in values:
         total += np.clip(v, 0.0, 1.0) if clip else v
-    return (total / m).astype(np.float32)
+    return (total / m).astype(dtype)
 
 
 def texel_albedo(scene, point_face: np.ndarray, point_bary: np.ndarray, footprint_texels=None) -> np.ndarray:
@@ -152,11 +152,12 @@ def emissive_factors(scene, scale: float = 1.0) -> np.ndarray:
 def texel_emission(scene, point_face: np.ndarray, point_bary: np.ndarray, footprint_texels=None,
                    scale: float = 1.0) -> np.ndarray:
     """The mean over M sample points per texel of emissiveFactor (x strength x ``scale``) x
-    emissiveTexture, (T, 3) float32 linear exitance (not clipped: an emitter may exceed 1)."""
+    emissiveTexture, (T, 3) float64 linear exitance (not clipped: an emitter may exceed 1)."""
     m = point_face.shape[0]
     factor = emissive_factors(scene, scale)
     factors = [factor[scene.face_material[point_face[j]]] for j in range(m)]
-    return _texel_mean(scene, point_face, point_bary, factors, "emissive", footprint_texels, clip=False)
+    return _texel_mean(scene, point_face, point_bary, factors, "emissive", footprint_texels, clip=False,
+                       dtype=np.float64)
 
 
 def texture_footprint(scene, lightmap_uv: np.ndarray, resolution: int, samples_per_texel: int,

@@ -47,17 +47,46 @@ _COS_MIN = 1e-6  # cosines below this count as this in the MIS weights (grazing 
 
 @dataclass
 class Emitters:
-    """The emitter texels (lum(M_e) > 0 and area > 0), in g.texels order."""
+    """The emitter texels (lum(M_e) > 0 and area > 0), sorted by cluster (the octahedral cell of their
+    normal), then by atlas index (so that strata of the power CDF are patches of the emitter)."""
 
     index: np.ndarray  # (E,) int64 index into g.texels of each emitter texel
     exitance: np.ndarray  # (E, 3) float64 M_e
     area: np.ndarray  # (E,) float64 m^2 of surface under the texel's square
-    density: np.ndarray  # (E,) float64 p_A = lum / Phi, per m^2
-    cdf: np.ndarray  # (E,) float64 cumulative selection probability (A lum / Phi)
+    lum: np.ndarray  # (E,) float64 luminance of M_e
+    cdf: np.ndarray  # (E,) float64 cumulative share of the power A lum / Phi (strictly increasing)
+    table: np.ndarray  # (G,) int64 inverse-CDF guide: the first e with cdf[e] > i / G
     centre: np.ndarray  # (E, 3) float64 the texel centre's surface point
     normal: np.ndarray  # (E, 3) float64 its unit normal
     size: np.ndarray  # (E,) float64 the texel's side in metres (its face's world-per-atlas scale)
+    points: np.ndarray  # (E, M, 3) float32 the texel's jittered G-buffer points
+    point_normals: np.ndarray  # (E, M, 3) float32 their geometric normals
     power: float  # Phi = sum A lum, luminance x m^2
+    cluster: np.ndarray  # (E,) int64 each texel's cluster
+    bounds: np.ndarray  # (C + 1,) int64 cluster c is emitters bounds[c]:bounds[c + 1]
+    share: np.ndarray  # (C,) float64 each cluster's share of the power
+    box: np.ndarray  # (C, 2, 3) float64 the bounding box of each cluster's points
+    axis: np.ndarray  # (C, 3) float64 the mean of its points' normals (normalised)
+    chord: np.ndarray  # (C,) float64 max |n - axis| over its points' normals
+
+    def start(self) -> np.ndarray:
+        """(C,) the CDF value where each cluster starts."""
+        return np.concatenate([[0.0], self.cdf[self.bounds[1:-1] - 1]])
+
+
+_CLUSTER_CELLS = 8  # octahedral cells per side for the emitters' clusters (<= 64 clusters: a uint64 mask)
+
+
+def _normal_cells(normals: np.ndarray, cells: int) -> np.ndarray:
+    """(n,) octahedral cell index (0 .. cells^2 - 1) of unit normals (n, 3)."""
+    n = normals / np.maximum(np.abs(normals).sum(axis=1, keepdims=True), 1e-30)
+    u, v = n[:, 0], n[:, 1]
+    lower = n[:, 2] < 0
+    u2 = np.where(lower, (1 - np.abs(v)) * np.sign(u + 1e-300), u)
+    v2 = np.where(lower, (1 - np.abs(u)) * np.sign(v + 1e-300), v)
+    cu = np.clip(((u2 + 1) * 0.5 * cells).astype(np.int64), 0, cells - 1)
+    cv = np.clip(((v2 + 1) * 0.5 * cells).astype(np.int64), 0, cells - 1)
+    return cu * cells + cv
 
 
 def _clip_polygons(poly: np.ndarray, count: np.ndarray, axis: int, keep_above: bool, bound: float):
@@ -162,6 +191,10 @@ def find_emitters(scene, atlas_uv: np.ndarray, face_chart: np.ndarray, resolutio
     wanted, area = wanted[keep], area[keep]
     if not len(wanted):
         return None
+    normal = g.normal.reshape(-1, 3)[g.texels[wanted]].astype(np.float64)
+    key = _normal_cells(normal, _CLUSTER_CELLS)
+    order = np.lexsort((wanted, key))
+    wanted, area, normal, key = wanted[order], area[order], normal[order], key[order]
     lum = lum[wanted]
     power = float(np.sum(area * lum))
     if not np.isfinite(power) or power <= 0:
@@ -171,11 +204,66 @@ def find_emitters(scene, atlas_uv: np.ndarray, face_chart: np.ndarray, resolutio
                         "positive number (emission too large?)")
     cdf = np.cumsum(area * lum) / power
     cdf[-1] = 1.0
+    guide = np.searchsorted(cdf, np.arange(4 * len(cdf)) / (4.0 * len(cdf)), side="right")
+    _, bounds = np.unique(key, return_index=True)
+    bounds = np.append(bounds, len(key)).astype(np.int64)
+    cluster = np.repeat(np.arange(len(bounds) - 1), np.diff(bounds))
+    points = np.ascontiguousarray(g.points[:, wanted].transpose(1, 0, 2))
+    point_normals = np.ascontiguousarray(g.point_normals[:, wanted].transpose(1, 0, 2))
+    c = len(bounds) - 1
+    share = np.array([np.sum((area * lum)[bounds[i]:bounds[i + 1]]) for i in range(c)]) / power
+    box = np.stack([np.stack([points[bounds[i]:bounds[i + 1]].reshape(-1, 3).min(axis=0),
+                              points[bounds[i]:bounds[i + 1]].reshape(-1, 3).max(axis=0)]) for i in range(c)])
+    axis, chord = np.zeros((c, 3)), np.zeros(c)
+    for i in range(c):
+        pn = point_normals[bounds[i]:bounds[i + 1]].reshape(-1, 3).astype(np.float64)
+        mean = pn.sum(axis=0)
+        axis[i] = mean / max(np.linalg.norm(mean), 1e-30)
+        chord[i] = np.linalg.norm(pn - axis[i], axis=1).max()
     centre = g.position.reshape(-1, 3)[g.texels[wanted]].astype(np.float64)
-    normal = g.normal.reshape(-1, 3)[g.texels[wanted]].astype(np.float64)
     size = texel_sizes(scene, atlas_uv, resolution, g.face.reshape(-1)[g.texels[wanted]])
-    return Emitters(index=wanted, exitance=exitance[wanted].astype(np.float64), area=area, density=lum / power,
-                    cdf=cdf, centre=centre, normal=normal, size=size, power=power)
+    return Emitters(index=wanted, exitance=exitance[wanted].astype(np.float64), area=area, lum=lum, cdf=cdf,
+                    table=guide.astype(np.int64), centre=centre, normal=normal, size=size, points=points,
+                    point_normals=point_normals, power=power, cluster=cluster, bounds=bounds, share=share,
+                    box=box.astype(np.float64), axis=axis, chord=chord)
+
+
+def visible_clusters(emitters: Emitters, centre: np.ndarray, normal: np.ndarray, margin: np.ndarray):
+    """Which emitter clusters each receiver may see, conservatively: some point of the cluster's box in
+    front of the receiver's plane, and the receiver in front of some point of the cluster (its axis and
+    chord bound every normal in it), both within ``margin`` (n,) metres (the spread of the receiver's
+    ray origins). Returns (mask (n,) uint64, bit c for cluster c; the visible clusters' power share (n,))."""
+    n = len(centre)
+    mask = np.zeros(n, dtype=np.uint64)
+    share = np.zeros(n)
+    plane = np.einsum("ij,ij->i", normal, centre)
+    for c in range(len(emitters.share)):
+        lo, hi = emitters.box[c]
+        corners = np.array([[(lo, hi)[i][0], (lo, hi)[j][1], (lo, hi)[k][2]] for i in (0, 1) for j in (0, 1)
+                            for k in (0, 1)])
+        in_front = (normal @ corners.T).max(axis=1) - plane > -margin
+        a = emitters.axis[c]
+        far = np.sqrt(((centre[:, None, :] - corners[None, :, :]) ** 2).sum(axis=2)).max(axis=1)
+        facing = centre @ a - (corners @ a).min() + margin + emitters.chord[c] * (far + margin) > 0
+        vis = in_front & facing
+        mask |= vis.astype(np.uint64) << np.uint64(c)
+        share += vis * emitters.share[c]
+    return mask, share
+
+
+def _lookup(emitters: Emitters, u: np.ndarray) -> np.ndarray:
+    """The emitter whose CDF interval holds u (n,) in [0, 1): the guide table, then a few steps."""
+    g = len(emitters.table)
+    e = emitters.table[np.minimum((u * g).astype(np.int64), g - 1)]
+    last = len(emitters.cdf) - 1
+    for _ in range(4):
+        step = np.flatnonzero((emitters.cdf[np.minimum(e, last)] <= u) & (e < last))
+        if not len(step):
+            return np.minimum(e, last)
+        e[step] += 1
+    rest = np.flatnonzero(emitters.cdf[np.minimum(e, last)] <= u)
+    e[rest] = np.searchsorted(emitters.cdf, u[rest], side="right")
+    return np.minimum(e, last)
 
 
 def texel_sizes(scene, atlas_uv: np.ndarray, resolution: int, faces: np.ndarray) -> np.ndarray:
@@ -209,12 +297,14 @@ def light_share(px: np.ndarray, nx: np.ndarray, sx: np.ndarray, py: np.ndarray, 
 
 
 def gathered(operator, emitters: Emitters, column_emitter: np.ndarray, centre: np.ndarray, normal: np.ndarray,
-             size: np.ndarray, gather_rays: int, light_samples: int) -> np.ndarray:
+             size: np.ndarray, visible: tuple, gather_rays: int, light_samples: int) -> np.ndarray:
     """The gather's part of G_emit: sum over x's hits of (1/M) w_b(x, t) M_e(t), i.e. (T o W_b) @ M_e.
     operator: CSR (T, T) in the tracer's row order; column_emitter (T,) each row's emitter index or
-    -1; centre, normal (T, 3), size (T,) each row's texel centre, normal and side. (T, 3) float64."""
+    -1; centre, normal (T, 3), size (T,) each row's texel centre, normal and side; visible: each
+    row's (cluster mask, visible power share), visible_clusters. (T, 3) float64."""
     t = operator.shape[0]
     out = np.zeros((t, 3))
+    mask, share = visible
     indptr, indices, data = operator.indptr, operator.indices, operator.data
     step = max(1, _CHUNK_RAYS // max(1, int(gather_rays)))
     for a in range(0, t, step):
@@ -226,84 +316,96 @@ def gathered(operator, emitters: Emitters, column_emitter: np.ndarray, centre: n
             continue
         rows = np.repeat(np.arange(a, b), np.diff(indptr[a:b + 1]))[hit]
         e = e[hit]
-        w = 1.0 - light_share(centre[rows], normal[rows], size[rows], emitters.centre[e], emitters.normal[e],
-                              emitters.size[e], emitters.density[e], gather_rays, light_samples)
+        w = np.ones(len(e))
+        drawn = ((mask[rows] >> emitters.cluster[e].astype(np.uint64)) & np.uint64(1)).astype(bool)
+        sel = np.flatnonzero(drawn)  # pairs the light samples can draw too: the two share them
+        if len(sel):
+            r, es = rows[sel], e[sel]
+            density = emitters.lum[es] / (emitters.power * share[r])
+            w[sel] -= light_share(centre[r], normal[r], size[r], emitters.centre[es], emitters.normal[es],
+                                  emitters.size[es], density, gather_rays, light_samples)
         value = data[lo:hi][hit].astype(np.float64) * w
         for c in range(3):
             out[a:b, c] += np.bincount(rows - a, weights=value * emitters.exitance[e, c], minlength=b - a)
     return out
 
 
-def _facing_receivers(receivers: np.ndarray, centre: np.ndarray, normal: np.ndarray, size: np.ndarray,
-                      points: np.ndarray) -> np.ndarray:
-    """The receivers whose hemisphere holds a corner of the emitter points' bounding box (grown by
-    the receiver's texel, whose jittered points spread that far): the others cannot see any emitter."""
-    lo, hi = points.min(axis=0).astype(np.float64), points.max(axis=0).astype(np.float64)
-    corners = np.array([[(lo, hi)[i][0], (lo, hi)[j][1], (lo, hi)[k][2]] for i in (0, 1) for j in (0, 1)
-                        for k in (0, 1)])
-    n, c = normal[receivers], centre[receivers]
-    reach = (n @ corners.T - np.einsum("ij,ij->i", n, c)[:, None]).max(axis=1)
-    return receivers[reach > -size[receivers]]
-
-
-def sampled(tracer, emitters: Emitters, g, receivers: np.ndarray, centre: np.ndarray, normal: np.ndarray,
-            size: np.ndarray, gather_rays: int, light_samples: int, offset: float, progress=None):
+def sampled(tracer, emitters: Emitters, receivers: np.ndarray, centre: np.ndarray, normal: np.ndarray,
+            size: np.ndarray, visible: tuple, gather_rays: int, light_samples: int, offset: float, progress=None):
     """Next-event estimation: the light samples' part of G_emit for the rows ``receivers`` (in the
     tracer's row order; tracer.origins holds their jittered, offset points). centre, normal (T, 3)
-    each row's texel centre and shading normal (the gather's hemisphere). Returns ((T, 3) float64,
-    rays traced). Sample k of S of texel x: emitter texel by u1 = (k + xi_x) / S through the power
-    CDF (stratified), its jittered point by a golden-ratio sequence, the ray from x's jittered point
+    each row's texel centre and shading normal (the gather's hemisphere); visible: each row's
+    (cluster mask, visible power share), visible_clusters. Returns ((T, 3) float64, rays traced).
+
+    Sample k of S of texel x: u = (k + xi_x) / S (stratified) scaled to x's visible share of the power,
+    through the clusters x may see and the power CDF to an emitter texel (p_A = lum / (Phi share_x)),
+    one of its jittered points by a golden-ratio sequence, the ray from x's jittered point
     (k + o_x) mod M; xi_x, o_x and the sequence's start per texel from a fixed seed. The setup of a
     chunk of rays runs while the helper processes trace the one before."""
     t = len(centre)
     out = np.zeros((t, 3))
     s_count = int(light_samples)
+    mask, share = visible
+    skipped = len(receivers)
+    receivers = receivers[share[receivers] > 0]  # the others can see no emitter
+    if progress is not None:
+        progress(skipped - len(receivers))
     if s_count <= 0 or not len(receivers):
+        if progress is not None:
+            progress(len(receivers))
         return out, 0
-    origins = tracer.origins.reshape(-1, 3)  # (T * M, 3) float32
-    m_origin = tracer.origins.shape[1]
-    m_points = g.points.shape[0]
-    t_points = g.points.shape[1]
+    origins = tracer.origins  # (T, M, 3) float32
+    m_origin = origins.shape[1]
+    m_points = emitters.points.shape[1]
     rng = np.random.default_rng(constants.JITTER_SEED + 2)
     shift = rng.random((t, 2))  # per texel: the strata's rotation and the point sequence's start
     first_origin = rng.integers(0, m_origin, size=t)
-    points = g.points.reshape(-1, 3)
-    point_normals = g.point_normals.reshape(-1, 3)
-    normal32 = normal.astype(np.float32)
-    emitter_points = g.points[:, emitters.index].reshape(-1, 3)
-    total = len(receivers)
-    receivers = _facing_receivers(receivers, centre, normal, size, emitter_points)
-    if progress is not None and total > len(receivers):
-        progress(total - len(receivers))
+    points = emitters.points.reshape(-1, 3)
+    point_normals = emitters.point_normals.reshape(-1, 3)
+    clusters = len(emitters.share)
+    start = emitters.start()
+    bits = np.uint64(1) << np.arange(clusters, dtype=np.uint64)
     golden = (np.sqrt(5.0) - 1.0) / 2.0
     step = max(1, _CHUNK_RAYS // s_count)
-    s = np.arange(s_count)
+    k_all = np.arange(s_count)
 
     def setup(a):
-        x = np.repeat(receivers[a:a + step], s_count)
-        k = np.tile(s, len(x) // s_count)
-        u1 = (k + shift[x, 0]) / s_count  # stratified over the emitters' power
-        u2 = np.mod(shift[x, 1] + k * golden, 1.0)  # which of the texel's jittered points
-        e = np.minimum(np.searchsorted(emitters.cdf, u1, side="right"), len(emitters.cdf) - 1)
-        j = np.minimum((u2 * m_points).astype(np.int64), m_points - 1)
-        flat = j * t_points + emitters.index[e]
+        r = receivers[a:a + step]
+        n_r = len(r)
+        local = np.repeat(np.arange(n_r), s_count)  # candidate -> its receiver in the chunk
+        k = np.tile(k_all, n_r)
+        x = r[local]
+        u = (k + shift[r, 0][local]) / s_count * share[r][local]  # in [0, x's visible share)
+        if clusters == 1:
+            c = np.zeros(len(u), dtype=np.int64)
+            g_u = u
+        else:  # the visible clusters' shares laid end to end: which one, and where in it
+            vis_share = ((mask[r][:, None] & bits[None, :]) > 0) * emitters.share[None, :]  # (n_r, C)
+            cum = np.cumsum(vis_share, axis=1)
+            c = np.minimum((cum[local] <= u[:, None]).sum(axis=1), clusters - 1)
+            g_u = start[c] + (u - (cum[local, c] - vis_share[local, c]))
+        e = _lookup(emitters, np.clip(g_u, 0.0, np.nextafter(1.0, 0.0)))
+        e = np.clip(e, emitters.bounds[c], emitters.bounds[c + 1] - 1)
+        j = np.minimum((np.mod(shift[r, 1][local] + k * golden, 1.0) * m_points).astype(np.int64), m_points - 1)
+        flat = e * m_points + j
         y, ny = points[flat], point_normals[flat]
-        o = origins[x * m_origin + (first_origin[x] + k) % m_origin]
+        o = origins[r][local, (first_origin[r][local] + k) % m_origin]
         d = y - o
-        cx = np.einsum("ij,ij->i", normal32[x], d)
+        cx = np.einsum("ij,ij->i", normal[r].astype(np.float32)[local], d)
         cy = -np.einsum("ij,ij->i", ny, d)
         ok = np.flatnonzero((cx > 0) & (cy > 0))
         x, e, d, o = x[ok], e[ok], d[ok].astype(np.float64), o[ok]
         r2 = np.einsum("ij,ij->i", d, d)
         cos_cos = cx[ok].astype(np.float64) * cy[ok].astype(np.float64) / r2  # cos_x cos_y (d.d = r^2)
-        share = light_share(centre[x], normal[x], size[x], emitters.centre[e], emitters.normal[e],
-                            emitters.size[e], emitters.density[e], gather_rays, s_count)
-        value = share * cos_cos / (r2 * np.pi * emitters.density[e] * s_count)
+        density = emitters.lum[e] / (emitters.power * share[x])
+        weight = light_share(centre[x], normal[x], size[x], emitters.centre[e], emitters.normal[e],
+                             emitters.size[e], density, gather_rays, s_count)
+        value = weight * cos_cos / (r2 * np.pi * density * s_count)
         # the segment ends `offset` in front of the emitter's surface: the emitter itself never occludes
         seg = d + ny[ok].astype(np.float64) * offset
         length = np.sqrt(np.einsum("ij,ij->i", seg, seg))
         direction = (seg / np.maximum(length, 1e-30)[:, None]).astype(np.float32)
-        return x, e, value, (np.ascontiguousarray(o), direction, length.astype(np.float32)), len(ok), min(step, len(receivers) - a)
+        return (x, e, value), (np.ascontiguousarray(o), direction, length.astype(np.float32)), n_r
 
     def add(x, e, value, blocked):
         free = ~blocked
@@ -312,16 +414,16 @@ def sampled(tracer, emitters: Emitters, g, receivers: np.ndarray, centre: np.nda
             out[:, c] += np.bincount(x, weights=value * emitters.exitance[e, c], minlength=t)
 
     traced = 0
-    pending = None
+    pending = None  # (found, handle, receivers done): batches left uncollected by an error are freed by the pool
     for a in range(0, len(receivers), step):
-        x, e, value, rays, n_rays, done = setup(a)
+        found, rays, done = setup(a)
         handle = tracer.submit_segments(*rays)  # traced by the helpers while the next chunk is set up
-        traced += n_rays
+        traced += len(rays[0])
         if pending is not None:
             add(*pending[0], tracer.collect_segments(pending[1]))
             if progress is not None:
                 progress(pending[2])
-        pending = ((x, e, value), handle, done)
+        pending = (found, handle, done)
     if pending is not None:
         add(*pending[0], tracer.collect_segments(pending[1]))
         if progress is not None:
@@ -344,19 +446,24 @@ def emission(tracer, gather, emitters: Emitters, scene, atlas_uv: np.ndarray, g,
     centre = g.position.reshape(-1, 3)[g.texels[order]].astype(np.float64)
     normal = normal_sorted.astype(np.float64)
     size = texel_sizes(scene, atlas_uv, g.mask.shape[0], g.face.reshape(-1)[g.texels[order]])
-    part_b = gathered(gather.operator, emitters, column_emitter, centre, normal, size, gather_rays, light_samples)
+    # the receivers' ray origins lie within about a texel of the centre (and `offset` off the surface)
+    visible = visible_clusters(emitters, centre, normal, 2.0 * size + offset)
+    part_b = gathered(gather.operator, emitters, column_emitter, centre, normal, size, visible, gather_rays,
+                      light_samples)
     gather_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     receivers = np.flatnonzero(~gather.invalid)
     rays0, embree0 = tracer.rays, tracer.embree_s
-    part_l, traced = sampled(tracer, emitters, g, receivers, centre, normal, size, gather_rays, light_samples, offset,
-                             progress)
+    part_l, traced = sampled(tracer, emitters, receivers, centre, normal, size, visible, gather_rays, light_samples,
+                             offset, progress)
     total = (part_b + part_l)[gather.fill].astype(np.float32)
     info = {"light_samples": int(light_samples), "emitter_texels": int(len(emitters.index)),
+            "emitter_clusters": int(len(emitters.share)),
             "emitter_area_m2": float(emitters.area.sum()),
             "flux": [float(v) for v in (emitters.area[:, None] * emitters.exitance).sum(axis=0)],
             "light_rays": int(traced),
             "light_s": time.perf_counter() - t0, "light_embree_s": tracer.embree_s - embree0,
-            "gathered_s": gather_s, "mis": "balance heuristic, weights from the texel centres"}
+            "gathered_s": gather_s,
+            "mis": "balance heuristic from the texel centres, near pairs to the gather (EMISSION_NEAR_TEXELS)"}
     tracer.rays, tracer.embree_s = rays0, embree0
     return total, info

@@ -239,12 +239,11 @@ def visible_clusters(emitters: Emitters, centre: np.ndarray, normal: np.ndarray,
     plane = np.einsum("ij,ij->i", normal, centre)
     for c in range(len(emitters.share)):
         lo, hi = emitters.box[c]
-        corners = np.array([[(lo, hi)[i][0], (lo, hi)[j][1], (lo, hi)[k][2]] for i in (0, 1) for j in (0, 1)
-                            for k in (0, 1)])
-        in_front = (normal @ corners.T).max(axis=1) - plane > -margin
+        # max over the box's corners of n . corner, and of |centre - corner|: separable per axis
+        in_front = np.maximum(normal * lo, normal * hi).sum(axis=1) - plane > -margin
         a = emitters.axis[c]
-        far = np.sqrt(((centre[:, None, :] - corners[None, :, :]) ** 2).sum(axis=2)).max(axis=1)
-        facing = centre @ a - (corners @ a).min() + margin + emitters.chord[c] * (far + margin) > 0
+        far = np.sqrt(np.maximum((centre - lo) ** 2, (centre - hi) ** 2).sum(axis=1))
+        facing = centre @ a - np.minimum(a * lo, a * hi).sum() + margin + emitters.chord[c] * (far + margin) > 0
         vis = in_front & facing
         mask |= vis.astype(np.uint64) << np.uint64(c)
         share += vis * emitters.share[c]
@@ -369,49 +368,59 @@ def sampled(tracer, emitters: Emitters, receivers: np.ndarray, centre: np.ndarra
     step = max(1, _CHUNK_RAYS // s_count)
     k_all = np.arange(s_count)
 
+    normal32 = normal.astype(np.float32)
+
     def setup(a):
         r = receivers[a:a + step]
         n_r = len(r)
-        local = np.repeat(np.arange(n_r), s_count)  # candidate -> its receiver in the chunk
+
+        def rep(v):  # per receiver -> per candidate (S consecutive candidates per receiver)
+            return np.repeat(v, s_count, axis=0)
+
         k = np.tile(k_all, n_r)
-        x = r[local]
-        u = (k + shift[r, 0][local]) / s_count * share[r][local]  # in [0, x's visible share)
+        u = (k + rep(shift[r, 0])) * rep(share[r] / s_count)  # in [0, x's visible share)
         if clusters == 1:
             c = np.zeros(len(u), dtype=np.int64)
             g_u = u
         else:  # the visible clusters' shares laid end to end: which one, and where in it
             vis_share = ((mask[r][:, None] & bits[None, :]) > 0) * emitters.share[None, :]  # (n_r, C)
-            cum = np.cumsum(vis_share, axis=1)
-            c = np.minimum((cum[local] <= u[:, None]).sum(axis=1), clusters - 1)
-            g_u = start[c] + (u - (cum[local, c] - vis_share[local, c]))
+            before = rep(np.cumsum(vis_share, axis=1) - vis_share)  # (n, C) the share before each cluster
+            c = np.maximum((before <= u[:, None]).sum(axis=1) - 1, 0)
+            # the last cluster that starts at or below u; an invisible one starts where the next does
+            # and is passed over, because the next one starts there too and comes later
+            g_u = start[c] + (u - np.take_along_axis(before, c[:, None], axis=1)[:, 0])
         e = _lookup(emitters, np.clip(g_u, 0.0, np.nextafter(1.0, 0.0)))
         e = np.clip(e, emitters.bounds[c], emitters.bounds[c + 1] - 1)
-        j = np.minimum((np.mod(shift[r, 1][local] + k * golden, 1.0) * m_points).astype(np.int64), m_points - 1)
+        j = np.minimum((np.mod(rep(shift[r, 1]) + k * golden, 1.0) * m_points).astype(np.int64), m_points - 1)
         flat = e * m_points + j
         y, ny = points[flat], point_normals[flat]
-        o = origins[r][local, (first_origin[r][local] + k) % m_origin]
+        slot = (rep(first_origin[r]) + k) % m_origin
+        o = origins[r].reshape(-1, 3)[np.arange(len(k)) // s_count * m_origin + slot]
         d = y - o
-        cx = np.einsum("ij,ij->i", normal[r].astype(np.float32)[local], d)
+        cx = np.einsum("ij,ij->i", rep(normal32[r]), d)
         cy = -np.einsum("ij,ij->i", ny, d)
         ok = np.flatnonzero((cx > 0) & (cy > 0))
-        x, e, d, o = x[ok], e[ok], d[ok].astype(np.float64), o[ok]
-        r2 = np.einsum("ij,ij->i", d, d)
-        cos_cos = cx[ok].astype(np.float64) * cy[ok].astype(np.float64) / r2  # cos_x cos_y (d.d = r^2)
+        x, e, d, o, ny = r[ok // s_count], e[ok], d[ok], o[ok], ny[ok]
+        r2 = np.einsum("ij,ij->i", d, d).astype(np.float64)
+        cos_cos = cx[ok].astype(np.float64) * cy[ok] / r2  # cos_x cos_y (d.d = r^2)
         density = emitters.lum[e] / (emitters.power * share[x])
         weight = light_share(centre[x], normal[x], size[x], emitters.centre[e], emitters.normal[e],
                              emitters.size[e], density, gather_rays, s_count)
         value = weight * cos_cos / (r2 * np.pi * density * s_count)
         # the segment ends `offset` in front of the emitter's surface: the emitter itself never occludes
-        seg = d + ny[ok].astype(np.float64) * offset
+        seg = d + ny * np.float32(offset)
         length = np.sqrt(np.einsum("ij,ij->i", seg, seg))
-        direction = (seg / np.maximum(length, 1e-30)[:, None]).astype(np.float32)
-        return (x, e, value), (np.ascontiguousarray(o), direction, length.astype(np.float32)), n_r
+        direction = seg / np.maximum(length, np.float32(1e-30))[:, None]
+        return (x, e, value), (o, direction, length), n_r
 
     def add(x, e, value, blocked):
         free = ~blocked
         x, e, value = x[free], e[free], value[free]
+        if not len(x):
+            return
+        lo, hi = int(x.min()), int(x.max()) + 1  # a chunk's receivers are a run of rows
         for c in range(3):
-            out[:, c] += np.bincount(x, weights=value * emitters.exitance[e, c], minlength=t)
+            out[lo:hi, c] += np.bincount(x - lo, weights=value * emitters.exitance[e, c], minlength=hi - lo)
 
     traced = 0
     pending = None  # (found, handle, receivers done): batches left uncollected by an error are freed by the pool

@@ -48,7 +48,8 @@ _COS_MIN = 1e-6  # cosines below this count as this in the MIS weights (grazing 
 @dataclass
 class Emitters:
     """The emitter texels (lum(M_e) > 0 and area > 0), sorted by cluster (the octahedral cell of their
-    normal), then by atlas index (so that strata of the power CDF are patches of the emitter)."""
+    normal), then along a Morton curve of their atlas position (so that a stratum of the power CDF is
+    a compact patch of an emitter's chart, not a band of rows)."""
 
     index: np.ndarray  # (E,) int64 index into g.texels of each emitter texel
     exitance: np.ndarray  # (E, 3) float64 M_e
@@ -87,6 +88,16 @@ def _normal_cells(normals: np.ndarray, cells: int) -> np.ndarray:
     cu = np.clip(((u2 + 1) * 0.5 * cells).astype(np.int64), 0, cells - 1)
     cv = np.clip(((v2 + 1) * 0.5 * cells).astype(np.int64), 0, cells - 1)
     return cu * cells + cv
+
+
+def _morton(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Z-order index of texel coordinates (< 2^16): the bits of x and y interleaved."""
+    def spread(v):
+        v = v.astype(np.uint64) & np.uint64(0xFFFF)
+        for shift, mask in ((8, 0x00FF00FF), (4, 0x0F0F0F0F), (2, 0x33333333), (1, 0x55555555)):
+            v = (v | (v << np.uint64(shift))) & np.uint64(mask)
+        return v
+    return spread(x) | (spread(y) << np.uint64(1))
 
 
 def _clip_polygons(poly: np.ndarray, count: np.ndarray, axis: int, keep_above: bool, bound: float):
@@ -193,7 +204,8 @@ def find_emitters(scene, atlas_uv: np.ndarray, face_chart: np.ndarray, resolutio
         return None
     normal = g.normal.reshape(-1, 3)[g.texels[wanted]].astype(np.float64)
     key = _normal_cells(normal, _CLUSTER_CELLS)
-    order = np.lexsort((wanted, key))
+    flat = g.texels[wanted]
+    order = np.lexsort((_morton(flat % resolution, flat // resolution), key))
     wanted, area, normal, key = wanted[order], area[order], normal[order], key[order]
     lum = lum[wanted]
     power = float(np.sum(area * lum))
@@ -248,6 +260,18 @@ def visible_clusters(emitters: Emitters, centre: np.ndarray, normal: np.ndarray,
         mask |= vis.astype(np.uint64) << np.uint64(c)
         share += vis * emitters.share[c]
     return mask, share
+
+
+def _uniform(index: np.ndarray, seed: int, stream: int) -> np.ndarray:
+    """Uniform numbers in [0, 1), one per integer ``index`` (n,): splitmix64 of (seed, stream, index),
+    so a sample's numbers do not depend on how the work is cut into chunks."""
+    with np.errstate(over="ignore"):
+        z = (index.astype(np.uint64) + np.uint64((seed * 4 + stream) & 0xFFFFFFFF) * np.uint64(1 << 40)) \
+            * np.uint64(0x9E3779B97F4A7C15)
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        z = z ^ (z >> np.uint64(31))
+    return (z >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
 
 
 def _lookup(emitters: Emitters, u: np.ndarray) -> np.ndarray:
@@ -336,10 +360,12 @@ def sampled(tracer, emitters: Emitters, receivers: np.ndarray, centre: np.ndarra
     each row's texel centre and shading normal (the gather's hemisphere); visible: each row's
     (cluster mask, visible power share), visible_clusters. Returns ((T, 3) float64, rays traced).
 
-    Sample k of S of texel x: u = (k + xi_x) / S (stratified) scaled to x's visible share of the power,
-    through the clusters x may see and the power CDF to an emitter texel (p_A = lum / (Phi share_x)),
-    one of its jittered points by a golden-ratio sequence, the ray from x's jittered point
-    (k + o_x) mod M; xi_x, o_x and the sequence's start per texel from a fixed seed. The setup of a
+    Sample k of S of texel x: u = (k + xi) / S (one point in each of S strata of the power) scaled to
+    x's visible share, through the clusters x may see and the power CDF to an emitter texel (p_A = lum /
+    (Phi share_x)), one of its jittered points by a second uniform number, the ray from x's jittered
+    point (k + o_x) mod M. The numbers are hashes of (seed, texel, k) (_uniform): the same for any
+    chunking, independent between samples (one rotation per texel for all strata would put every
+    sample at the same place in its stratum, and the strata are bands of atlas rows). The setup of a
     chunk of rays runs while the helper processes trace the one before."""
     t = len(centre)
     out = np.zeros((t, 3))
@@ -356,15 +382,13 @@ def sampled(tracer, emitters: Emitters, receivers: np.ndarray, centre: np.ndarra
     origins = tracer.origins  # (T, M, 3) float32
     m_origin = origins.shape[1]
     m_points = emitters.points.shape[1]
-    rng = np.random.default_rng(constants.JITTER_SEED + 2)
-    shift = rng.random((t, 2))  # per texel: the strata's rotation and the point sequence's start
-    first_origin = rng.integers(0, m_origin, size=t)
+    seed = constants.JITTER_SEED + 2
+    first_origin = np.random.default_rng(seed).integers(0, m_origin, size=t)
     points = emitters.points.reshape(-1, 3)
     point_normals = emitters.point_normals.reshape(-1, 3)
     clusters = len(emitters.share)
     start = emitters.start()
     bits = np.uint64(1) << np.arange(clusters, dtype=np.uint64)
-    golden = (np.sqrt(5.0) - 1.0) / 2.0
     step = max(1, _CHUNK_RAYS // s_count)
     k_all = np.arange(s_count)
 
@@ -378,7 +402,8 @@ def sampled(tracer, emitters: Emitters, receivers: np.ndarray, centre: np.ndarra
             return np.repeat(v, s_count, axis=0)
 
         k = np.tile(k_all, n_r)
-        u = (k + rep(shift[r, 0])) * rep(share[r] / s_count)  # in [0, x's visible share)
+        sample = rep(r) * s_count + k  # a number for each (texel, k)
+        u = (k + _uniform(sample, seed, 0)) * rep(share[r] / s_count)  # in [0, x's visible share)
         if clusters == 1:
             c = np.zeros(len(u), dtype=np.int64)
             g_u = u
@@ -391,7 +416,7 @@ def sampled(tracer, emitters: Emitters, receivers: np.ndarray, centre: np.ndarra
             g_u = start[c] + (u - np.take_along_axis(before, c[:, None], axis=1)[:, 0])
         e = _lookup(emitters, np.clip(g_u, 0.0, np.nextafter(1.0, 0.0)))
         e = np.clip(e, emitters.bounds[c], emitters.bounds[c + 1] - 1)
-        j = np.minimum((np.mod(rep(shift[r, 1]) + k * golden, 1.0) * m_points).astype(np.int64), m_points - 1)
+        j = np.minimum((_uniform(sample, seed, 1) * m_points).astype(np.int64), m_points - 1)
         flat = e * m_points + j
         y, ny = points[flat], point_normals[flat]
         slot = (rep(first_origin[r]) + k) % m_origin

@@ -163,7 +163,7 @@ def test_emissive_texture_casts_its_pattern_and_its_total(tmp_path, capsys):
             light[row, col] = result.emission[under].mean(axis=0)
     white = [light[0, 0], light[1, 1]]
     dim = [light[0, 1], light[1, 0]]
-    assert min(v[0] for v in white) > 1.8 * max(v[0] for v in dim), light
+    assert min(v[0] for v in white) > 3.0 * max(v[0] for v in dim), light  # measured 3.55
     for v in white + dim:
         assert np.allclose(v / v[0], np.asarray(FACTOR) / FACTOR[0], rtol=0.02)
 

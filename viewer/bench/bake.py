@@ -49,7 +49,8 @@ def run_bake_benchmark(scene_spec: str, settings, json_path: Path | None, progre
         "scene": scene.name,
         "settings": settings.as_meta(),
         "stages_s": {"atlas": s.atlas_s, "gbuffer": s.gbuffer_s, "sky": s.sky_s, "sun": s.sun_s,
-                     "gather": s.gather_s, "bounce": s.bounce_s, "encode": s.encode_s, "write": write_s},
+                     "gather": s.gather_s, "emission": s.emission_s, "bounce": s.bounce_s, "encode": s.encode_s,
+                     "write": write_s},
         # with bounces the sky rays are closest-hit rays that are the gather too (their stage is "sky";
         # "gather" is the operator built from their hits)
         "gather": {"rays": s.gather_rays, "stage_s": s.sky_s + s.gather_s if s.gather_rays else 0.0,
@@ -57,6 +58,9 @@ def run_bake_benchmark(scene_spec: str, settings, json_path: Path | None, progre
                    "rays_per_s": s.gather_rays / (s.sky_s + s.gather_s) if s.gather_rays else 0.0,
                    "inside_run_rays_per_s": s.gather_rays / s.gather_embree_s if s.gather_embree_s else 0.0},
         "bounces": settings.bounces,
+        # the emission's light samples: occlusion rays toward emitter points (none without emitters)
+        "emission": {"stage_s": s.emission_s, "light_rays": s.light_rays, "light_s": s.light_s,
+                     "light_inside_run_s": s.light_embree_s},
         "energy_fractions": result.meta.get("indirect", {}).get("energy_fractions", []),
         "load_s": load_s,
         "bake_s": bake_s,
@@ -96,6 +100,9 @@ def run_bake_benchmark(scene_spec: str, settings, json_path: Path | None, progre
                     f"{report['gather']['inside_run_rays_per_s'] / 1e6:.1f} M/s inside run(); bounces "
                     f"{settings.bounces} in {s.bounce_s:.1f} s, encode {s.encode_s:.1f} s")
                    if s.gather_rays else "none (--bounces 0, no emission)"),
+        ("emission", (f"{s.light_rays / 1e6:.1f} M light-sample rays in {s.light_s:.1f} s "
+                      f"({s.light_embree_s:.1f} s inside run()); the stage {s.emission_s:.1f} s")
+                     if s.emission_s > 0.01 or s.light_rays else "none (no emitters)"),
         ("ratio", f"{report['throughput_ratio']:.0%} (sun {report['sun_throughput_ratio']:.0%}, "
                   f"sky {report['sky_throughput_ratio']:.0%}); goal >= 70%"),
     ]

@@ -31,9 +31,14 @@ BOUNCE_BLUR_PASSES = 2  # times (a 9-texel tent). Measured on thesis-room at 512
 BACKFACE_INVALID = 0.25  # a texel with more of its gather rays on back faces is inside geometry
 EMISSION_SCALE = 1.0  # multiplier of the scene's emission (--emission-scale; 1: the file's own values)
 EMISSION_LIGHT_SAMPLES = 16  # S, next-event-estimation samples per texel toward the emitters, combined
-#                              with the gather's hits by MIS (viewer/bake/emission.py); 0: the gather alone
+#                              with the gather's hits by MIS (viewer/bake/emission.py); 0: the gather alone.
+#                              Cornell box, its own light, two seeds' G_emit: 141 % RMS with the gather
+#                              alone, 19 / 12 / 7 % with S = 8 / 16 / 32 (256^2); at 1024^2 S = 16 cost 7 %
+#                              of the bake, S = 32 13 %
 EMISSION_NEAR_TEXELS = 2.0  # texel sizes (receiver's + emitter's): the light samples' MIS weight is tapered by
-#                             q^2 / (q^2 + this^2), q = distance / sizes, leaving the near field to the gather
+#                             q^2 / (q^2 + this^2), q = distance / sizes, leaving the near field to the gather.
+#                             Furnace (E0 exact), mean error at 64^2 / 128^2: 0: -1.7 / -0.8 %, 1: -0.3 / +0.0 %,
+#                             2: -0.0 / +0.15 % (95th percentile 3 %), 4: +0.05 / +0.15 % with more noise
 
 # --- Lighting model (linear light; 1.0 is the brightest storable value) -----------------
 # L(texel, p) = SUN_RGB * max(N . toward_sun(p), 0) * visibility

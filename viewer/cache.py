@@ -160,7 +160,7 @@ def bake_key(scene, settings) -> str:
                      constants.RAY_OFFSET_REL, constants.ATLAS_PADDING, constants.JITTER_SEED,
                      constants.SAMPLE_ENCODING],
         "indirect": [constants.BOUNCE_COEFFS, constants.BOUNCE_BLUR, constants.BOUNCE_BLUR_PASSES,
-                     constants.BACKFACE_INVALID],
+                     constants.BACKFACE_INVALID, constants.EMISSION_LIGHT_SAMPLES, constants.EMISSION_NEAR_TEXELS],
     }
     return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:20]
 

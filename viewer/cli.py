@@ -85,6 +85,9 @@ def _add_bake_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-sun-transitions", action="store_true",
                    help="skip the search for the phases where each texel's sun visibility changes (the sunvis "
                         "codec needs it; the samples are the same either way)")
+    p.add_argument("--emission-scale", type=_float, default=constants.EMISSION_SCALE,
+                   help="multiplier of the scene's emissive materials (emissiveFactor x strength x texture), "
+                        f"finite and >= 0 (0: no emission) (default: {constants.EMISSION_SCALE:g})")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
@@ -151,7 +154,7 @@ def _settings(args):
                      sky_rays=args.sky_rays, yaw_deg=args.yaw_deg, lightmap_uv=args.lightmap_uv,
                      lightmap_scale=tuple(parse_lightmap_scale(t) for t in args.lightmap_scale),
                      bounces=args.bounces, sky_strength=args.sky_strength,
-                     sun_transitions=not args.no_sun_transitions)
+                     sun_transitions=not args.no_sun_transitions, emission_scale=args.emission_scale)
     s.validate()
     s.check_memory()  # before the scene loads: a bake (or its file) that cannot fit is refused up front
     return s

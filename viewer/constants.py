@@ -42,6 +42,16 @@ SEGMENT_OWN_CHART_PASSES = 4  # faces of its own chart a segment just above a ch
 STRADDLE_WINDOW = 2  # texels: a gather hit on a texel that straddles a wall takes its light from the
 #                      nearest texel it sees within this radius (a (2r+1)^2 window): a wall thinner than
 #                      a texel leaves a clean texel on each side within 1, one up to 2 texels thick within 2
+EMISSION_SCALE = 1.0  # multiplier of the scene's emission (--emission-scale; 1: the file's own values)
+EMISSION_LIGHT_SAMPLES = 16  # S, next-event-estimation samples per texel toward the emitters, combined
+#                              with the gather's hits by MIS (viewer/bake/emission.py); 0: the gather alone.
+#                              Cornell box, its own light, two seeds' G_emit: 141 % RMS with the gather
+#                              alone, 19 / 12 / 7 % with S = 8 / 16 / 32 (256^2); at 1024^2 S = 16 cost 7 %
+#                              of the bake, S = 32 13 %
+EMISSION_NEAR_TEXELS = 2.0  # texel sizes (receiver's + emitter's): the light samples' MIS weight is tapered by
+#                             q^2 / (q^2 + this^2), q = distance / sizes, leaving the near field to the gather.
+#                             Furnace (E0 exact), mean error at 64^2 / 128^2: 0: -1.7 / -0.8 %, 1: -0.3 / +0.0 %,
+#                             2: -0.0 / +0.15 % (95th percentile 3 %), 4: +0.05 / +0.15 % with more noise
 
 # --- Lighting model (linear light; 1.0 is the brightest storable value) -----------------
 # L(texel, p) = SUN_RGB * max(N . toward_sun(p), 0) * visibility
@@ -55,7 +65,7 @@ SKY_NIGHT_FRACTION = 0.35  # sky_scale at the horizon (sunrise, sunset) relative
 SAMPLE_ENCODING = "srgb8"  # uint8 = round(255 * sRGB_OETF(clip(L, 0, 1))), IEC 61966-2-1 curve
 
 # --- Files ------------------------------------------------------------------------------
-BAKE_ALGORITHM = 6  # bump whenever the bake's output changes for the same inputs (cache key)
+BAKE_ALGORITHM = 7  # bump whenever the bake's output changes for the same inputs (cache key)
 BAKE_FORMAT = "dynlight-bake"
 BAKE_VERSION = 1
 CACHE_ENV = "DYNLIGHT_CACHE_DIR"  # overrides the cache directory

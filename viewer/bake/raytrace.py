@@ -127,39 +127,77 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
     of the covered texel the ray from texel a + i first hits on a front face, -1 for a miss or a back
     face; gather["back"][a + i] += back-face hits; gather["emit"][a + i] += the hit face's emission.
     ``gather`` also holds the hit -> texel tables: "face_uv" (F, 6) float32 texel x = c0 + c1 u + c2 v,
-    y = c3 + c4 u + c5 v; "row_of_texel" (H*W,) int32; "face_emit" (F, 3) float32 or None."""
+    y = c3 + c4 u + c5 v; "row_of_texel" (H*W + 1,) int32, the row of each atlas texel's nearest
+    covered texel and -1 at index H*W (where misses and back faces are sent); "resolution" W;
+    "face_emit" (F, 3) float32 or None; "face_twin" (F,) int32 (optional, bounce.face_twins).
+
+    Per ray this is Embree's closest-hit query and some twenty passes of numpy over arrays of
+    GATHER_BLOCK rays (kept in the core's cache): gathers from the face table with mode="clip"
+    and intp indices (numpy's bounds-checked take costs three times as much), the texel's flat
+    index from the clipped x, y, and one gather of its row straight into the hits."""
     t, m = origins.shape[:2]
-    free = np.zeros(t, dtype=np.int32)
-    face_uv, row_of_texel, emit_face = gather["face_uv"], gather["row_of_texel"], gather.get("face_emit")
+    kk = len(local)
+    count = np.uint8 if kk < 256 else np.int32  # per-call counters: adds of the same type, no casts
+    free = np.zeros(t, dtype=count)
+    back_count = np.zeros(t, dtype=count)
+    row_of_texel, emit_face = gather["row_of_texel"], gather.get("face_emit")
     twin = gather.get("face_twin")
     res = int(gather["resolution"])
-    hits, back = gather["hits"], gather["back"]
-    for k in range(len(local)):
-        d = (frame @ local[k]).reshape(t, 3)
-        o = np.ascontiguousarray(origins[:, (first + k) % m])
-        out = tracer.closest(o, d)
-        prim = out["primID"]
-        hit = prim >= 0
-        free += ~hit
-        is_back = hit & (np.einsum("ij,ij->i", d, out["Ng"]) > 0.0)
-        p = np.maximum(prim, 0)
-        u, v = out["u"], out["v"]
-        if twin is not None and is_back.any():  # the back of a double-sided triangle: the front of its twin
-            turn = is_back & (twin[p] >= 0)
-            p = np.where(turn, twin[p], p)
-            u, v = np.where(turn, v, u), np.where(turn, u, v)
-            is_back &= ~turn
-        front = hit & ~is_back
-        c = face_uv[p]
-        x = (c[:, 0] + c[:, 1] * u + c[:, 2] * v).astype(np.int32)
-        y = (c[:, 3] + c[:, 4] * u + c[:, 5] * v).astype(np.int32)
-        np.clip(x, 0, res - 1, out=x)
-        np.clip(y, 0, res - 1, out=y)
-        row = row_of_texel[y * res + x]
-        hits[first + k, a:a + t] = np.where(front, row, -1)
-        back[a:a + t] += is_back
-        if emit_face is not None:
-            gather["emit"][a:a + t] += emit_face[p] * front[:, None]
+    sentinel = res * res  # row_of_texel[sentinel] == -1
+    hits = gather["hits"]
+    coef = [np.ascontiguousarray(gather["face_uv"][:, j]) for j in range(6)]
+    block = min(t, constants.GATHER_BLOCK)
+    bufs = {name: np.empty(block, dtype=dt) for name, dt in
+            (("p", np.intp), ("x", np.float32), ("y", np.float32), ("c", np.float32), ("ix", np.int32),
+             ("iy", np.int32), ("dot", np.float32), ("miss", bool), ("pos", bool), ("back", bool))}
+    dirs = np.empty(3 * block, dtype=np.float32)
+    for k in range(kk):
+        j = (first + k) % m
+        out_row = hits[first + k]
+        for i0 in range(0, t, block):
+            i1 = min(t, i0 + block)
+            n = i1 - i0
+            b = {name: buf[:n] for name, buf in bufs.items()}
+            d = np.dot(frame[3 * i0:3 * i1], local[k], out=dirs[:3 * n]).reshape(n, 3)
+            out = tracer.closest(origins[i0:i1, j], d)  # a strided view: embreex reads it in place
+            prim, u, v = out["primID"], out["u"], out["v"]
+            miss, pos, is_back, p = b["miss"], b["pos"], b["back"], b["p"]
+            np.less(prim, 0, out=miss)
+            np.add(free[i0:i1], miss.view(np.uint8), out=free[i0:i1])
+            np.greater(np.einsum("ij,ij->i", d, out["Ng"], out=b["dot"]), 0.0, out=pos)
+            np.greater(pos, miss, out=is_back)  # a hit on a back face
+            np.copyto(p, prim)  # misses (-1) read face 0 below (mode="clip"); they are sent to the sentinel
+            if twin is not None and is_back.any():  # the back of a double-sided triangle: the front of its twin
+                sel = np.flatnonzero(is_back)
+                other = twin[p[sel]]
+                sel, other = sel[other >= 0], other[other >= 0]
+                p[sel] = other
+                u[sel], v[sel] = v[sel], u[sel]
+                is_back[sel] = False
+            np.add(back_count[i0:i1], is_back.view(np.uint8), out=back_count[i0:i1])
+            nonfront = np.logical_or(miss, is_back, out=miss)
+            x, y, c, ix, iy = b["x"], b["y"], b["c"], b["ix"], b["iy"]
+            # x = c0 + c1 u + c2 v, y = c3 + c4 u + c5 v, in float32 and in this order (as before)
+            np.take(coef[1], p, out=x, mode="clip")
+            x *= u
+            x += np.take(coef[0], p, out=c, mode="clip")
+            x += np.multiply(np.take(coef[2], p, out=c, mode="clip"), v, out=c)
+            np.take(coef[4], p, out=y, mode="clip")
+            y *= u
+            y += np.take(coef[3], p, out=c, mode="clip")
+            y += np.multiply(np.take(coef[5], p, out=c, mode="clip"), v, out=c)
+            np.copyto(ix, x, casting="unsafe")  # truncation toward zero, as astype(np.int32)
+            np.copyto(iy, y, casting="unsafe")
+            np.clip(ix, 0, res - 1, out=ix)
+            np.clip(iy, 0, res - 1, out=iy)
+            iy *= res
+            iy += ix
+            np.maximum(iy, np.multiply(nonfront, sentinel, out=ix), out=iy)  # misses, back faces: -1
+            np.take(row_of_texel, iy, out=out_row[a + i0:a + i1], mode="clip")
+            if emit_face is not None:
+                front = ~nonfront
+                gather["emit"][a + i0:a + i1] += np.take(emit_face, p, axis=0, mode="clip") * front[:, None]
+    gather["back"][a:a + t] += back_count
     return free.astype(np.float32)
 
 

@@ -211,3 +211,80 @@ def test_the_denoise_box_is_the_prefilters_chart_box():
     layers = rng.random((3, 20, 24, 3)).astype(np.float32)
     count, taps = _chart_taps(chart, 5)
     assert np.allclose(_chart_box(layers, count, taps, 5), chart_box_blur(layers, chart, 5), atol=1e-6)
+
+
+def _reference_gather(tracer, origins, frame, local, first, gather, a):
+    """gather_free_count written plainly (one full-size numpy pass per step, as the bake first had it)."""
+    t, m = origins.shape[:2]
+    free = np.zeros(t, dtype=np.int32)
+    face_uv, twin, res = gather["face_uv"], gather.get("face_twin"), int(gather["resolution"])
+    row_of_texel = gather["row_of_texel"][:-1]
+    for k in range(len(local)):
+        d = (frame @ local[k]).reshape(t, 3)
+        out = tracer.closest(np.ascontiguousarray(origins[:, (first + k) % m]), d)
+        prim = out["primID"]
+        hit = prim >= 0
+        free += ~hit
+        is_back = hit & (np.einsum("ij,ij->i", d, out["Ng"]) > 0.0)
+        p, u, v = np.maximum(prim, 0), out["u"], out["v"]
+        if twin is not None and is_back.any():
+            turn = is_back & (twin[p] >= 0)
+            p = np.where(turn, twin[p], p)
+            u, v = np.where(turn, v, u), np.where(turn, u, v)
+            is_back &= ~turn
+        front = hit & ~is_back
+        c = face_uv[p]
+        x = np.clip((c[:, 0] + c[:, 1] * u + c[:, 2] * v).astype(np.int32), 0, res - 1)
+        y = np.clip((c[:, 3] + c[:, 4] * u + c[:, 5] * v).astype(np.int32), 0, res - 1)
+        gather["hits"][first + k, a:a + t] = np.where(front, row_of_texel[y * res + x], -1)
+        gather["back"][a:a + t] += is_back
+        if gather.get("face_emit") is not None:
+            gather["emit"][a:a + t] += gather["face_emit"][p] * front[:, None]
+    return free.astype(np.float32)
+
+
+def test_the_gathers_hit_mapping_is_the_plain_one(monkeypatch):
+    """raytrace.gather_free_count (blocks, clip-mode takes, the -1 sentinel, twins turned on the
+    back hits only) gives exactly the hits, back-face counts, emission and free counts of the plain
+    numpy mapping, over several blocks with a short last one, on double-sided emitting faces and
+    with atlas coordinates that need clipping. A quarter of the origins lie above the room: their
+    rays up miss, those down hit the back of its ceiling."""
+    from viewer.bake import bounce
+    from viewer.bake.raytrace import OcclusionTracer, gather_free_count, sky_directions, sky_frames
+
+    half = 0.5
+    emitter = _object_from_quads("emitter", [[(-half, half, 1), (half, half, 1), (half, -half, 1), (-half, -half, 1)]],
+                                 (0.2, 0.2, 0.2))
+    floor = _object_from_quads("floor", [[(-2, -2, 0), (2, -2, 0), (2, 2, 0), (-2, 2, 0)]], (0.5, 0.5, 0.5))
+    room = _inward(box_object("room", (-2.01, -2.01, -0.01), (2.01, 2.01, 3), (0.5, 0.5, 0.5), drop_bottom=False))
+    scene = _scene("gather", [emitter, floor, room], {"emitter": (1.0, 0.5, 0.25)}, double_sided=("emitter",))
+    twin = bounce.face_twins(scene)
+    assert twin is not None
+    rng = np.random.default_rng(3)
+    t, m, res, rays, a = 5000, 3, 64, 12, 700
+    origins = np.ascontiguousarray(np.c_[rng.uniform(-1.9, 1.9, (t * m, 2)), rng.uniform(0.01, 4.0, t * m)]
+                                   .reshape(t, m, 3), dtype=np.float32)
+    normals = rng.normal(size=(t, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    frame, local = sky_frames(normals), sky_directions(rays)
+    f = len(scene.faces)
+    face_uv = rng.uniform(-0.1 * res, 1.1 * res, (f, 6)).astype(np.float32)  # some texels off the atlas
+    row_of_texel = np.append(rng.integers(0, a + t, res * res), -1).astype(np.int32)
+    emit = bounce.emissive_faces(scene)
+    results = []
+    tracer = OcclusionTracer(scene.triangles)
+    for fn in (_reference_gather, gather_free_count):
+        gather = {"face_uv": face_uv, "row_of_texel": row_of_texel, "resolution": res, "face_twin": twin,
+                  "face_emit": emit, "hits": np.full((rays, a + t), -7, dtype=np.int32),
+                  "back": np.zeros(a + t, dtype=np.int32), "emit": np.zeros((a + t, 3), dtype=np.float32)}
+        monkeypatch.setattr(constants, "GATHER_BLOCK", 1536)
+        free = np.concatenate([fn(tracer, origins, frame, local[first:first + 5], first, gather, a)[None]
+                               for first in range(0, rays, 5)]).sum(axis=0)
+        results.append((gather, free))
+    (ref, free_ref), (got, free_got) = results
+    assert np.array_equal(free_ref, free_got)
+    for key in ("hits", "back", "emit"):
+        assert np.array_equal(ref[key], got[key]), key
+    hits = got["hits"][:, a:]
+    assert np.all(got["hits"][:, :a] == -7)  # other processes' rows untouched
+    assert 0.05 < (hits == -1).mean() < 0.95 and got["back"][a:].sum() > 0 and got["emit"][a:].sum() > 0

@@ -338,7 +338,7 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
                                                       keep_direct=not plain)
         if gather:
             t0 = time.perf_counter()
-            traced = tracer.gather_result()
+            traced = tracer.gather_result(copy=False)  # the operator is built before the pool closes
             operator = bounce.build_operator(traced, settings.sky_rays, g.texels[order], texel_chart[g.texels][order],
                                              res)
             del traced

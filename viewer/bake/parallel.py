@@ -320,9 +320,11 @@ class TracePool:
         self._gather()
         return self.out[0].copy()
 
-    def gather_result(self) -> dict:
-        """Copies of the gather's outputs (hits (M, T), back (T,), emit (T, 3) where there is emission)."""
-        return {k: np.array(self.gather[k]) for k in ("hits", "back", "emit") if k in self.gather}
+    def gather_result(self, copy: bool = True) -> dict:
+        """The gather's outputs (hits (M, T), back (T,), emit (T, 3) where there is emission): copies,
+        or with ``copy=False`` the pool's own arrays (in shared memory: valid until the pool closes)."""
+        return {k: np.array(self.gather[k]) if copy else self.gather[k]
+                for k in ("hits", "back", "emit") if k in self.gather}
 
     def close(self) -> None:
         for conn in self._conns:

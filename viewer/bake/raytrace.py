@@ -132,9 +132,11 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
     "face_emit" (F, 3) float32 or None; "face_twin" (F,) int32 (optional, bounce.face_twins).
 
     Per ray this is Embree's closest-hit query and some twenty passes of numpy over arrays of
-    GATHER_BLOCK rays (kept in the core's cache): gathers from the face table with mode="clip"
-    and intp indices (numpy's bounds-checked take costs three times as much), the texel's flat
-    index from the clipped x, y, and one gather of its row straight into the hits."""
+    GATHER_BLOCK rays (kept in the core's cache). The texel coordinates are complex numbers
+    x + iy, so each of the three per-face coefficients is one gather (complex64 times a real
+    barycentric is the two float32 products, exactly); gathers use mode="clip" and non-negative
+    intp indices (numpy's take is four times slower on negative or bounds-checked ones); the
+    texel's row is gathered straight into the hits, misses and back faces sent to the -1."""
     t, m = origins.shape[:2]
     kk = len(local)
     count = np.uint8 if kk < 256 else np.int32  # per-call counters: adds of the same type, no casts
@@ -145,11 +147,13 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
     res = int(gather["resolution"])
     sentinel = res * res  # row_of_texel[sentinel] == -1
     hits = gather["hits"]
-    coef = [np.ascontiguousarray(gather["face_uv"][:, j]) for j in range(6)]
+    face_uv = gather["face_uv"]
+    coef = [np.ascontiguousarray(face_uv[:, [j, j + 3]]).view(np.complex64).reshape(-1) for j in range(3)]
     block = min(t, constants.GATHER_BLOCK)
     bufs = {name: np.empty(block, dtype=dt) for name, dt in
-            (("p", np.intp), ("x", np.float32), ("y", np.float32), ("c", np.float32), ("ix", np.int32),
-             ("iy", np.int32), ("dot", np.float32), ("miss", bool), ("pos", bool), ("back", bool))}
+            (("p", np.intp), ("xy", np.complex64), ("c", np.complex64), ("ix", np.int32), ("iy", np.int32),
+             ("dot", np.float32), ("miss", bool), ("pos", bool), ("back", bool))}
+    prod = np.empty((block, 3), dtype=np.float32)
     dirs = np.empty(3 * block, dtype=np.float32)
     for k in range(kk):
         j = (first + k) % m
@@ -161,12 +165,16 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
             d = np.dot(frame[3 * i0:3 * i1], local[k], out=dirs[:3 * n]).reshape(n, 3)
             out = tracer.closest(origins[i0:i1, j], d)  # a strided view: embreex reads it in place
             prim, u, v = out["primID"], out["u"], out["v"]
-            miss, pos, is_back, p = b["miss"], b["pos"], b["back"], b["p"]
+            miss, pos, is_back, p, dot = b["miss"], b["pos"], b["back"], b["p"], b["dot"]
             np.less(prim, 0, out=miss)
             np.add(free[i0:i1], miss.view(np.uint8), out=free[i0:i1])
-            np.greater(np.einsum("ij,ij->i", d, out["Ng"], out=b["dot"]), 0.0, out=pos)
+            # d . Ng summed left to right in float32, as einsum("ij,ij->i") does
+            dn = np.multiply(d, out["Ng"], out=prod[:n])
+            np.add(dn[:, 0], dn[:, 1], out=dot)
+            dot += dn[:, 2]
+            np.greater(dot, 0.0, out=pos)
             np.greater(pos, miss, out=is_back)  # a hit on a back face
-            np.copyto(p, prim)  # misses (-1) read face 0 below (mode="clip"); they are sent to the sentinel
+            np.maximum(prim, 0, out=p)  # misses read face 0 below; they are sent to the sentinel
             if twin is not None and is_back.any():  # the back of a double-sided triangle: the front of its twin
                 sel = np.flatnonzero(is_back)
                 other = twin[p[sel]]
@@ -176,18 +184,13 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
                 is_back[sel] = False
             np.add(back_count[i0:i1], is_back.view(np.uint8), out=back_count[i0:i1])
             nonfront = np.logical_or(miss, is_back, out=miss)
-            x, y, c, ix, iy = b["x"], b["y"], b["c"], b["ix"], b["iy"]
-            # x = c0 + c1 u + c2 v, y = c3 + c4 u + c5 v, in float32 and in this order (as before)
-            np.take(coef[1], p, out=x, mode="clip")
-            x *= u
-            x += np.take(coef[0], p, out=c, mode="clip")
-            x += np.multiply(np.take(coef[2], p, out=c, mode="clip"), v, out=c)
-            np.take(coef[4], p, out=y, mode="clip")
-            y *= u
-            y += np.take(coef[3], p, out=c, mode="clip")
-            y += np.multiply(np.take(coef[5], p, out=c, mode="clip"), v, out=c)
-            np.copyto(ix, x, casting="unsafe")  # truncation toward zero, as astype(np.int32)
-            np.copyto(iy, y, casting="unsafe")
+            xy, c, ix, iy = b["xy"], b["c"], b["ix"], b["iy"]
+            # x + iy = (c0 + i c3) + (c1 + i c4) u + (c2 + i c5) v, summed in this order (as before)
+            np.multiply(np.take(coef[1], p, out=xy, mode="clip"), u, out=xy)
+            xy += np.take(coef[0], p, out=c, mode="clip")
+            xy += np.multiply(np.take(coef[2], p, out=c, mode="clip"), v, out=c)
+            np.copyto(ix, xy.real, casting="unsafe")  # truncation toward zero, as astype(np.int32)
+            np.copyto(iy, xy.imag, casting="unsafe")
             np.clip(ix, 0, res - 1, out=ix)
             np.clip(iy, 0, res - 1, out=iy)
             iy *= res

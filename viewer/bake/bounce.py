@@ -126,15 +126,14 @@ def build_operator(result: dict, rays: int, texels: np.ndarray, chart: np.ndarra
 
     t0 = time.perf_counter()
     hits, back = result["hits"], result["back"]
-    t = hits.shape[1]
+    t = hits.shape[0]
     backface = back.astype(np.float32) / np.float32(rays)
     invalid = backface > constants.BACKFACE_INVALID
     res = int(resolution)
     xy = np.column_stack([texels % res, texels // res])
     with ThreadPoolExecutor(1) as pool:
         filling = pool.submit(fill_from_chart, ~invalid, xy, chart)
-        hits = hits.T  # (T, M), rows in order
-        keep = hits >= 0
+        keep = hits >= 0  # hits (T, M): the rows in order
         keep[invalid] = False  # rows of texels inside geometry are dropped (their light comes from `fill`)
         cols = hits[keep]
         indptr = np.zeros(t + 1, dtype=np.int64)

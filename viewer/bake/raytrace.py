@@ -123,7 +123,7 @@ def sky_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.nda
 def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.ndarray, first: int, gather: dict,
                       a: int = 0) -> np.ndarray:
     """sky_free_count with closest-hit rays that also record the bounce light's gather: for ray
-    k of the set (global index first + k), gather["hits"][first + k, a + i] = the row (tracer order)
+    k of the set (global index first + k), gather["hits"][a + i, first + k] = the row (tracer order)
     of the covered texel the ray from texel a + i first hits on a front face, -1 for a miss or a back
     face; gather["back"][a + i] += back-face hits; gather["emit"][a + i] += the hit face's emission.
     ``gather`` also holds the hit -> texel tables: "face_uv" (F, 6) float32 texel x = c0 + c1 u + c2 v,
@@ -132,11 +132,12 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
     "face_emit" (F, 3) float32 or None; "face_twin" (F,) int32 (optional, bounce.face_twins).
 
     Per ray this is Embree's closest-hit query and some twenty passes of numpy over arrays of
-    GATHER_BLOCK rays (kept in the core's cache). The texel coordinates are complex numbers
-    x + iy, so each of the three per-face coefficients is one gather (complex64 times a real
-    barycentric is the two float32 products, exactly); gathers use mode="clip" and non-negative
-    intp indices (numpy's take is four times slower on negative or bounds-checked ones); the
-    texel's row is gathered straight into the hits, misses and back faces sent to the -1."""
+    GATHER_BLOCK rays, all the directions of a block of texels one after the other (its frames,
+    origins and hits stay in the core's cache). The texel coordinates are complex numbers x + iy,
+    so each of the three per-face coefficients is one gather (complex64 times a real barycentric
+    is the two float32 products, exactly); gathers use mode="clip" and non-negative intp indices
+    (numpy's take is four times slower on negative or bounds-checked ones); misses and back faces
+    are sent to the -1 after the atlas's rows."""
     t, m = origins.shape[:2]
     kk = len(local)
     count = np.uint8 if kk < 256 else np.int32  # per-call counters: adds of the same type, no casts
@@ -155,17 +156,18 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
              ("dot", np.float32), ("miss", bool), ("pos", bool), ("back", bool))}
     prod = np.empty((block, 3), dtype=np.float32)
     dirs = np.empty(3 * block, dtype=np.float32)
-    for k in range(kk):
-        j = (first + k) % m
-        out_row = hits[first + k]
-        for i0 in range(0, t, block):
-            i1 = min(t, i0 + block)
-            n = i1 - i0
-            b = {name: buf[:n] for name, buf in bufs.items()}
-            d = np.dot(frame[3 * i0:3 * i1], local[k], out=dirs[:3 * n]).reshape(n, 3)
-            out = tracer.closest(origins[i0:i1, j], d)  # a strided view: embreex reads it in place
+    rows = np.empty((kk, block), dtype=np.int32)  # the block's hits, one direction a row
+    for i0 in range(0, t, block):
+        i1 = min(t, i0 + block)
+        n = i1 - i0
+        b = {name: buf[:n] for name, buf in bufs.items()}
+        miss, pos, is_back, p, dot = b["miss"], b["pos"], b["back"], b["p"], b["dot"]
+        xy, c, ix, iy = b["xy"], b["c"], b["ix"], b["iy"]
+        frames = frame[3 * i0:3 * i1]
+        for k in range(kk):
+            d = np.dot(frames, local[k], out=dirs[:3 * n]).reshape(n, 3)
+            out = tracer.closest(origins[i0:i1, (first + k) % m], d)  # a strided view: embreex reads it in place
             prim, u, v = out["primID"], out["u"], out["v"]
-            miss, pos, is_back, p, dot = b["miss"], b["pos"], b["back"], b["p"], b["dot"]
             np.less(prim, 0, out=miss)
             np.add(free[i0:i1], miss.view(np.uint8), out=free[i0:i1])
             # d . Ng summed left to right in float32, as einsum("ij,ij->i") does
@@ -184,7 +186,6 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
                 is_back[sel] = False
             np.add(back_count[i0:i1], is_back.view(np.uint8), out=back_count[i0:i1])
             nonfront = np.logical_or(miss, is_back, out=miss)
-            xy, c, ix, iy = b["xy"], b["c"], b["ix"], b["iy"]
             # x + iy = (c0 + i c3) + (c1 + i c4) u + (c2 + i c5) v, summed in this order (as before)
             np.multiply(np.take(coef[1], p, out=xy, mode="clip"), u, out=xy)
             xy += np.take(coef[0], p, out=c, mode="clip")
@@ -196,10 +197,11 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
             iy *= res
             iy += ix
             np.maximum(iy, np.multiply(nonfront, sentinel, out=ix), out=iy)  # misses, back faces: -1
-            np.take(row_of_texel, iy, out=out_row[a + i0:a + i1], mode="clip")
+            np.take(row_of_texel, iy, out=rows[k, :n], mode="clip")
             if emit_face is not None:
                 front = ~nonfront
                 gather["emit"][a + i0:a + i1] += np.take(emit_face, p, axis=0, mode="clip") * front[:, None]
+        hits[a + i0:a + i1, first:first + kk] = rows[:, :n].T
     gather["back"][a:a + t] += back_count
     return free.astype(np.float32)
 

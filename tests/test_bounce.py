@@ -236,7 +236,7 @@ def _reference_gather(tracer, origins, frame, local, first, gather, a):
         c = face_uv[p]
         x = np.clip((c[:, 0] + c[:, 1] * u + c[:, 2] * v).astype(np.int32), 0, res - 1)
         y = np.clip((c[:, 3] + c[:, 4] * u + c[:, 5] * v).astype(np.int32), 0, res - 1)
-        gather["hits"][a:a + t, first + k] = np.where(front, row_of_texel[y * res + x], -1)
+        gather["hits"][first + k, a:a + t] = np.where(front, row_of_texel[y * res + x], -1)
         gather["back"][a:a + t] += is_back
         if gather.get("face_emit") is not None:
             gather["emit"][a:a + t] += gather["face_emit"][p] * front[:, None]
@@ -275,7 +275,7 @@ def test_the_gathers_hit_mapping_is_the_plain_one(monkeypatch):
     tracer = OcclusionTracer(scene.triangles)
     for fn in (_reference_gather, gather_free_count):
         gather = {"face_uv": face_uv, "row_of_texel": row_of_texel, "resolution": res, "face_twin": twin,
-                  "face_emit": emit, "hits": np.full((a + t, rays), -7, dtype=np.int32),
+                  "face_emit": emit, "hits": np.full((rays, a + t), -7, dtype=np.int32),
                   "back": np.zeros(a + t, dtype=np.int32), "emit": np.zeros((a + t, 3), dtype=np.float32)}
         monkeypatch.setattr(constants, "GATHER_BLOCK", 1536)
         free = np.concatenate([fn(tracer, origins, frame, local[first:first + 5], first, gather, a)[None]
@@ -285,6 +285,6 @@ def test_the_gathers_hit_mapping_is_the_plain_one(monkeypatch):
     assert np.array_equal(free_ref, free_got)
     for key in ("hits", "back", "emit"):
         assert np.array_equal(ref[key], got[key]), key
-    hits = got["hits"][a:]
-    assert np.all(got["hits"][:a] == -7)  # other processes' rows untouched
+    hits = got["hits"][:, a:]
+    assert np.all(got["hits"][:, :a] == -7)  # other processes' rows untouched
     assert 0.05 < (hits == -1).mean() < 0.95 and got["back"][a:].sum() > 0 and got["emit"][a:].sum() > 0

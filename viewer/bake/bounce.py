@@ -126,18 +126,25 @@ def build_operator(result: dict, rays: int, texels: np.ndarray, chart: np.ndarra
 
     t0 = time.perf_counter()
     hits, back = result["hits"], result["back"]
-    t = hits.shape[0]
+    t = hits.shape[1]
     backface = back.astype(np.float32) / np.float32(rays)
     invalid = backface > constants.BACKFACE_INVALID
     res = int(resolution)
     xy = np.column_stack([texels % res, texels // res])
     with ThreadPoolExecutor(1) as pool:
         filling = pool.submit(fill_from_chart, ~invalid, xy, chart)
-        keep = hits >= 0  # hits (T, M): the rows in order
-        keep[invalid] = False  # rows of texels inside geometry are dropped (their light comes from `fill`)
-        cols = hits[keep]
+        # hits (M, T) -> the rows' columns in order, a block of texels at a time (cache-friendly)
+        cols, counts = [], []
+        block = constants.OPERATOR_BLOCK
+        for r0 in range(0, t, block):
+            rows = hits[:, r0:r0 + block].T
+            keep = rows >= 0
+            keep[invalid[r0:r0 + block]] = False  # texels inside geometry: light from `fill`
+            cols.append(rows[keep])
+            counts.append(np.count_nonzero(keep, axis=1))
+        cols = np.concatenate(cols)
         indptr = np.zeros(t + 1, dtype=np.int64)
-        np.cumsum(np.count_nonzero(keep, axis=1), out=indptr[1:])
+        np.cumsum(np.concatenate(counts), out=indptr[1:])
         if indptr[-1] < np.iinfo(np.int32).max:
             indptr = indptr.astype(np.int32)
         data = np.full(len(cols), 1.0 / rays, dtype=np.float32)

@@ -206,7 +206,7 @@ class TracePool:
             self.gather = {"face_uv": np.ascontiguousarray(gather["face_uv"], dtype=np.float32),
                            "row_of_texel": np.append(np.asarray(gather["row_of_texel"], dtype=np.int32),
                                                      np.int32(-1)),
-                           "hits": np.full((t, int(gather["rays"])), -1, dtype=np.int32),
+                           "hits": np.full((int(gather["rays"]), t), -1, dtype=np.int32),
                            "back": np.zeros(t, dtype=np.int32)}
             if gather.get("face_twin") is not None:
                 self.gather["face_twin"] = np.ascontiguousarray(gather["face_twin"], dtype=np.int32)
@@ -321,7 +321,7 @@ class TracePool:
         return self.out[0].copy()
 
     def gather_result(self, copy: bool = True) -> dict:
-        """The gather's outputs (hits (T, M), back (T,), emit (T, 3) where there is emission): copies,
+        """The gather's outputs (hits (M, T), back (T,), emit (T, 3) where there is emission): copies,
         or with ``copy=False`` the pool's own arrays (in shared memory: valid until the pool closes)."""
         return {k: np.array(self.gather[k]) if copy else self.gather[k]
                 for k in ("hits", "back", "emit") if k in self.gather}

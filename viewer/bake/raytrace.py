@@ -123,7 +123,7 @@ def sky_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.nda
 def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.ndarray, first: int, gather: dict,
                       a: int = 0) -> np.ndarray:
     """sky_free_count with closest-hit rays that also record the bounce light's gather: for ray
-    k of the set (global index first + k), gather["hits"][a + i, first + k] = the row (tracer order)
+    k of the set (global index first + k), gather["hits"][first + k, a + i] = the row (tracer order)
     of the covered texel the ray from texel a + i first hits on a front face, -1 for a miss or a back
     face; gather["back"][a + i] += back-face hits; gather["emit"][a + i] += the hit face's emission.
     ``gather`` also holds the hit -> texel tables: "face_uv" (F, 6) float32 texel x = c0 + c1 u + c2 v,
@@ -132,8 +132,8 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
     "face_emit" (F, 3) float32 or None; "face_twin" (F,) int32 (optional, bounce.face_twins).
 
     Per ray this is Embree's closest-hit query and some twenty passes of numpy over arrays of
-    GATHER_BLOCK rays, all the directions of a block of texels one after the other (its frames,
-    origins and hits stay in the core's cache). The texel coordinates are complex numbers x + iy,
+    GATHER_BLOCK rays, all the directions of a block of texels one after the other (its frames
+    and origins stay in the core's cache). The texel coordinates are complex numbers x + iy,
     so each of the three per-face coefficients is one gather (complex64 times a real barycentric
     is the two float32 products, exactly); gathers use mode="clip" and non-negative intp indices
     (numpy's take is four times slower on negative or bounds-checked ones); misses and back faces
@@ -156,7 +156,6 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
              ("dot", np.float32), ("miss", bool), ("pos", bool), ("back", bool))}
     prod = np.empty((block, 3), dtype=np.float32)
     dirs = np.empty(3 * block, dtype=np.float32)
-    rows = np.empty((kk, block), dtype=np.int32)  # the block's hits, one direction a row
     for i0 in range(0, t, block):
         i1 = min(t, i0 + block)
         n = i1 - i0
@@ -197,11 +196,10 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
             iy *= res
             iy += ix
             np.maximum(iy, np.multiply(nonfront, sentinel, out=ix), out=iy)  # misses, back faces: -1
-            np.take(row_of_texel, iy, out=rows[k, :n], mode="clip")
+            np.take(row_of_texel, iy, out=hits[first + k, a + i0:a + i1], mode="clip")
             if emit_face is not None:
                 front = ~nonfront
                 gather["emit"][a + i0:a + i1] += np.take(emit_face, p, axis=0, mode="clip") * front[:, None]
-        hits[a + i0:a + i1, first:first + kk] = rows[:, :n].T
     gather["back"][a:a + t] += back_count
     return free.astype(np.float32)
 

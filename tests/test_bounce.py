@@ -218,7 +218,7 @@ def _reference_gather(tracer, origins, frame, local, first, gather, a):
     t, m = origins.shape[:2]
     free = np.zeros(t, dtype=np.int32)
     face_uv, twin, res = gather["face_uv"], gather.get("face_twin"), int(gather["resolution"])
-    row_of_texel = gather["row_of_texel"][:-1]
+    row_of_texel = gather["row_of_texel"]
     for k in range(len(local)):
         d = (frame @ local[k]).reshape(t, 3)
         out = tracer.closest(np.ascontiguousarray(origins[:, (first + k) % m]), d)
@@ -244,8 +244,8 @@ def _reference_gather(tracer, origins, frame, local, first, gather, a):
 
 
 def test_the_gathers_hit_mapping_is_the_plain_one(monkeypatch):
-    """raytrace.gather_free_count (blocks, clip-mode takes, the -1 sentinel, twins turned on the
-    back hits only) gives exactly the hits, back-face counts, emission and free counts of the plain
+    """raytrace.gather_free_count (blocks, clip-mode takes, the front hits alone mapped, twins turned
+    on the back hits only) gives exactly the hits, back-face counts, emission and free counts of the plain
     numpy mapping, over several blocks with a short last one, on double-sided emitting faces and
     with atlas coordinates that need clipping. A quarter of the origins lie above the room: their
     rays up miss, those down hit the back of its ceiling."""
@@ -269,7 +269,7 @@ def test_the_gathers_hit_mapping_is_the_plain_one(monkeypatch):
     frame, local = sky_frames(normals), sky_directions(rays)
     f = len(scene.faces)
     face_uv = rng.uniform(-0.1 * res, 1.1 * res, (f, 6)).astype(np.float32)  # some texels off the atlas
-    row_of_texel = np.append(rng.integers(0, a + t, res * res), -1).astype(np.int32)
+    row_of_texel = rng.integers(0, a + t, res * res).astype(np.int32)
     emit = bounce.emissive_faces(scene)
     results = []
     tracer = OcclusionTracer(scene.triangles)

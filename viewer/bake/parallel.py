@@ -90,13 +90,6 @@ def _gather_rows(tracer, origins, frame, a, b, local, first, out, gather):
     out[a:b] = gather_free_count(tracer, origins[a:b], frame[3 * a:3 * b], local, first, gather, a)
 
 
-def _gather_resolution(gather: dict) -> int:
-    """The atlas side W of the gather's tables: row_of_texel holds W * W rows and the -1 after them."""
-    import math
-
-    return math.isqrt(len(gather["row_of_texel"]) - 1)
-
-
 @contextlib.contextmanager
 def _sigint_ignored():
     """SIGINT ignored while helpers start: Ctrl-C reaches the whole process group, and the bake's
@@ -136,7 +129,7 @@ def _worker(conn, specs):
             elif task[0] == "gather":
                 _, a, b, local, first, slot = task
                 gather = {key[7:]: s.array for key, s in shared.items() if key.startswith("gather_")}
-                gather["resolution"] = _gather_resolution(gather)
+                gather["resolution"] = int(round(len(gather["row_of_texel"]) ** 0.5))
                 gather.setdefault("face_emit", None)
                 _gather_rows(tracer, origins, shared["frame"].array, a, b, local, first, out[slot], gather)
             else:
@@ -202,10 +195,8 @@ class TracePool:
         self.gathering = False
         if gather is not None:
             t = len(origins)
-            # row_of_texel with -1 appended: where gather_free_count sends misses and back faces
             self.gather = {"face_uv": np.ascontiguousarray(gather["face_uv"], dtype=np.float32),
-                           "row_of_texel": np.append(np.asarray(gather["row_of_texel"], dtype=np.int32),
-                                                     np.int32(-1)),
+                           "row_of_texel": np.ascontiguousarray(gather["row_of_texel"], dtype=np.int32),
                            "hits": np.full((int(gather["rays"]), t), -1, dtype=np.int32),
                            "back": np.zeros(t, dtype=np.int32)}
             if gather.get("face_twin") is not None:
@@ -307,7 +298,7 @@ class TracePool:
         if not self._conns:
             self.tracer.rays, self.tracer.embree_s = 0, 0.0
             if kind == "gather":
-                gather = dict(self.gather, resolution=_gather_resolution(self.gather))
+                gather = dict(self.gather, resolution=int(round(len(self.gather["row_of_texel"]) ** 0.5)))
                 gather.setdefault("face_emit", None)
                 _gather_rows(self.tracer, self.origins, frame, 0, t, local, first, self.out[0], gather)
             else:

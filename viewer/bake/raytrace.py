@@ -127,17 +127,16 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
     of the covered texel the ray from texel a + i first hits on a front face, -1 for a miss or a back
     face; gather["back"][a + i] += back-face hits; gather["emit"][a + i] += the hit face's emission.
     ``gather`` also holds the hit -> texel tables: "face_uv" (F, 6) float32 texel x = c0 + c1 u + c2 v,
-    y = c3 + c4 u + c5 v; "row_of_texel" (H*W + 1,) int32, the row of each atlas texel's nearest
-    covered texel and -1 at index H*W (where misses and back faces are sent); "resolution" W;
-    "face_emit" (F, 3) float32 or None; "face_twin" (F,) int32 (optional, bounce.face_twins).
+    y = c3 + c4 u + c5 v; "row_of_texel" (H*W,) int32; "resolution" W; "face_emit" (F, 3) float32
+    or None; "face_twin" (F,) int32 (optional, bounce.face_twins).
 
     Per ray this is Embree's closest-hit query and some twenty passes of numpy over arrays of
     GATHER_BLOCK rays, all the directions of a block of texels one after the other (its frames
-    and origins stay in the core's cache). The texel coordinates are complex numbers x + iy,
-    so each of the three per-face coefficients is one gather (complex64 times a real barycentric
-    is the two float32 products, exactly); gathers use mode="clip" and non-negative intp indices
-    (numpy's take is four times slower on negative or bounds-checked ones); misses and back faces
-    are sent to the -1 after the atlas's rows."""
+    and origins stay in the core's cache). Only the front hits are mapped to texels (a quarter
+    of the rays on thesis-room, whose sky is open): their texel coordinates are complex numbers
+    x + iy, so each of the three per-face coefficients is one gather (complex64 times a real
+    barycentric is the two float32 products, exactly); gathers use mode="clip" and non-negative
+    intp indices (numpy's bounds-checked take is slower)."""
     t, m = origins.shape[:2]
     kk = len(local)
     count = np.uint8 if kk < 256 else np.int32  # per-call counters: adds of the same type, no casts
@@ -146,22 +145,20 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
     row_of_texel, emit_face = gather["row_of_texel"], gather.get("face_emit")
     twin = gather.get("face_twin")
     res = int(gather["resolution"])
-    sentinel = res * res  # row_of_texel[sentinel] == -1
     hits = gather["hits"]
     face_uv = gather["face_uv"]
     coef = [np.ascontiguousarray(face_uv[:, [j, j + 3]]).view(np.complex64).reshape(-1) for j in range(3)]
     block = min(t, constants.GATHER_BLOCK)
     bufs = {name: np.empty(block, dtype=dt) for name, dt in
-            (("p", np.intp), ("xy", np.complex64), ("c", np.complex64), ("ix", np.int32), ("iy", np.int32),
-             ("dot", np.float32), ("miss", bool), ("pos", bool), ("back", bool))}
+            (("p32", np.int32), ("p", np.intp), ("u", np.float32), ("v", np.float32), ("xy", np.complex64),
+             ("c", np.complex64), ("ix", np.int32), ("iy", np.int32), ("row", np.int32), ("dot", np.float32),
+             ("miss", bool), ("pos", bool), ("back", bool))}
     prod = np.empty((block, 3), dtype=np.float32)
     dirs = np.empty(3 * block, dtype=np.float32)
     for i0 in range(0, t, block):
         i1 = min(t, i0 + block)
         n = i1 - i0
-        b = {name: buf[:n] for name, buf in bufs.items()}
-        miss, pos, is_back, p, dot = b["miss"], b["pos"], b["back"], b["p"], b["dot"]
-        xy, c, ix, iy = b["xy"], b["c"], b["ix"], b["iy"]
+        miss, pos, is_back, dot = bufs["miss"][:n], bufs["pos"][:n], bufs["back"][:n], bufs["dot"][:n]
         frames = frame[3 * i0:3 * i1]
         for k in range(kk):
             d = np.dot(frames, local[k], out=dirs[:3 * n]).reshape(n, 3)
@@ -175,31 +172,39 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
             dot += dn[:, 2]
             np.greater(dot, 0.0, out=pos)
             np.greater(pos, miss, out=is_back)  # a hit on a back face
-            np.maximum(prim, 0, out=p)  # misses read face 0 below; they are sent to the sentinel
             if twin is not None and is_back.any():  # the back of a double-sided triangle: the front of its twin
                 sel = np.flatnonzero(is_back)
-                other = twin[p[sel]]
+                other = twin[prim[sel]]
                 sel, other = sel[other >= 0], other[other >= 0]
-                p[sel] = other
+                prim[sel] = other
                 u[sel], v[sel] = v[sel], u[sel]
                 is_back[sel] = False
             np.add(back_count[i0:i1], is_back.view(np.uint8), out=back_count[i0:i1])
-            nonfront = np.logical_or(miss, is_back, out=miss)
+            front = np.logical_not(np.logical_or(miss, is_back, out=pos), out=pos)
+            sel = np.flatnonzero(front)
+            ns = len(sel)
+            hit_rows = hits[first + k, a + i0:a + i1]
+            hit_rows.fill(-1)
+            if not ns:
+                continue
+            b = {name: buf[:ns] for name, buf in bufs.items()}
+            p = b["p"]
+            np.copyto(p, np.take(prim, sel, out=b["p32"], mode="clip"))
+            xy, c, ix, iy = b["xy"], b["c"], b["ix"], b["iy"]
             # x + iy = (c0 + i c3) + (c1 + i c4) u + (c2 + i c5) v, summed in this order (as before)
-            np.multiply(np.take(coef[1], p, out=xy, mode="clip"), u, out=xy)
+            np.multiply(np.take(coef[1], p, out=xy, mode="clip"), np.take(u, sel, out=b["u"], mode="clip"), out=xy)
             xy += np.take(coef[0], p, out=c, mode="clip")
-            xy += np.multiply(np.take(coef[2], p, out=c, mode="clip"), v, out=c)
+            xy += np.multiply(np.take(coef[2], p, out=c, mode="clip"), np.take(v, sel, out=b["v"], mode="clip"),
+                              out=c)
             np.copyto(ix, xy.real, casting="unsafe")  # truncation toward zero, as astype(np.int32)
             np.copyto(iy, xy.imag, casting="unsafe")
             np.clip(ix, 0, res - 1, out=ix)
             np.clip(iy, 0, res - 1, out=iy)
             iy *= res
             iy += ix
-            np.maximum(iy, np.multiply(nonfront, sentinel, out=ix), out=iy)  # misses, back faces: -1
-            np.take(row_of_texel, iy, out=hits[first + k, a + i0:a + i1], mode="clip")
-            if emit_face is not None:
-                front = ~nonfront
-                gather["emit"][a + i0:a + i1] += np.take(emit_face, p, axis=0, mode="clip") * front[:, None]
+            hit_rows[sel] = np.take(row_of_texel, iy, out=b["row"], mode="clip")
+            if emit_face is not None:  # adding the 0 of the other rays changes nothing
+                gather["emit"][a + i0 + sel] += np.take(emit_face, p, axis=0, mode="clip")
     gather["back"][a:a + t] += back_count
     return free.astype(np.float32)
 

@@ -31,8 +31,6 @@ BOUNCE_BLUR_PASSES = 2  # times (a 9-texel tent). Measured on thesis-room at 512
 BACKFACE_INVALID = 0.25  # a texel with more of its gather rays on back faces is inside geometry
 GATHER_BLOCK = 32768  # rays; the gather maps its hits to texels this many at a time, so that its
 #                       temporaries stay in a core's cache (measured on thesis-room: 8k-64k alike, whole rows 10 % slower)
-OPERATOR_BLOCK = 16384  # texels; the operator gathers its rows' hits this many at a time (measured on
-#                         thesis-room's 55 M hits: 0.62 s against 0.8 s for all rows at once)
 
 # --- Lighting model (linear light; 1.0 is the brightest storable value) -----------------
 # L(texel, p) = SUN_RGB * max(N . toward_sun(p), 0) * visibility

@@ -118,12 +118,7 @@ def face_twins(scene) -> np.ndarray | None:
 
 def build_operator(result: dict, rays: int, texels: np.ndarray, chart: np.ndarray, resolution: int) -> Gather:
     """The gather's operator from the traced hits (TracePool.gather_result), in the tracer's row
-    order. texels (T,) flat atlas index of each row; chart (T,) its chart.
-
-    The fill of the texels inside geometry (a KD-tree, which releases the GIL) runs on a thread
-    beside the operator's assembly (numpy)."""
-    from concurrent.futures import ThreadPoolExecutor
-
+    order. texels (T,) flat atlas index of each row; chart (T,) its chart."""
     t0 = time.perf_counter()
     hits, back = result["hits"], result["back"]
     t = hits.shape[1]
@@ -131,25 +126,17 @@ def build_operator(result: dict, rays: int, texels: np.ndarray, chart: np.ndarra
     invalid = backface > constants.BACKFACE_INVALID
     res = int(resolution)
     xy = np.column_stack([texels % res, texels // res])
-    with ThreadPoolExecutor(1) as pool:
-        filling = pool.submit(fill_from_chart, ~invalid, xy, chart)
-        # hits (M, T) -> the rows' columns in order, a block of texels at a time (cache-friendly)
-        cols, counts = [], []
-        block = constants.OPERATOR_BLOCK
-        for r0 in range(0, t, block):
-            rows = hits[:, r0:r0 + block].T
-            keep = rows >= 0
-            keep[invalid[r0:r0 + block]] = False  # texels inside geometry: light from `fill`
-            cols.append(rows[keep])
-            counts.append(np.count_nonzero(keep, axis=1))
-        cols = np.concatenate(cols)
-        indptr = np.zeros(t + 1, dtype=np.int64)
-        np.cumsum(np.concatenate(counts), out=indptr[1:])
-        if indptr[-1] < np.iinfo(np.int32).max:
-            indptr = indptr.astype(np.int32)
-        data = np.full(len(cols), 1.0 / rays, dtype=np.float32)
-        op = scipy.sparse.csr_matrix((data, cols, indptr), shape=(t, t))
-        fill = filling.result()
+    fill = fill_from_chart(~invalid, xy, chart)
+    hits = hits.T  # (T, M), rows in order
+    keep = hits >= 0
+    keep[invalid] = False  # rows of texels inside geometry are dropped (their light comes from `fill`)
+    cols = hits[keep]
+    indptr = np.zeros(t + 1, dtype=np.int64)
+    np.cumsum(keep.sum(axis=1), out=indptr[1:])
+    if indptr[-1] < np.iinfo(np.int32).max:
+        indptr = indptr.astype(np.int32)
+    data = np.full(len(cols), 1.0 / rays, dtype=np.float32)
+    op = scipy.sparse.csr_matrix((data, cols, indptr), shape=(t, t))
     if "emit" in result:
         emission = (result["emit"] / np.float32(rays)).astype(np.float32)[fill]
     else:

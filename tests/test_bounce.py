@@ -261,7 +261,7 @@ def test_the_gathers_hit_mapping_is_the_plain_one(monkeypatch):
     twin = bounce.face_twins(scene)
     assert twin is not None
     rng = np.random.default_rng(3)
-    t, m, res, rays, a = 5000, 3, 64, 12, 700
+    t, m, res, rays, a = 20000, 3, 64, 12, 700  # enough rows for BLAS to cut a whole product differently
     origins = np.ascontiguousarray(np.c_[rng.uniform(-1.9, 1.9, (t * m, 2)), rng.uniform(0.01, 4.0, t * m)]
                                    .reshape(t, m, 3), dtype=np.float32)
     normals = rng.normal(size=(t, 3))

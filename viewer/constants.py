@@ -30,7 +30,8 @@ BOUNCE_BLUR_PASSES = 2  # times (a 9-texel tent). Measured on thesis-room at 512
 #                         seeds' bounce light: 8.8 % unfiltered, 1.9 % one box, 1.2 % a 9-texel box
 BACKFACE_INVALID = 0.25  # a texel with more of its gather rays on back faces is inside geometry
 GATHER_BLOCK = 32768  # rays; the gather maps its hits to texels this many at a time, so that its
-#                       temporaries stay in a core's cache (measured on thesis-room: 8k-64k alike, whole rows 10 % slower)
+#                       temporaries stay in a core's cache (measured on thesis-room and zdm2: 8k-32k alike;
+#                       64k and more 1.5-2x slower, whole rows 10-20 % slower)
 
 # --- Lighting model (linear light; 1.0 is the brightest storable value) -----------------
 # L(texel, p) = SUN_RGB * max(N . toward_sun(p), 0) * visibility

@@ -131,10 +131,9 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
     or None; "face_twin" (F,) int32 (optional, bounce.face_twins).
 
     Per ray this is Embree's closest-hit query and some twenty passes of numpy over arrays of
-    GATHER_BLOCK rays, all the directions of a block of texels one after the other (its frames
-    and origins stay in the core's cache). Only the front hits are mapped to texels (a quarter
-    of the rays on thesis-room, whose sky is open): their texel coordinates are complex numbers
-    x + iy, so each of the three per-face coefficients is one gather (complex64 times a real
+    GATHER_BLOCK rays (they stay in the core's cache). Only the front hits are mapped to texels (a
+    quarter of the rays on thesis-room, whose sky is open): their texel coordinates are complex
+    numbers x + iy, so each of the three per-face coefficients is one gather (complex64 times a real
     barycentric is the two float32 products, exactly); gathers use mode="clip" and non-negative
     intp indices (numpy's bounds-checked take is slower)."""
     t, m = origins.shape[:2]
@@ -154,15 +153,17 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
              ("c", np.complex64), ("ix", np.int32), ("iy", np.int32), ("row", np.int32), ("dot", np.float32),
              ("miss", bool), ("pos", bool), ("back", bool))}
     prod = np.empty((block, 3), dtype=np.float32)
-    dirs = np.empty(3 * block, dtype=np.float32)
-    for i0 in range(0, t, block):
-        i1 = min(t, i0 + block)
-        n = i1 - i0
-        miss, pos, is_back, dot = bufs["miss"][:n], bufs["pos"][:n], bufs["back"][:n], bufs["dot"][:n]
-        frames = frame[3 * i0:3 * i1]
-        for k in range(kk):
-            d = np.dot(frames, local[k], out=dirs[:3 * n]).reshape(n, 3)
-            out = tracer.closest(origins[i0:i1, (first + k) % m], d)  # a strided view: embreex reads it in place
+    dirs = np.empty(3 * t, dtype=np.float32)
+    for k in range(kk):
+        # one product for all the rows, as before: BLAS's float32 results depend on how the rows are cut
+        d_all = np.matmul(frame, local[k], out=dirs).reshape(t, 3)
+        j = (first + k) % m
+        for i0 in range(0, t, block):
+            i1 = min(t, i0 + block)
+            n = i1 - i0
+            miss, pos, is_back, dot = bufs["miss"][:n], bufs["pos"][:n], bufs["back"][:n], bufs["dot"][:n]
+            d = d_all[i0:i1]
+            out = tracer.closest(origins[i0:i1, j], d)  # a strided view: embreex reads it in place
             prim, u, v = out["primID"], out["u"], out["v"]
             np.less(prim, 0, out=miss)
             np.add(free[i0:i1], miss.view(np.uint8), out=free[i0:i1])

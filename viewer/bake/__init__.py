@@ -420,7 +420,7 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
             stats.sunvis_flips, stats.sunvis_transitions = search.flips, search.ramps
         if gather:
             t0 = time.perf_counter()
-            traced = tracer.gather_result()
+            traced = tracer.gather_result(copy=False)  # the operator is built before the pool closes
             operator = bounce.build_operator(traced, settings.sky_rays, g.texels[order], texel_chart[g.texels][order],
                                              res)
             del traced

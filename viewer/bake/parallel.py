@@ -473,9 +473,11 @@ class TracePool:
         """(n,) bool: is each segment (origin, unit direction, length) occluded."""
         return self.collect_segments(self.submit_segments(origins, directions, lengths))
 
-    def gather_result(self) -> dict:
-        """Copies of the gather's outputs (hits (M, T), back (T,), emit (T, 3) where there is emission)."""
-        return {k: np.array(self.gather[k]) for k in ("hits", "back", "emit") if k in self.gather}
+    def gather_result(self, copy: bool = True) -> dict:
+        """The gather's outputs (hits (M, T), back (T,), emit (T, 3) where there is emission): copies,
+        or with ``copy=False`` the pool's own arrays (in shared memory: valid until the pool closes)."""
+        return {k: np.array(self.gather[k]) if copy else self.gather[k]
+                for k in ("hits", "back", "emit") if k in self.gather}
 
     def close(self) -> None:
         for arrays in self._bisects:

@@ -18,7 +18,7 @@ def test_bench_quick_writes_every_output(tmp_path):
     assert proc.returncode == 0, proc.stderr
     report = json.loads(out["json"].read_text())
     assert report["renderer"] and report["size"] == [320, 180]
-    assert set(report["modes"]) == {"nearest", "lerp", "cpu-idct", "gpu-idct/fast", "gpu-idct/thesis", "shadowmap", "pca"}
+    assert set(report["modes"]) == {"nearest", "lerp", "cpu-idct", "gpu-idct/fast", "gpu-idct/thesis", "shadowmap", "sunvis", "pca"}
     for mode, m in report["modes"].items():
         assert m["wall_ms_median"] > 0 and m["gpu_ms_median"] >= 0 and m["frames"] >= 1, mode
         assert "scene" in m["passes"]

@@ -270,7 +270,7 @@ def test_the_gathers_hit_mapping_is_the_plain_one(monkeypatch):
     f = len(scene.faces)
     face_uv = rng.uniform(-0.1 * res, 1.1 * res, (f, 6)).astype(np.float32)  # some texels off the atlas
     row_of_texel = rng.integers(0, a + t, res * res).astype(np.int32)
-    emit = bounce.emissive_faces(scene)
+    emit = np.asarray([m.emissive for m in scene.materials], np.float32).reshape(-1, 3)[scene.face_material]
     results = []
     tracer = OcclusionTracer(scene.triangles)
     for fn in (_reference_gather, gather_free_count):

@@ -32,7 +32,7 @@ def test_main_job_without_a_display_renders_every_mode_headless(tmp_path):
     assert first.returncode == 0, first.stderr
     assert "no display found; rendering headless" in first.stdout
     assert "first use" in first.stdout and "encode: K = 4" in first.stdout
-    rows = ("nearest", "lerp", "cpu-idct", "gpu-idct/fast", "gpu-idct/thesis", "shadowmap", "difference", "pca")
+    rows = ("nearest", "lerp", "cpu-idct", "gpu-idct/fast", "gpu-idct/thesis", "shadowmap", "difference", "sunvis", "pca")
     for mode in rows:
         assert any(line.startswith(mode + " ") for line in first.stdout.splitlines()), mode  # frame-time table
     image = np.asarray(Image.open(sheet))
@@ -40,8 +40,9 @@ def test_main_job_without_a_display_renders_every_mode_headless(tmp_path):
     second = run_cli("view", *args, env=env)
     assert second.returncode == 0 and "using cached" in second.stdout and "encode:" not in second.stdout
     names = sorted(p.name for p in (tmp_path / "cache").iterdir())
-    assert len(names) == 4 and names[0].endswith("-dct-v1-k4-affine8-blur5.npz")
+    assert len(names) == 5 and names[0].endswith("-dct-v1-k4-affine8-blur5.npz")
     assert names[1].endswith("-dct-v1-k4-affine8-none.npz") and names[2].endswith("-pca-v1-k4-t32.npz")
+    assert names[3].endswith("-sunvis-v1-k4-t32.npz")
 
 
 def test_view_headless_frames_and_log(tmp_path):

@@ -177,20 +177,20 @@ def test_the_mode_lists_derived_from_the_registry_are_todays():
     from viewer.render.modes import benchmarked_modes, compare_candidates, contact_modes, mode_order, shot_modes
 
     assert mode_order() == modes.MODE_ORDER == ("nearest", "lerp", "cpu-idct", "gpu-idct", "shadowmap", "split",
-                                                "difference", "pca")
+                                                "difference", "sunvis", "pca")
     assert shot_modes() == headless.SHOT_MODES == ("nearest", "lerp", "cpu-idct", "gpu-idct", "gpu-idct/fast",
-                                                   "gpu-idct/thesis", "shadowmap", "split", "difference", "pca")
+                                                   "gpu-idct/thesis", "shadowmap", "split", "difference", "sunvis", "pca")
     assert contact_modes() == headless.CONTACT_MODES == ("nearest", "lerp", "cpu-idct", "gpu-idct/fast",
-                                                         "gpu-idct/thesis", "shadowmap", "difference", "pca")
+                                                         "gpu-idct/thesis", "shadowmap", "difference", "sunvis", "pca")
     # SPEC.md's MODE keys of `dynlight bench --json` (viewer/bench/runner.py's BENCH_MODES), extended
     assert benchmarked_modes() == ("nearest", "lerp", "cpu-idct", "gpu-idct/fast", "gpu-idct/thesis", "shadowmap",
-                                   "pca")
+                                   "sunvis", "pca")
     from viewer.bench import BENCH_MODES
 
     assert BENCH_MODES == benchmarked_modes()  # the benchmark times what the registry declares
-    assert compare_candidates() == ("nearest", "lerp", "cpu-idct", "gpu-idct", "shadowmap", "pca")  # the C key's choices
+    assert compare_candidates() == ("nearest", "lerp", "cpu-idct", "gpu-idct", "shadowmap", "sunvis", "pca")  # the C key's choices
     assert headless.parse_mode("gpu-idct/thesis") == ("gpu-idct", "thesis")
-    for bad in ("lerp/fast", "gpu-idct/slow", "gpu-idct/", "sunvis"):
+    for bad in ("lerp/fast", "gpu-idct/slow", "gpu-idct/", "sunvis/fast"):
         with pytest.raises(UserError):
             headless.parse_mode(bad)
 

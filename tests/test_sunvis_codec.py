@@ -101,3 +101,22 @@ def test_a_bake_without_transitions_is_one_line_exit_2(tmp_path):
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
     assert "sunvis" in proc.stderr and not out.exists()
     assert run_cli("encode", bake, "--codec", "pca", "--coeffs", "2", "--out", out).returncode == 0  # pca applies
+
+
+@pytest.mark.parametrize("phase", [0.0, 0.3, 0.5 + 0.37 / 16, 0.97, 0.999])  # between samples and in the wrap
+def test_the_gpu_expansion_equals_the_python_reference(renderer, ctx, phase):
+    """The `sunvis` mode's lightmap (sunvis_expand.glsl) against the codec's reference rebuild, texel
+    for texel, on covered texels: within one 8-bit step of the RGBA8 lightmap but for float32
+    rounding right on a ramp's end (a handful of texels)."""
+    from viewer.codec.registry import get_codec
+
+    mode = renderer.mode("sunvis")
+    w, h = mode.size
+    mode.expand(phase)
+    got = np.frombuffer(mode.lightmap.read(), np.uint8).reshape(h, w, 4)[..., :3].astype(np.float32)
+    meta, arrays = renderer.data.encoding("sunvis")
+    want = get_codec("sunvis").decode(meta, {k: arrays[k] for k in arrays}).expand(phase)
+    mask = renderer.data.bake["mask"]
+    err = np.abs(got - want)[mask].max(axis=1)
+    assert (err > 1.0).mean() < 1e-3 and err.max() <= 8, (err.max(), (err > 1.0).mean())
+    assert want[mask].std() > 5

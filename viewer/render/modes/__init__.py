@@ -11,7 +11,7 @@ registered later (a plug-in, a test) appears in all of them:
 * ``compare_candidates()``: the modes a split or difference view may show on either side.
 """
 
-from viewer.render.modes import compare, cpu_idct, gpu_idct, lerp, pca, shadowmap  # noqa: F401 (registration)
+from viewer.render.modes import compare, cpu_idct, gpu_idct, lerp, pca, shadowmap, sunvis  # noqa: F401 (registration)
 from viewer.render.modes.base import MODES, SIGMOID_CURVES, FrameState, RenderMode
 
 

@@ -163,8 +163,10 @@ class FlipFinder:
 
     def __init__(self, texels: int, points: int):
         self.points = int(points)
-        self.last = np.zeros((texels, bit_bytes(points)), dtype=np.uint8)
-        self.last_index = np.full(texels, -1, dtype=np.int32)
+        self.last = np.zeros((texels, bit_bytes(points)), dtype=np.uint8)  # bits where it last faced
+        self.last_index = np.full(texels, -1, dtype=np.int32)  # set when a texel stops facing
+        self.facing = np.zeros(texels, dtype=np.bool_)  # at the previous grid phase
+        self.seen = np.zeros(texels, dtype=np.bool_)  # faced at some grid phase so far
         self.v0 = np.zeros(texels, dtype=np.int32)
         self.parts: list[dict] = []  # one per grid phase with flips, in grid order
         self.count = 0
@@ -172,27 +174,41 @@ class FlipFinder:
 
     def add(self, j: int, bits: np.ndarray, facing: np.ndarray) -> None:
         """Grid phase j: bits (T, B) uint8 every texel's visibility bits (read only where facing),
-        facing (T,) bool N . s > 0. Whole-array operations (no gathers): a few ms per million texels."""
+        facing (T,) bool N . s > 0. Whole-array work is one XOR and one scan (~2 ms per million
+        texels); the rest touches only the texels whose bits or facing changed."""
         t0 = time.perf_counter()
-        first = facing & (self.last_index < 0)
-        if first.any():
-            self.v0[first] = _popcount_rows(bits[first])
-        diff = (bits ^ self.last).reshape(-1)
-        valid = facing & ~first  # a switch only between two facing grid phases
-        idx = np.flatnonzero(diff * (np.repeat(valid, diff.size // len(valid)) if diff.size != len(valid) else valid))
-        r, byte = np.divmod(idx, self.last.shape[1])
-        diff = diff.reshape(self.last.shape)
-        if len(r):
-            onehot = np.unpackbits(diff[r, byte][:, None], axis=1, bitorder="little")
+        if not np.array_equal(self.facing, facing):  # only near a texel's facing boundaries
+            stopped = np.flatnonzero(self.facing & ~facing)
+            self.last_index[stopped] = j - 1
+            first = np.flatnonzero(facing & ~self.seen)
+            if len(first):  # the first facing grid phase: V at p = 0 (a texel facing away at p = 0
+                #             holds this value back to p = 0)
+                self.v0[first] = _popcount_rows(bits[first])
+                self.last[first] = bits[first]
+                self.seen[first] = True
+        diff = bits ^ self.last
+        diff *= facing[:, None]  # a switch only between two facing grid phases (first ones: 0 now)
+        flat = diff.reshape(-1)
+        pad = (-len(flat)) % 8
+        words = (np.concatenate([flat, np.zeros(pad, np.uint8)]) if pad else flat).view(np.uint64)
+        hot = np.flatnonzero(words)  # scanning 8 bytes at a time
+        if len(hot):
+            sub = words[hot].view(np.uint8).reshape(-1, 8)
+            w, within = np.nonzero(sub)
+            idx = hot[w] * 8 + within
+            r, byte = np.divmod(idx, self.last.shape[1])
+            onehot = np.unpackbits(sub[w, within][:, None], axis=1, bitorder="little")
             k, bit = np.nonzero(onehot)
             r, byte = r[k], byte[k]
             before = (self.last[r, byte] >> bit.astype(np.uint8)) & 1
+            lo = np.where(self.facing[r], np.int32(j - 1), self.last_index[r]).astype(np.int32)
             self.parts.append({"row": r.astype(np.int64), "point": byte.astype(np.int64) * 8 + bit,
-                               "lo": self.last_index[r], "hi": np.full(len(r), j, dtype=np.int32),
+                               "lo": lo, "hi": np.full(len(r), j, dtype=np.int32),
                                "before": before.astype(np.bool_)})
             self.count += len(r)
-        np.copyto(self.last, bits, where=facing[:, None])
-        np.copyto(self.last_index, np.int32(j), where=facing)
+            rows = np.unique(r)
+            self.last[rows] = bits[rows]
+        self.facing, facing = facing.copy(), None
         self.seconds += time.perf_counter() - t0
 
     def batches(self, count: int):

@@ -292,11 +292,19 @@ def test_ramps_match_a_plain_implementation_and_stay_within_tolerance():
     cell_lo, cell_hi = cell / 3.0, (cell + 1) / 3.0
     # clustered switch times (an edge crossing the texel) with some far apart
     centre = rng.uniform(0.05, 0.95, texels)[key] * 1 / 3 + cell_lo
-    switch = np.clip(centre + rng.normal(0, 0.01, f) * (1 + 5 * (rng.random(f) < 0.2)), cell_lo + 1e-6, cell_hi - 1e-6)
+    frac = (centre - cell_lo) * 3 + rng.normal(0, 0.03, f) * (1 + 5 * (rng.random(f) < 0.2))
+    switch = cell_lo + np.mod(frac, 1.0) / 3  # no two switches at the same phase
     sign = np.where(rng.random(f) < 0.5, -1, 1)
     for tolerance in (0.6, 1.0, 2.0):  # not 0.5: evenly spaced pairs sit exactly on it
         rkey, start, end, delta, splits = tr.make_ramps(key, switch, sign, cell, cell_lo, cell_hi, tolerance)
+        o = np.lexsort((start, rkey))
+        rkey, start, end, delta = rkey[o], start[o], end[o], delta[o]
         slow = sorted(_slow_ramps(key, switch, sign, cell, cell_lo, cell_hi, tolerance), key=lambda r: (r[0], r[1]))
+        # the search's batches: (texel, interval) groups contiguous, switches within them unsorted
+        g = np.lexsort((rng.random(f), cell, key))
+        fast = tr.make_ramps(key[g], switch[g], sign[g], cell[g], cell_lo[g], cell_hi[g], tolerance, grouped=True)
+        assert all(np.array_equal(x, y) for x, y in zip(fast[:4], tr.make_ramps(key, switch, sign, cell, cell_lo,
+                                                                                  cell_hi, tolerance)[:4]))
         assert len(slow) == len(rkey)
         assert np.array_equal(rkey, [r[0] for r in slow]) and np.array_equal(delta, [r[3] for r in slow])
         assert np.allclose(start, [r[1] for r in slow], atol=1e-7) and np.allclose(end, [r[2] for r in slow], atol=1e-7)

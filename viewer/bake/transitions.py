@@ -284,18 +284,25 @@ def _fit(sw: np.ndarray, starts: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: 
 
 
 def make_ramps(key: np.ndarray, switch: np.ndarray, sign: np.ndarray, cell: np.ndarray, cell_lo: np.ndarray,
-               cell_hi: np.ndarray, tolerance: float):
+               cell_hi: np.ndarray, tolerance: float, grouped: bool = False):
     """Group point switches into ramps.
 
     key (F,) int64 the texel of each switch, switch (F,) float64 its phase, sign (F,) +1 (the point
     starts to see the sun) or -1, cell (F,) the grid interval it lies in, (cell_lo, cell_hi) that
-    interval's phases. Returns (key, start, end (float32), delta (int64), splits) per ramp, sorted
-    by key then start."""
+    interval's phases. ``grouped``: the switches of each (key, cell) are already contiguous (the
+    search's batches), so only each group is sorted by phase. Returns (key, start, end (float32),
+    delta (int64), splits) per ramp, by key (and by first switch within a texel's interval)."""
     f = len(key)
     if f == 0:
         z = np.zeros(0)
         return z.astype(np.int64), z.astype(np.float32), z.astype(np.float32), z.astype(np.int64), 0
-    order = np.lexsort((switch, key))
+    if grouped:  # one float key per switch: its group's index + its place in its interval (< 1)
+        new = np.ones(f, dtype=np.bool_)
+        new[1:] = (key[1:] != key[:-1]) | (cell[1:] != cell[:-1])
+        place = (switch - cell_lo) / (cell_hi - cell_lo)
+        order = np.argsort((np.cumsum(new) - 1) + np.clip(place, 0.0, 1.0 - 2 ** -40), kind="stable")
+    else:
+        order = np.lexsort((switch, cell, key))
     key, switch, sign, cell, cell_lo, cell_hi = (x[order] for x in (key, switch, sign, cell, cell_lo, cell_hi))
     brk = np.ones(f, dtype=np.bool_)
     brk[1:] = (key[1:] != key[:-1]) | (sign[1:] != sign[:-1]) | (cell[1:] != cell[:-1])
@@ -303,15 +310,25 @@ def make_ramps(key: np.ndarray, switch: np.ndarray, sign: np.ndarray, cell: np.n
     gap[0] = -1.0
     gap[1:] = switch[1:] - switch[:-1]
     initial = int(brk.sum())
-    # the ramps' fit and error, then again on the switches of the ramps still too far from their
-    # staircase (each is split at its widest gap): runs are independent, so the subset is exact
-    sub = np.arange(f)
+    # every run's ramp; then, for the runs whose ramp may be too far from their staircase, the
+    # error, a split at the widest gap of each bad one and the fit of its parts, until none is
+    # (runs are independent, so working on the subset is exact). One switch is exact (a step);
+    # two are within 1/2 point of their line through the middles of their steps unless it is
+    # clipped to the interval.
+    s_at, e_at = np.zeros(f), np.zeros(f)  # each run's ramp, at its first switch
+    starts = np.flatnonzero(brk)
+    d = np.diff(np.append(starts, f))
+    lo, hi = cell_lo[starts], cell_hi[starts]
+    s_at[starts], e_at[starts] = _fit(switch, starts, d, lo, hi)
+    clipped = (s_at[starts] <= lo) | (e_at[starts] >= hi)
+    check = (d >= 3) | ((d == 2) & (clipped | (tolerance < 0.5)))
+    sub = np.flatnonzero(np.repeat(check, d))
     while len(sub):
         sb, sw = brk[sub], switch[sub]
         starts = np.flatnonzero(sb)
         d = np.diff(np.append(starts, len(sub)))
         run = np.cumsum(sb) - 1
-        s, e = _fit(sw, starts, d, cell_lo[sub[starts]], cell_hi[sub[starts]])
+        s, e = s_at[sub[starts]], e_at[sub[starts]]
         span = e - s
         rank = np.arange(len(sub)) - starts[run] + 1  # 1-based rank of each switch in its ramp
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -326,15 +343,15 @@ def make_ramps(key: np.ndarray, switch: np.ndarray, sign: np.ndarray, cell: np.n
         _, first = np.unique(run[cand], return_index=True)  # one split per bad ramp: its widest gap
         brk[sub[cand[first]]] = True
         sub = sub[bad[run]]
-    # the final ramps' fit, on every switch
+        sb = brk[sub]
+        starts = np.flatnonzero(sb)
+        d = np.diff(np.append(starts, len(sub)))
+        g0 = sub[starts]
+        s_at[g0], e_at[g0] = _fit(switch[sub], starts, d, cell_lo[g0], cell_hi[g0])
     starts = np.flatnonzero(brk)
-    d = np.diff(np.append(starts, f))
-    s, e = _fit(switch, starts, d, cell_lo[starts], cell_hi[starts])
     delta = np.add.reduceat(sign.astype(np.int64), starts)
-    start32, end32 = _float32_inside(cell_lo[starts], cell_hi[starts], s, e)
-    rkey = key[starts]
-    o = np.lexsort((start32, rkey))
-    return rkey[o], start32[o], end32[o], delta[o], int(len(starts) - initial)
+    start32, end32 = _float32_inside(cell_lo[starts], cell_hi[starts], s_at[starts], e_at[starts])
+    return key[starts], start32, end32, delta, int(len(starts) - initial)
 
 
 _BATCHES = 8  # bisection batches: the helpers trace one while this process groups the one before
@@ -385,7 +402,7 @@ def search(tracer, finder: FlipFinder, normal_sorted: np.ndarray, group_starts: 
         batch = pending.pop(0)
         sign = np.where(batch["before"], -1, 1).astype(np.int8)
         out = make_ramps(texel_index[batch["row"]], switch, sign, batch["lo"], grid[batch["lo"]],
-                         grid[batch["hi"]], constants.SUNVIS_RAMP_TOLERANCE)
+                         grid[batch["hi"]], constants.SUNVIS_RAMP_TOLERANCE, grouped=True)
         info.split_ramps += out[4]
         ramps.append(out[:4])
 

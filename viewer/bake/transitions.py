@@ -163,8 +163,10 @@ class FlipFinder:
 
     def __init__(self, texels: int, points: int):
         self.points = int(points)
-        self.last = np.zeros((texels, bit_bytes(points)), dtype=np.uint8)
-        self.last_index = np.full(texels, -1, dtype=np.int32)
+        self.last = np.zeros((texels, bit_bytes(points)), dtype=np.uint8)  # bits where it last faced
+        self.last_index = np.full(texels, -1, dtype=np.int32)  # set when a texel stops facing
+        self.facing = np.zeros(texels, dtype=np.bool_)  # at the previous grid phase
+        self.seen = np.zeros(texels, dtype=np.bool_)  # faced at some grid phase so far
         self.v0 = np.zeros(texels, dtype=np.int32)
         self.parts: list[dict] = []  # one per grid phase with flips, in grid order
         self.count = 0
@@ -172,27 +174,41 @@ class FlipFinder:
 
     def add(self, j: int, bits: np.ndarray, facing: np.ndarray) -> None:
         """Grid phase j: bits (T, B) uint8 every texel's visibility bits (read only where facing),
-        facing (T,) bool N . s > 0. Whole-array operations (no gathers): a few ms per million texels."""
+        facing (T,) bool N . s > 0. Whole-array work is one XOR and one scan (~2 ms per million
+        texels); the rest touches only the texels whose bits or facing changed."""
         t0 = time.perf_counter()
-        first = facing & (self.last_index < 0)
-        if first.any():
-            self.v0[first] = _popcount_rows(bits[first])
-        diff = (bits ^ self.last).reshape(-1)
-        valid = facing & ~first  # a switch only between two facing grid phases
-        idx = np.flatnonzero(diff * (np.repeat(valid, diff.size // len(valid)) if diff.size != len(valid) else valid))
-        r, byte = np.divmod(idx, self.last.shape[1])
-        diff = diff.reshape(self.last.shape)
-        if len(r):
-            onehot = np.unpackbits(diff[r, byte][:, None], axis=1, bitorder="little")
+        if not np.array_equal(self.facing, facing):  # only near a texel's facing boundaries
+            stopped = np.flatnonzero(self.facing & ~facing)
+            self.last_index[stopped] = j - 1
+            first = np.flatnonzero(facing & ~self.seen)
+            if len(first):  # the first facing grid phase: V at p = 0 (a texel facing away at p = 0
+                #             holds this value back to p = 0)
+                self.v0[first] = _popcount_rows(bits[first])
+                self.last[first] = bits[first]
+                self.seen[first] = True
+        diff = bits ^ self.last
+        diff *= facing[:, None]  # a switch only between two facing grid phases (first ones: 0 now)
+        flat = diff.reshape(-1)
+        pad = (-len(flat)) % 8
+        words = (np.concatenate([flat, np.zeros(pad, np.uint8)]) if pad else flat).view(np.uint64)
+        hot = np.flatnonzero(words)  # scanning 8 bytes at a time
+        if len(hot):
+            sub = words[hot].view(np.uint8).reshape(-1, 8)
+            w, within = np.nonzero(sub)
+            idx = hot[w] * 8 + within
+            r, byte = np.divmod(idx, self.last.shape[1])
+            onehot = np.unpackbits(sub[w, within][:, None], axis=1, bitorder="little")
             k, bit = np.nonzero(onehot)
             r, byte = r[k], byte[k]
             before = (self.last[r, byte] >> bit.astype(np.uint8)) & 1
+            lo = np.where(self.facing[r], np.int32(j - 1), self.last_index[r]).astype(np.int32)
             self.parts.append({"row": r.astype(np.int64), "point": byte.astype(np.int64) * 8 + bit,
-                               "lo": self.last_index[r], "hi": np.full(len(r), j, dtype=np.int32),
+                               "lo": lo, "hi": np.full(len(r), j, dtype=np.int32),
                                "before": before.astype(np.bool_)})
             self.count += len(r)
-        np.copyto(self.last, bits, where=facing[:, None])
-        np.copyto(self.last_index, np.int32(j), where=facing)
+            rows = np.unique(r)
+            self.last[rows] = bits[rows]
+        self.facing, facing = facing.copy(), None
         self.seconds += time.perf_counter() - t0
 
     def batches(self, count: int):
@@ -268,18 +284,25 @@ def _fit(sw: np.ndarray, starts: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: 
 
 
 def make_ramps(key: np.ndarray, switch: np.ndarray, sign: np.ndarray, cell: np.ndarray, cell_lo: np.ndarray,
-               cell_hi: np.ndarray, tolerance: float):
+               cell_hi: np.ndarray, tolerance: float, grouped: bool = False):
     """Group point switches into ramps.
 
     key (F,) int64 the texel of each switch, switch (F,) float64 its phase, sign (F,) +1 (the point
     starts to see the sun) or -1, cell (F,) the grid interval it lies in, (cell_lo, cell_hi) that
-    interval's phases. Returns (key, start, end (float32), delta (int64), splits) per ramp, sorted
-    by key then start."""
+    interval's phases. ``grouped``: the switches of each (key, cell) are already contiguous (the
+    search's batches), so only each group is sorted by phase. Returns (key, start, end (float32),
+    delta (int64), splits) per ramp, by key (and by first switch within a texel's interval)."""
     f = len(key)
     if f == 0:
         z = np.zeros(0)
         return z.astype(np.int64), z.astype(np.float32), z.astype(np.float32), z.astype(np.int64), 0
-    order = np.lexsort((switch, key))
+    if grouped:  # one float key per switch: its group's index + its place in its interval (< 1)
+        new = np.ones(f, dtype=np.bool_)
+        new[1:] = (key[1:] != key[:-1]) | (cell[1:] != cell[:-1])
+        place = (switch - cell_lo) / (cell_hi - cell_lo)
+        order = np.argsort((np.cumsum(new) - 1) + np.clip(place, 0.0, 1.0 - 2 ** -40), kind="stable")
+    else:
+        order = np.lexsort((switch, cell, key))
     key, switch, sign, cell, cell_lo, cell_hi = (x[order] for x in (key, switch, sign, cell, cell_lo, cell_hi))
     brk = np.ones(f, dtype=np.bool_)
     brk[1:] = (key[1:] != key[:-1]) | (sign[1:] != sign[:-1]) | (cell[1:] != cell[:-1])
@@ -287,15 +310,25 @@ def make_ramps(key: np.ndarray, switch: np.ndarray, sign: np.ndarray, cell: np.n
     gap[0] = -1.0
     gap[1:] = switch[1:] - switch[:-1]
     initial = int(brk.sum())
-    # the ramps' fit and error, then again on the switches of the ramps still too far from their
-    # staircase (each is split at its widest gap): runs are independent, so the subset is exact
-    sub = np.arange(f)
+    # every run's ramp; then, for the runs whose ramp may be too far from their staircase, the
+    # error, a split at the widest gap of each bad one and the fit of its parts, until none is
+    # (runs are independent, so working on the subset is exact). One switch is exact (a step);
+    # two are within 1/2 point of their line through the middles of their steps unless it is
+    # clipped to the interval.
+    s_at, e_at = np.zeros(f), np.zeros(f)  # each run's ramp, at its first switch
+    starts = np.flatnonzero(brk)
+    d = np.diff(np.append(starts, f))
+    lo, hi = cell_lo[starts], cell_hi[starts]
+    s_at[starts], e_at[starts] = _fit(switch, starts, d, lo, hi)
+    clipped = (s_at[starts] <= lo) | (e_at[starts] >= hi)
+    check = (d >= 3) | ((d == 2) & (clipped | (tolerance < 0.5)))
+    sub = np.flatnonzero(np.repeat(check, d))
     while len(sub):
         sb, sw = brk[sub], switch[sub]
         starts = np.flatnonzero(sb)
         d = np.diff(np.append(starts, len(sub)))
         run = np.cumsum(sb) - 1
-        s, e = _fit(sw, starts, d, cell_lo[sub[starts]], cell_hi[sub[starts]])
+        s, e = s_at[sub[starts]], e_at[sub[starts]]
         span = e - s
         rank = np.arange(len(sub)) - starts[run] + 1  # 1-based rank of each switch in its ramp
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -310,15 +343,15 @@ def make_ramps(key: np.ndarray, switch: np.ndarray, sign: np.ndarray, cell: np.n
         _, first = np.unique(run[cand], return_index=True)  # one split per bad ramp: its widest gap
         brk[sub[cand[first]]] = True
         sub = sub[bad[run]]
-    # the final ramps' fit, on every switch
+        sb = brk[sub]
+        starts = np.flatnonzero(sb)
+        d = np.diff(np.append(starts, len(sub)))
+        g0 = sub[starts]
+        s_at[g0], e_at[g0] = _fit(switch[sub], starts, d, cell_lo[g0], cell_hi[g0])
     starts = np.flatnonzero(brk)
-    d = np.diff(np.append(starts, f))
-    s, e = _fit(switch, starts, d, cell_lo[starts], cell_hi[starts])
     delta = np.add.reduceat(sign.astype(np.int64), starts)
-    start32, end32 = _float32_inside(cell_lo[starts], cell_hi[starts], s, e)
-    rkey = key[starts]
-    o = np.lexsort((start32, rkey))
-    return rkey[o], start32[o], end32[o], delta[o], int(len(starts) - initial)
+    start32, end32 = _float32_inside(cell_lo[starts], cell_hi[starts], s_at[starts], e_at[starts])
+    return key[starts], start32, end32, delta, int(len(starts) - initial)
 
 
 _BATCHES = 8  # bisection batches: the helpers trace one while this process groups the one before
@@ -369,7 +402,7 @@ def search(tracer, finder: FlipFinder, normal_sorted: np.ndarray, group_starts: 
         batch = pending.pop(0)
         sign = np.where(batch["before"], -1, 1).astype(np.int8)
         out = make_ramps(texel_index[batch["row"]], switch, sign, batch["lo"], grid[batch["lo"]],
-                         grid[batch["hi"]], constants.SUNVIS_RAMP_TOLERANCE)
+                         grid[batch["hi"]], constants.SUNVIS_RAMP_TOLERANCE, grouped=True)
         info.split_ramps += out[4]
         ramps.append(out[:4])
 

@@ -106,9 +106,10 @@ def _float(text: str) -> float:
 
 
 def _add_view_options(p: argparse.ArgumentParser) -> None:
+    from viewer.render.modes import shot_modes
+
     p.add_argument("--mode", default=None,
-                   help="nearest, lerp, cpu-idct, gpu-idct, gpu-idct/fast, gpu-idct/thesis, shadowmap, split, "
-                        "difference (default: gpu-idct)")
+                   help=", ".join(shot_modes()) + " (default: gpu-idct)")
     p.add_argument("--phase", type=float, default=None, help="phase of the sun in [0, 1) (default: 0.3)")
     p.add_argument("--coeffs", type=_positive_int, default=None,
                    help=f"K, DCT coefficients (default: {constants.COEFFS}, or N if fewer samples)")

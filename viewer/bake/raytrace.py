@@ -147,7 +147,7 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
     hits = gather["hits"]
     face_uv = gather["face_uv"]
     coef = [np.ascontiguousarray(face_uv[:, [j, j + 3]]).view(np.complex64).reshape(-1) for j in range(3)]
-    block = min(t, constants.GATHER_BLOCK)
+    block = max(1, min(t, constants.GATHER_BLOCK))
     bufs = {name: np.empty(block, dtype=dt) for name, dt in
             (("p32", np.int32), ("p", np.intp), ("u", np.float32), ("v", np.float32), ("xy", np.complex64),
              ("c", np.complex64), ("ix", np.int32), ("iy", np.int32), ("row", np.int32), ("dot", np.float32),

@@ -42,6 +42,9 @@ def memory_report(data, renderer, resident: dict, bake_path=None) -> dict:
         "gpu-idct/thesis": {"coefficients": coeff_bytes},
         "shadowmap": {"depth map": constants.SHADOW_TEX_SZ ** 2 * 4, "sky visibility (R32F)": texel * 4},
     }
+    for name, mode in getattr(renderer, "_modes", {}).items():  # modes that say what they hold
+        if name not in gpu and hasattr(mode, "gpu_bytes"):
+            gpu[name] = dict(mode.gpu_bytes())
     for mode in gpu:
         gpu[mode]["mesh"] = renderer.mesh.buffer.size
         gpu[mode]["total"] = sum(v for key, v in gpu[mode].items() if key != "total")

@@ -38,6 +38,13 @@ class PcaMode(KeyframedMode):
         self.empty_vao = self.ctx.vertex_array(self.expand_prog, [])
         self._table_phase = None
 
+    def gpu_bytes(self) -> dict:
+        """What this mode keeps on the GPU (viewer/bench/memory.py)."""
+        from viewer.render.modes.base import texture_bytes
+
+        return {"layers (K x RGB8)": texture_bytes(self.layers), "tile weights (R32F)": texture_bytes(self.weights_tex),
+                f"keyframes ({len(self.slots)} x RGBA8)": sum(texture_bytes(t) for t in self.slots)}
+
     def update(self, state):
         self.keyframed_update(state, "expand")
 

@@ -73,6 +73,17 @@ class SunvisMode(RenderMode):
         lo, hi = np.asarray(self.meta["rest_lo"], np.float32), np.asarray(self.meta["rest_hi"], np.float32)
         self.rest_lo, self.rest_step = lo, (hi - lo) / np.float32(pca.LEVELS)
 
+    def gpu_bytes(self) -> dict:
+        """What this mode keeps on the GPU (viewer/bench/memory.py), as this first implementation
+        uploads it (float32 normals, V_sky and V0, int32 ranges, float32 ramps: wider than the codec's
+        memory figure, which counts a packed layout)."""
+        from viewer.render.modes.base import texture_bytes
+
+        return {"rest layers (K x RGB8)": texture_bytes(self.rest), "tile weights (R32F)": texture_bytes(self.weights_tex),
+                "normals (RGB32F)": texture_bytes(self.normal), "sky, V0 (2 x R32F)": texture_bytes(self.sky) * 2,
+                "ramp ranges (RG32I)": texture_bytes(self.range), "ramps (RGBA32F)": texture_bytes(self.ramps),
+                "lightmap (RGBA8)": texture_bytes(self.lightmap)}
+
     def weight_table(self, phase: float) -> np.ndarray:
         weight, bias = pca.weights(self.table, phase * int(self.meta["N"]))
         return np.concatenate([weight * np.float32(255.0), bias[:, None]], axis=1).astype(np.float32)

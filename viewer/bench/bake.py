@@ -49,7 +49,8 @@ def run_bake_benchmark(scene_spec: str, settings, json_path: Path | None, progre
         "scene": scene.name,
         "settings": settings.as_meta(),
         "stages_s": {"atlas": s.atlas_s, "gbuffer": s.gbuffer_s, "sky": s.sky_s, "sun": s.sun_s,
-                     "gather": s.gather_s, "bounce": s.bounce_s, "encode": s.encode_s, "write": write_s},
+                     "gather": s.gather_s, "bounce": s.bounce_s, "encode": s.encode_s,
+                     "sun_transitions": s.sunvis_s, "write": write_s},
         # with bounces the sky rays are closest-hit rays that are the gather too (their stage is "sky";
         # "gather" is the operator built from their hits)
         "gather": {"rays": s.gather_rays, "stage_s": s.sky_s + s.gather_s if s.gather_rays else 0.0,

@@ -16,6 +16,7 @@ from moderngl_window import create_window_config_instance
 from moderngl_window.context.glfw.keys import Keys
 
 from viewer.app import DynlightApp, ViewOptions
+from viewer.render.modes import compare_candidates
 from viewer.render.memory import resident_bytes
 
 pytestmark = pytest.mark.soak
@@ -28,9 +29,12 @@ CYCLE_S = 2.0  # seconds per sun cycle: at 1x one wrap per 120 frames, many wrap
 
 # One period: (keys pressed at the start of a segment). Every toggle is pressed a multiple of
 # its cycle length and the speed keys return to 1x, so each period ends in the state it began.
-_MODES = [Keys.NUMBER_1 + i for i in range(7)]
+_MODES = [Keys.NUMBER_1 + i for i in range(9)]
+# the C key cycles the right-hand mode over the compare candidates other than the left one (lerp)
+_C_CYCLE = len(compare_candidates()) - 1
 SCHEDULE = [
-    [_MODES[0]], [_MODES[1]], [_MODES[2]], [_MODES[3]], [_MODES[4]], [_MODES[5]], [_MODES[6]],
+    [_MODES[0]], [_MODES[1]], [_MODES[2]], [_MODES[3]], [_MODES[4]], [_MODES[5]], [_MODES[6]], [_MODES[7]],
+    [_MODES[8]],
     [_MODES[3], Keys.I],  # gpu-idct/thesis
     [Keys.B], [Keys.I],  # gpu-idct/fast without blur
     [Keys.G, _MODES[2]], [Keys.G], [Keys.G],  # every sigmoid choice (the G key cycles them)
@@ -38,7 +42,7 @@ SCHEDULE = [
     [Keys.MINUS, Keys.MINUS, _MODES[3]],  # 0.25x
     [Keys.EQUAL] * 6,  # 16x
     [Keys.MINUS] * 2, [Keys.MINUS] * 2,  # 4x, 1x
-    [Keys.C] * 3, [_MODES[6]], [_MODES[4]], [_MODES[0]],
+    [Keys.C] * (_C_CYCLE - 1), [_MODES[6]], [_MODES[4]], [_MODES[0]],
 ]
 assert len(SCHEDULE) * SEGMENT <= PERIOD
 

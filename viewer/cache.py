@@ -161,6 +161,7 @@ def bake_key(scene, settings) -> str:
                      constants.SAMPLE_ENCODING],
         "indirect": [constants.BOUNCE_COEFFS, constants.BOUNCE_BLUR, constants.BOUNCE_BLUR_PASSES,
                      constants.BACKFACE_INVALID],
+        "sunvis": [constants.SUNVIS_BISECTION_STEPS, constants.SUNVIS_RAMP_TOLERANCE],
     }
     return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:20]
 

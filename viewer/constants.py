@@ -23,9 +23,13 @@ JITTER_SEED = 20160101  # fixed seed: the same arguments give identical bytes
 # --- Sun-visibility transitions (viewer/bake/transitions.py) -----------------------------
 SUN_TRANSITIONS = True  # the bake searches the phases where each texel's sun visibility changes
 SUNVIS_BISECTION_STEPS = 7  # shadow rays per point switch: its phase is known within 2^-(7+1) = 1/256 of
-#                             a sample interval (measured: docs/sunvis_stats.py)
+#                             a sample interval. Measured (thesis-room 256^2, 128 samples; 3/5/7/9 steps):
+#                             mean error between samples 0.0017/0.0011/0.0010/0.0010 points, the most
+#                             4/1/1/1, transitions 81k/63k/50k/49k (docs/sunvis_stats.py steps)
 SUNVIS_RAMP_TOLERANCE = 1.0  # points (1/M of V_sun): the most a ramp may differ from its switches'
-#                              staircase before it is split (evenly spaced switches: 0.5)
+#                              staircase before it is split (evenly spaced switches: 0.5). On thesis-room
+#                              512^2: 0.75/1/1.5/2 points give 1.6x/1x/0.77x/0.75x the ramps for
+#                              0.65x/1x/1.17x/1.2x the squared error against the staircase
 
 # --- Bounce light (viewer/bake/bounce.py) ------------------------------------------------
 BOUNCES = 3  # diffuse bounces baked by default (0: direct light only, today's bake byte for byte)

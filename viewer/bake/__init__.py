@@ -79,7 +79,8 @@ class BakeSettings:
         sunvis = 0
         if self.sun_transitions:  # the points' bits (two slots and the last facing ones, ~4 bytes per
             #                       shadow ray) and the switches found (~25 bytes each, held until the
-            #                       bisection; measured: 0.5 per shadow ray on thesis-room, allow 2)
+            #                       bisection; measured per shadow ray: 0.5 on thesis-room, 1.0 on
+            #                       zdm2; allow 2)
             sunvis = 4 * self.shadow_rays + 50 * self.shadow_rays
         return 128 * 2**20 + texels * (3 * self.samples + 64 * self.shadow_rays + 320 + gi + sunvis)
 

@@ -8,6 +8,7 @@
 #if defined VERTEX_SHADER
 #include "fullscreen_vertex.glsl"
 #elif defined FRAGMENT_SHADER
+#include "pca_tiles.glsl"
 in vec2 v_screen_uv;
 out vec4 f_value;
 
@@ -17,12 +18,7 @@ uniform int u_tiles;              // tiles per side
 uniform ivec2 u_size;             // the atlas, texels
 
 void main() {
-    ivec2 texel = ivec2(gl_FragCoord.xy);
-    int tile = ((texel.y * u_tiles) / u_size.y) * u_tiles + (texel.x * u_tiles) / u_size.x;
-    vec3 sum = vec3(texelFetch(u_weights, ivec2(NUM_LAYERS, tile), 0).r);
-    for (int k = 0; k < NUM_LAYERS; ++k) {
-        sum += texelFetch(u_weights, ivec2(k, tile), 0).r * texelFetch(u_coeffs, ivec3(texel, k), 0).rgb;
-    }
+    vec3 sum = pca_tile_codes(u_coeffs, u_weights, ivec2(gl_FragCoord.xy), u_tiles, u_size);
     f_value = vec4(clamp(sum * (1.0 / 255.0), 0.0, 1.0), 1.0);  // RGBA8: rounded to 1/255 on write
 }
 #endif

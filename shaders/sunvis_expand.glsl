@@ -9,6 +9,7 @@
 #include "fullscreen_vertex.glsl"
 #elif defined FRAGMENT_SHADER
 #include "srgb.glsl"
+#include "pca_tiles.glsl"
 in vec2 v_screen_uv;
 out vec4 f_value;
 
@@ -31,11 +32,7 @@ uniform float u_points;          // M, the jittered points per texel
 
 void main() {
     ivec2 texel = ivec2(gl_FragCoord.xy);
-    int tile = ((texel.y * u_tiles) / u_size.y) * u_tiles + (texel.x * u_tiles) / u_size.x;
-    vec3 rest = vec3(texelFetch(u_weights, ivec2(NUM_LAYERS, tile), 0).r);
-    for (int k = 0; k < NUM_LAYERS; ++k) {
-        rest += texelFetch(u_weights, ivec2(k, tile), 0).r * texelFetch(u_rest, ivec3(texel, k), 0).rgb;
-    }
+    vec3 rest = pca_tile_codes(u_rest, u_weights, texel, u_tiles, u_size);
     float v = texelFetch(u_v0, texel, 0).r;
     ivec2 range = texelFetch(u_range, texel, 0).xy;
     for (int i = 0; i < range.y; ++i) {

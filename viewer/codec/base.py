@@ -79,6 +79,19 @@ class Decoded(abc.ABC):
         return _Restricted(self, np.asarray(texels))
 
 
+class PerPhaseDecoded(Decoded):
+    """A Decoded that rebuilds one phase at a time (``one(phase) -> shape + (3,)`` float32, clipped)."""
+
+    @abc.abstractmethod
+    def one(self, phase: float) -> np.ndarray:
+        """The light at one phase: shape + (3,) float32 codes, clipped to [0, 255]."""
+
+    def expand(self, phase):
+        p = np.asarray(phase, dtype=np.float64)
+        out = np.stack([self.one(x) for x in p.reshape(-1)])
+        return out.reshape(p.shape + self.shape + (3,))
+
+
 class _Restricted(Decoded):
     def __init__(self, full: Decoded, texels: np.ndarray):
         self.full, self.texels, self.shape = full, texels, (len(texels),)

@@ -125,6 +125,16 @@ def weights(arrays: dict, index) -> tuple[np.ndarray, np.ndarray]:
     return weight.astype(np.float32), bias.astype(np.float32)
 
 
+def rebuild_texels(q: np.ndarray, tid: np.ndarray, arrays: dict, index) -> np.ndarray:
+    """The light in codes at fractional sample index ``index`` for X texels: q (X, 3, L) float32 their
+    stored codes, tid (X,) their tiles, ``arrays`` the tables (basis, mean, offset, step) -> (X, 3)
+    float32 (not clipped). The reference rebuild of the `pca` codec and of `sunvis`'s rest."""
+    weight, bias = weights(arrays, index)
+    out = np.einsum("xck,xk->xc", q, weight[tid])
+    out += bias[tid][:, None]
+    return out
+
+
 def expand(arrays: dict, index) -> np.ndarray:
     """Python reference: the light in codes at fractional sample index ``index``, (H, W, 3) float32
     (not clipped)."""

@@ -17,14 +17,14 @@ import numpy as np
 
 from viewer import constants
 from viewer.codec import pca
-from viewer.codec.base import VALUE_RANGE, Decoded, ReportRow, TemporalCodec
+from viewer.codec.base import VALUE_RANGE, PerPhaseDecoded, ReportRow, TemporalCodec
 from viewer.errors import UserError
 
 DEFAULT_K = 16  # layers; measured on thesis-room (docs/quality.md): 16 per-tile layers rebuild the
 #                 samples to 59 dB at 1024^2, the light between samples is then lerp's
 
 
-class PcaDecoded(Decoded):
+class PcaDecoded(PerPhaseDecoded):
     def __init__(self, meta, arrays, texels=None):
         self.meta, self.arrays = meta, arrays
         k, h, w, _ = arrays["coeffs"].shape
@@ -42,17 +42,10 @@ class PcaDecoded(Decoded):
     def restrict(self, texels):
         return PcaDecoded(self.meta, self.arrays, np.asarray(texels))
 
-    def _one(self, phase: float) -> np.ndarray:
-        weight, bias = pca.weights(self.arrays, float(phase) * self.n)
-        out = np.einsum("xck,xk->xc", self.q, weight[self.tid])
-        out += bias[self.tid][:, None]
+    def one(self, phase: float) -> np.ndarray:
+        out = pca.rebuild_texels(self.q, self.tid, self.arrays, float(phase) * self.n)
         np.clip(out, *VALUE_RANGE, out=out)
-        return out
-
-    def expand(self, phase):
-        p = np.asarray(phase, dtype=np.float64)
-        out = np.stack([self._one(x) for x in p.reshape(-1)])
-        return out.reshape(p.shape + self.shape + (3,))
+        return out.reshape(self.shape + (3,))
 
 
 class PcaCodec(TemporalCodec):

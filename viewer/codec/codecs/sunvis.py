@@ -27,7 +27,7 @@ import numpy as np
 
 from viewer import constants
 from viewer.codec import pca
-from viewer.codec.base import VALUE_RANGE, Decoded, ReportRow, TemporalCodec
+from viewer.codec.base import VALUE_RANGE, PerPhaseDecoded, ReportRow, TemporalCodec
 from viewer.errors import UserError
 
 DEFAULT_K = 4  # layers of the rest (bounce light); measured on thesis-room, docs/quality.md
@@ -68,7 +68,7 @@ def _transitions(meta, arrays):
     return transitions.load({"sunvis": {"points": meta["points"]}}, arrays, "the encoding")
 
 
-class SunvisDecoded(Decoded):
+class SunvisDecoded(PerPhaseDecoded):
     def __init__(self, meta, arrays, texels=None):
         from viewer.bake import transitions
 
@@ -81,7 +81,8 @@ class SunvisDecoded(Decoded):
         self.normal = arrays["normal"].reshape(-1, 3)[self.texels].astype(np.float32)
         self.sky = arrays["sky_visibility"].reshape(-1)[self.texels].astype(np.float32)
         rest = {k: arrays["rest_" + k] for k in REST_KEYS}
-        self.rest_q = rest["coeffs"].reshape(rest["coeffs"].shape[0], -1, 3)[:, self.texels].astype(np.float32)
+        q = rest["coeffs"].reshape(rest["coeffs"].shape[0], -1, 3)[:, self.texels]
+        self.rest_q = np.ascontiguousarray(q.transpose(1, 2, 0), dtype=np.float32)  # (X, 3, K)
         self.rest_tables = {k: rest[k] for k in REST_KEYS[1:]}
         self.tid = pca.tile_index(h, w, int(meta["tiles"])).reshape(-1)[self.texels]
         self.lo, self.hi = np.asarray(meta["rest_lo"], np.float32), np.asarray(meta["rest_hi"], np.float32)
@@ -93,8 +94,7 @@ class SunvisDecoded(Decoded):
 
     def rest(self, phase: float) -> np.ndarray:
         """(X, 3) float32 linear light of the rest (bounce light, emission) at ``phase``."""
-        weight, bias = pca.weights(self.rest_tables, float(phase) * self.n)
-        codes = np.einsum("kxc,xk->xc", self.rest_q, weight[self.tid]) + bias[self.tid][:, None]
+        codes = pca.rebuild_texels(self.rest_q, self.tid, self.rest_tables, float(phase) * self.n)
         return self.lo + codes * ((self.hi - self.lo) / np.float32(pca.LEVELS))
 
     def visibility(self, phase: float) -> np.ndarray:
@@ -105,18 +105,13 @@ class SunvisDecoded(Decoded):
         v = self.visibility(phase)
         return analytic(self.consts, self.normal, self.sky, v, phase) + self.rest(phase)
 
-    def _one(self, phase: float) -> np.ndarray:
+    def one(self, phase: float) -> np.ndarray:
         from viewer.color import srgb_oetf
 
         light = np.clip(self.linear(phase), 0.0, 1.0)
         out = (srgb_oetf(light) * np.float32(255.0)).astype(np.float32)
         np.clip(out, *VALUE_RANGE, out=out)
-        return out
-
-    def expand(self, phase):
-        p = np.asarray(phase, dtype=np.float64)
-        out = np.stack([self._one(x) for x in p.reshape(-1)])
-        return out.reshape(p.shape + self.shape + (3,))
+        return out.reshape(self.shape + (3,))
 
 
 class SunvisCodec(TemporalCodec):

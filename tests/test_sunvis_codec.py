@@ -104,19 +104,52 @@ def test_a_bake_without_transitions_is_one_line_exit_2(tmp_path):
 
 
 @pytest.mark.parametrize("phase", [0.0, 0.3, 0.5 + 0.37 / 16, 0.97, 0.999])  # between samples and in the wrap
-def test_the_gpu_expansion_equals_the_python_reference(renderer, ctx, phase):
-    """The `sunvis` mode's lightmap (sunvis_expand.glsl) against the codec's reference rebuild, texel
-    for texel, on covered texels: within one 8-bit step of the RGBA8 lightmap but for float32
-    rounding right on a ramp's end (a handful of texels)."""
+def test_the_mode_equals_the_python_reference(renderer, ctx, phase):
+    """What the `sunvis` mode shows (keyframes of the smooth part, V_sun updated texel by texel, the
+    direct sun added per point: sunvis_texels.glsl runs the scene pass's sum at texel centres)
+    against the codec's reference rebuild, texel for texel, on covered texels: within the two 8-bit
+    roundings (the keyframe's and the output's, 1.5 codes) but for float32 rounding right on a
+    ramp's end (a handful of texels); on average the largest channel's error stays near the
+    output's rounding alone (0.375 codes)."""
     from viewer.codec.registry import get_codec
 
     mode = renderer.mode("sunvis")
-    w, h = mode.size
-    mode.expand(phase)
-    got = np.frombuffer(mode.lightmap.read(), np.uint8).reshape(h, w, 4)[..., :3].astype(np.float32)
+    got = mode.texel_lightmap(phase).astype(np.float32)
     meta, arrays = renderer.data.encoding("sunvis")
     want = get_codec("sunvis").decode(meta, {k: arrays[k] for k in arrays}).expand(phase)
     mask = renderer.data.bake["mask"]
     err = np.abs(got - want)[mask].max(axis=1)
-    assert (err > 1.0).mean() < 1e-3 and err.max() <= 8, (err.max(), (err > 1.0).mean())
+    assert (err > 1.5).mean() < 1e-3 and err.max() <= 8 and err.mean() < 0.6, (err.max(), (err > 1.5).mean(), err.mean())
     assert want[mask].std() > 5
+
+def test_the_mode_follows_a_moving_sun(renderer, ctx):
+    """Frames with the sun moving over several samples and keyframes (V_sun rewritten only where its
+    ramps move, copied into the first keyframe's alpha by bands of rows): what they leave equals the
+    reference at the last frame's phase, as a jump there does."""
+    from viewer.codec.registry import get_codec
+    from viewer.headless import Offscreen
+    from viewer.render.camera import camera_for_scene
+    from viewer.render.modes import FrameState
+
+    data = renderer.data
+    n = data.samples
+    mode = renderer.mode("sunvis")
+    target = Offscreen(ctx, (48, 27))
+    view_proj = camera_for_scene(data.scene).view_proj(48 / 27)
+    phases = 0.30 + np.arange(40) / (n * 9.0)  # 40 frames, 9 per sample interval
+    try:
+        before = mode.full_copies
+        for p in phases:
+            renderer.frame("sunvis", FrameState(phase=float(p)), view_proj, target.fbo)
+        copies = mode.full_copies - before
+        got = mode.texel_lightmap().astype(np.float32)
+    finally:
+        target.release()
+    assert copies <= 2 + len(phases) // 9, copies  # the band updates did the rest
+    meta, arrays = data.encoding("sunvis")
+    want = get_codec("sunvis").decode(meta, {k: arrays[k] for k in arrays}).expand(float(phases[-1]))
+    mask = data.bake["mask"]
+    err = np.abs(got - want)[mask].max(axis=1)
+    assert (err > 1.5).mean() < 1e-3 and err.max() <= 8 and err.mean() < 0.6, (err.max(), (err > 1.5).mean(), err.mean())
+    moved = np.abs(want - get_codec("sunvis").decode(meta, {k: arrays[k] for k in arrays}).expand(float(phases[0])))
+    assert (moved[mask].max(axis=1) > 8).mean() > 0.01  # the light did change over the frames

@@ -65,13 +65,20 @@ def check_limits(ctx, samples: int, keep: int, lightmap_size: tuple[int, int]) -
                         f"allows {block} (GL_MAX_UNIFORM_BLOCK_SIZE): use --coeffs {most} or fewer")
 
 
-def _resolve_includes(source: str, seen: tuple = ()) -> str:
+def _resolve_includes(source: str, seen: tuple = (), done: set | None = None) -> str:
+    """``source`` with its ``#include`` lines replaced by the files (shaders/include/), each file
+    once per program (a later include of one already in is dropped, like ``#pragma once``)."""
+    done = set() if done is None else done
+
     def replace(match):
         name = match.group(1)
         if name in seen:
             raise RuntimeError(f"circular #include of {name}")
+        if name in done:
+            return ""
+        done.add(name)
         path = shader_dir() / "include" / name
-        return _resolve_includes(path.read_text(), seen + (name,))
+        return _resolve_includes(path.read_text(), seen + (name,), done)
 
     return _INCLUDE.sub(replace, source)
 

@@ -1,9 +1,27 @@
 """Mode `sunvis`: the light of the sunvis codec (viewer/codec/codecs/sunvis.py) at the frame's
-exact phase: a full-screen pass over the lightmap (shaders/sunvis_expand.glsl) rebuilds every texel
-each frame -- the direct sun from the texel's normal and its visibility ramps, the sky, and the bounce
-light from per-tile principal components -- into an RGBA8 lightmap the scene pass reads like a baked
-one. No keyframes: the shadow edges are where the transitions put them at this phase, not a mix of
-two. The encoding is made (and cached) on first use of the mode. No blur, no sigmoid (as `lerp`).
+exact phase, in three parts, each where it is cheapest:
+
+* the **smooth part** (the sky and the bounce light) as keyframes, like `pca`: a full-screen pass
+  (shaders/sunvis_smooth.glsl) rebuilds it at keyframe phases into RGBA8 lightmaps, a band of rows
+  per frame (viewer/render/keyframes.py), and the scene pass mixes the two around the phase. Both
+  vary slowly; one keyframe per sample interval adds < 0.1 codes (tests/test_sunvis_codec.py);
+* **V_sun** at the frame's exact phase, in the alpha channel of the keyframe the scene pass reads
+  first, so that one fetch gives both (a separate texture cost a fetch, about 5 ms a frame at
+  1920x1080 on llvmpipe): on the CPU (viewer/render/visibility.py) only the texels whose visibility
+  ramps move in the current sample interval are rewritten (on thesis-room at 1024^2 about 8,000 a
+  frame, 0.3 ms), the rows that hold them are uploaded to an R8 texture and copied into the alpha
+  (shaders/sunvis_visibility.glsl; all rows when another keyframe comes first). So the shadow edges
+  are where the transitions put them at this phase, not a mix of two keyframes, and they are
+  bilinearly filtered like any lightmap. V is 8-bit, code round(V x levels) with levels = 248 for
+  the default 8 points: every k / 8 the bake stores at the samples is exact;
+* the **direct sun**, SUN_RGB max(N . s(p), 0) V_sun, per fragment (shaders/sunvis.glsl) from the
+  fragment's interpolated normal: the bake's texel normal is the same interpolation at the texel's
+  centre (viewer/bake/gbuffer.py), so the sun rises and sets analytically, with no blend across
+  the wrap.
+
+The encoding is made (and cached) on first use of the mode. No blur, no sigmoid (as `lerp`).
+``texel_lightmap(phase)`` evaluates the same sum at texel centres with the texel normals (shaders/
+sunvis_texels.glsl), for the comparison with the Python reference.
 """
 
 from __future__ import annotations
@@ -13,115 +31,193 @@ import numpy as np
 from viewer.codec import pca
 from viewer.codec.codecs.sunvis import lighting
 from viewer.render.gl import gl_pass, release_framebuffer, set_uniform, texture_array_rgb
-from viewer.render.modes.base import RenderMode, register
+from viewer.render.modes.base import register
+from viewer.render.modes.cpu_idct import KeyframedMode
+from viewer.render.visibility import VisibilityTrack
 
-RAMP_WIDTH = 4096  # ramps per row of the ramp texture
+
+def sun_uniforms(meta: dict, phase: float) -> dict:
+    """The direct sun's per-frame constants (as the Python reference computes them)."""
+    from viewer.sun import toward_sun
+
+    c = lighting(meta)
+    return {"u_sun_dir": tuple(float(x) for x in toward_sun(float(phase), c["yaw_deg"]).astype(np.float32)),
+            "u_sun_rgb": tuple(float(x) for x in c["sun_rgb"])}
 
 
-def frame_uniforms(meta: dict, phase: float) -> dict:
-    """The per-frame constants of the expansion (as the Python reference computes them)."""
-    from viewer.sun import elevation_param, toward_sun
+def sky_uniform(meta: dict, phase: float) -> tuple:
+    """sky_strength x SKY_RGB x sky_scale(phase), the sky's factor in front of V_sky."""
+    from viewer.sun import elevation_param
 
     c = lighting(meta)
     night = c["night"]
     scale = night + (1.0 - night) * max(float(np.cos(elevation_param(phase))), 0.0)
-    return {"u_sun_dir": tuple(float(x) for x in toward_sun(float(phase), c["yaw_deg"]).astype(np.float32)),
-            "u_sun_rgb": tuple(float(x) for x in c["sun_rgb"]),
-            "u_sky_rgb": tuple(float(x) for x in np.float32(c["sky_strength"] * scale) * c["sky_rgb"]),
-            "u_phase": float(phase)}
+    return tuple(float(x) for x in np.float32(c["sky_strength"] * scale) * c["sky_rgb"])
 
 
 @register
-class SunvisMode(RenderMode):
+class SunvisMode(KeyframedMode):
     name = "sunvis"
     hotkey = 8
 
     def prepare(self):
+        super().prepare()
+        from viewer.bake import transitions
+
         data = self.r.data
         self.meta, arrays = data.encoding("sunvis")
-        w, h = data.lightmap_size
-        self.size = (w, h)
+        w, h = self.size
         self.k, self.tiles = int(self.meta["K"]), int(self.meta["tiles"])
         ctx = self.ctx
         self.rest = texture_array_rgb(ctx, arrays["rest_coeffs"], "f1", filtered=False)
         self.table = {k: np.asarray(arrays["rest_" + k], np.float32) for k in ("basis", "mean", "offset", "step")}
         self.weights_tex = ctx.texture((self.k + 1, self.tiles * self.tiles), 1, dtype="f4")
-
-        def plain(values, comps, dtype="f4"):
-            tex = ctx.texture((w, h), comps, np.ascontiguousarray(values), dtype=dtype)
-            tex.filter = (ctx.NEAREST, ctx.NEAREST)
-            return tex
-
-        self.normal = plain(np.asarray(arrays["normal"], np.float32), 3)
-        self.sky = plain(np.asarray(arrays["sky_visibility"], np.float32), 1)
-        self.v0 = plain(np.asarray(arrays["sunvis_v0"], np.float32), 1)
-        rng = np.stack([arrays["sunvis_offset"], arrays["sunvis_count"]], axis=-1).astype(np.int32)
-        self.range = plain(rng, 2, "i4")
-        start, end, delta = arrays["sunvis_start"], arrays["sunvis_end"], arrays["sunvis_delta"]
-        rows = max(1, -(-len(start) // RAMP_WIDTH))
-        ramps = np.zeros((rows * RAMP_WIDTH, 4), np.float32)
-        ramps[:len(start), 0], ramps[:len(start), 1], ramps[:len(start), 2] = start, end, delta
-        self.ramps = ctx.texture((RAMP_WIDTH, rows), 4, ramps, dtype="f4")
-        self.ramps.filter = (ctx.NEAREST, ctx.NEAREST)
-        self.lightmap = ctx.texture((w, h), 4, dtype="f1")
-        self.lightmap.filter = (ctx.LINEAR, ctx.LINEAR)
-        self.lightmap.repeat_x = self.lightmap.repeat_y = False
-        self.fbo = ctx.framebuffer(color_attachments=[self.lightmap])
-        self.expand_prog = self.r.program("sunvis_expand", {"NUM_LAYERS": self.k, "RAMP_WIDTH": RAMP_WIDTH})
-        self.empty_vao = ctx.vertex_array(self.expand_prog, [])
-        self.scene_prog = self.r.scene_program("lightmap", {"SIGMOID": 0})
+        self.weights_tex.filter = (ctx.NEAREST, ctx.NEAREST)
+        sky = np.rint(np.clip(np.asarray(arrays["sky_visibility"], np.float64), 0.0, 1.0) * 65535)
+        self.sky = ctx.texture((w, h), 1, np.ascontiguousarray(sky.astype(np.uint16)), dtype="nu2")  # R16
+        self.sky.filter = (ctx.NEAREST, ctx.NEAREST)
+        self.normals = np.asarray(arrays["normal"], np.float32)  # for texel_lightmap only
+        self.track = VisibilityTrack(transitions.load({"sunvis": {"points": self.meta["points"]}}, arrays,
+                                                      "the encoding"), int(self.meta["N"]))
+        self.codes = ctx.texture((w, h), 1, dtype="f1")  # V codes, copied into a keyframe's alpha
+        self.codes.filter = (ctx.NEAREST, ctx.NEAREST)
+        self.vis_scale = 255.0 / self.track.levels  # V = alpha x this
+        self.fbos = [ctx.framebuffer(color_attachments=[tex]) for tex in self.slots]
+        self.copy_prog = self.r.program("sunvis_visibility")
+        self.copy_vao = ctx.vertex_array(self.copy_prog, [])
+        self._v_slot = None  # the slot whose alpha holds the track's V
+        self._phase = 0.0  # of the last update
+        self.full_copies = 0  # of V into a keyframe's every row (a new first keyframe, or a jump)
+        self.smooth_prog = self.r.program("sunvis_smooth", {"NUM_LAYERS": self.k})
+        self.empty_vao = ctx.vertex_array(self.smooth_prog, [])
+        self.scene_prog = self.r.scene_program("sunvis")
         lo, hi = np.asarray(self.meta["rest_lo"], np.float32), np.asarray(self.meta["rest_hi"], np.float32)
         self.rest_lo, self.rest_step = lo, (hi - lo) / np.float32(pca.LEVELS)
+        self._table_phase = None
+        self._texels = None  # texel_lightmap's program, normals and target, made on first use
 
     def gpu_bytes(self) -> dict:
-        """What this mode keeps on the GPU (viewer/bench/memory.py), as this first implementation
-        uploads it (float32 normals, V_sky and V0, int32 ranges, float32 ramps: wider than the codec's
-        memory figure, which counts a packed layout)."""
+        """What this mode keeps on the GPU (viewer/bench/memory.py)."""
         from viewer.render.modes.base import texture_bytes
 
         return {"rest layers (K x RGB8)": texture_bytes(self.rest), "tile weights (R32F)": texture_bytes(self.weights_tex),
-                "normals (RGB32F)": texture_bytes(self.normal), "sky, V0 (2 x R32F)": texture_bytes(self.sky) * 2,
-                "ramp ranges (RG32I)": texture_bytes(self.range), "ramps (RGBA32F)": texture_bytes(self.ramps),
-                "lightmap (RGBA8)": texture_bytes(self.lightmap)}
+                "V_sky (R16)": texture_bytes(self.sky), "V_sun codes (R8)": texture_bytes(self.codes),
+                f"keyframes ({len(self.slots)} x RGBA8)": sum(texture_bytes(t) for t in self.slots)}
 
     def weight_table(self, phase: float) -> np.ndarray:
         weight, bias = pca.weights(self.table, phase * int(self.meta["N"]))
         return np.concatenate([weight * np.float32(255.0), bias[:, None]], axis=1).astype(np.float32)
 
-    def expand(self, phase: float) -> None:
-        """Rebuild the whole lightmap at ``phase``."""
-        self.weights_tex.write(np.ascontiguousarray(self.weight_table(phase)))
-        with gl_pass(self.ctx, self.fbo, flags=0):  # a full-screen pass: no depth test, no culling
-            for unit, tex in enumerate((self.rest, self.weights_tex, self.normal, self.sky, self.v0, self.range,
-                                        self.ramps)):
-                tex.use(unit)
-            p = self.expand_prog
-            for unit, name in enumerate(("u_rest", "u_weights", "u_normal", "u_sky", "u_v0", "u_range", "u_ramps")):
-                set_uniform(p, name, unit)
-            set_uniform(p, "u_tiles", self.tiles)
-            set_uniform(p, "u_size", self.size)
-            set_uniform(p, "u_rest_lo", tuple(float(x) for x in self.rest_lo))
-            set_uniform(p, "u_rest_step", tuple(float(x) for x in self.rest_step))
-            set_uniform(p, "u_points", float(self.meta["points"]))
-            for name, value in frame_uniforms(self.meta, phase).items():
-                set_uniform(p, name, value)
-            self.empty_vao.render(vertices=3)
+    def rebuild_rows(self, slot, phase, row0, row1, state):
+        """Rows [row0, row1) of the smooth part's keyframe at ``phase`` into slot ``slot``."""
+        if self._table_phase != phase:
+            self.weights_tex.write(np.ascontiguousarray(self.weight_table(phase)))
+            self._table_phase = phase
+        fbo = self.fbos[slot]
+        w, h = self.size
+        with gl_pass(self.ctx, fbo, flags=0):  # a full-screen pass: no depth test, no culling
+            fbo.scissor = (0, row0, w, row1 - row0)
+            try:
+                for unit, tex in enumerate((self.rest, self.weights_tex, self.sky)):
+                    tex.use(unit)
+                p = self.smooth_prog
+                for unit, name in enumerate(("u_rest", "u_weights", "u_sky")):
+                    set_uniform(p, name, unit)
+                set_uniform(p, "u_tiles", self.tiles)
+                set_uniform(p, "u_size", (w, h))
+                set_uniform(p, "u_rest_lo", tuple(float(x) for x in self.rest_lo))
+                set_uniform(p, "u_rest_step", tuple(float(x) for x in self.rest_step))
+                set_uniform(p, "u_sky_rgb", sky_uniform(self.meta, phase))
+                self.empty_vao.render(vertices=3)
+            finally:
+                fbo.scissor = None
+
+    def update_visibility(self, phase: float) -> None:
+        """V_sun at ``phase`` into the alpha of the plan's first keyframe: the rows the track rewrote,
+        or every row where that keyframe is new to it (or was rebuilt this frame)."""
+        row0, row1 = self.track.at(phase)
+        slot = self.plan.slot0
+        w, h = self.size
+        if slot != self._v_slot or any(work[0] == slot for work in self.plan.work):
+            row0, row1 = 0, h
+            self.full_copies += 1
+        self._v_slot = slot
+        if row1 <= row0:
+            return
+        self.codes.write(self.track.image[row0 * w:row1 * w], viewport=(0, row0, w, row1 - row0))
+        fbo = self.fbos[slot]
+        fbo.color_mask = (False, False, False, True)  # applied by fbo.use(), in gl_pass
+        try:
+            with gl_pass(self.ctx, fbo, flags=0):
+                fbo.scissor = (0, row0, w, row1 - row0)
+                try:
+                    self.codes.use(0)
+                    set_uniform(self.copy_prog, "u_codes", 0)
+                    self.copy_vao.render(vertices=3)
+                finally:
+                    fbo.scissor = None
+                    fbo.color_mask = (True, True, True, True)
+                    fbo.use()  # the GL's colour mask is global: every channel again
+        finally:
+            fbo.color_mask = (True, True, True, True)
 
     def update(self, state):
-        with self.r.timer.measure("expand"):
-            self.expand(state.phase)
+        self.keyframed_update(state, "expand")
+        with self.r.timer.measure("upload"):
+            self.update_visibility(state.phase)
+        self._phase = float(state.phase)
+
+    def bind(self, prog, phase):
+        self.slot_texture(self.plan.slot0).use(0)
+        self.slot_texture(self.plan.slot1).use(1)
+        for unit, name in enumerate(("u_smooth0", "u_smooth1")):
+            set_uniform(prog, name, unit)
+        set_uniform(prog, "u_mix", float(self.plan.mix))
+        set_uniform(prog, "u_vis_scale", self.vis_scale)
+        for name, value in sun_uniforms(self.meta, phase).items():
+            set_uniform(prog, name, value)
 
     def render(self, view_proj, state):
-        p = self.scene_prog
-        self.lightmap.use(0)
-        set_uniform(p, "u_lightmap0", 0)
-        set_uniform(p, "u_lightmap1", 0)
-        set_uniform(p, "u_mix", 0.0)
-        self.r.draw_scene(p, view_proj, state)
+        self.bind(self.scene_prog, state.phase)
+        self.r.draw_scene(self.scene_prog, view_proj, state)
+
+    def texel_lightmap(self, phase: float | None = None) -> np.ndarray:
+        """(H, W, 3) uint8: the light this mode shows, evaluated at texel centres with the bake's
+        texel normals, as sRGB codes (what the codec's ``expand`` gives): at ``phase`` (updated as
+        a jump there), or, with None, as the last frame left it."""
+        from viewer.render.modes import FrameState
+
+        if phase is not None:
+            self._drawn_at = None
+            self.update(FrameState(phase=float(phase)))
+        if self._texels is None:
+            ctx, (w, h) = self.ctx, self.size
+            normal = ctx.texture((w, h), 3, np.ascontiguousarray(self.normals), dtype="f4")
+            normal.filter = (ctx.NEAREST, ctx.NEAREST)
+            target = ctx.texture((w, h), 4, dtype="f1")
+            prog = self.r.program("sunvis_texels")
+            self._texels = (prog, normal, target, ctx.framebuffer(color_attachments=[target]),
+                            ctx.vertex_array(prog, []))
+        prog, normal, target, fbo, vao = self._texels
+        with gl_pass(self.ctx, fbo, flags=0):
+            self.bind(prog, self._phase)
+            normal.use(3)
+            set_uniform(prog, "u_normal", 3)
+            vao.render(vertices=3)
+        w, h = self.size
+        return np.frombuffer(target.read(), np.uint8).reshape(h, w, 4)[..., :3].copy()
 
     def release(self):
         self.empty_vao.release()
-        for tex in (self.rest, self.weights_tex, self.normal, self.sky, self.v0, self.range, self.ramps):
+        self.copy_vao.release()
+        for tex in (self.rest, self.weights_tex, self.sky, self.codes):
             tex.release()
-        release_framebuffer(self.fbo)
-        self.lightmap.release()
+        for fbo in self.fbos:
+            release_framebuffer(fbo)
+        if self._texels is not None:
+            prog, normal, target, fbo, vao = self._texels
+            vao.release()
+            release_framebuffer(fbo)
+            normal.release()
+            target.release()
+        super().release()

@@ -40,31 +40,33 @@ class VisibilityTrack:
         count = sunvis.count.reshape(-1).astype(np.int64)
         offset = sunvis.offset.reshape(-1).astype(np.int64)
         # every (texel, ramp) pair the texels list (dilated texels list their source's ramps again)
-        self.texel = np.repeat(np.arange(h * w), count)
+        # (kept in the bake's own float32 and int8: 13 bytes a pair; widened where they are used)
+        self.texel = np.repeat(np.arange(h * w, dtype=np.int32), count)
         first = np.repeat(offset - np.concatenate([[0], np.cumsum(count)[:-1]]), count)
         ramp = first + np.arange(len(self.texel))
-        self.start = sunvis.start[ramp].astype(np.float64)
-        self.end = sunvis.end[ramp].astype(np.float64)
-        self.delta = sunvis.delta[ramp].astype(np.float64)
+        self.start = np.asarray(sunvis.start)[ramp]
+        self.end = np.asarray(sunvis.end)[ramp]
+        self.delta = np.asarray(sunvis.delta)[ramp]
         del ramp, first
         # sample phases as the comparisons see them: interval i is grid[i] <= p < grid[i + 1]
         self.grid = np.arange(n + 1, dtype=np.float64) / n
         # the first interval by whose start a ramp is done (end <= grid[i]), 0 .. N
-        self.done_from = np.searchsorted(self.grid, self.end, side="left")
+        self.done_from = np.searchsorted(self.grid, self.end.astype(np.float64), side="left").astype(np.int32)
         # the intervals each ramp moves in: those it overlaps (start < grid[i + 1], end > grid[i]);
         # one for the bake's ramps (a ramp never straddles a sample), none for a step on a sample
-        lo = np.clip(np.searchsorted(self.grid, self.start, side="right") - 1, 0, n - 1)
+        lo = np.clip(np.searchsorted(self.grid, self.start.astype(np.float64), side="right") - 1, 0, n - 1)
         hi = np.clip(self.done_from - 1, 0, n - 1)
         span = np.maximum(hi - lo + 1, 0)
         pair = np.repeat(np.arange(len(lo)), span)
         interval = np.repeat(lo, span) + (np.arange(len(pair)) - np.repeat(np.cumsum(span) - span, span))
-        keep = (self.start[pair] < self.grid[interval + 1]) & (self.end[pair] > self.grid[interval])
+        keep = (self.start[pair].astype(np.float64) < self.grid[interval + 1]) & \
+            (self.end[pair].astype(np.float64) > self.grid[interval])
         pair, interval = pair[keep], interval[keep]
         order = np.argsort(interval, kind="stable")
-        self.active = np.split(pair[order], np.searchsorted(interval[order], np.arange(1, n)))
+        self.active = np.split(pair[order].astype(np.int32), np.searchsorted(interval[order], np.arange(1, n)))
         self.active_texels = [np.unique(self.texel[a]) for a in self.active]
         order = np.argsort(self.done_from, kind="stable")
-        self.finished = np.split(order, np.searchsorted(self.done_from[order], np.arange(1, n + 1)))  # by done_from
+        self.finished = np.split(order.astype(np.int32), np.searchsorted(self.done_from[order], np.arange(1, n + 1)))  # by done_from
         self.v0 = sunvis.v0.reshape(-1).astype(np.float64)
         self.points = float(sunvis.points)
         self.interval = None
@@ -74,7 +76,8 @@ class VisibilityTrack:
     def _done_at(self, i: int) -> np.ndarray:
         """v0 + the deltas of the ramps done by i / N, per texel (points)."""
         mask = self.done_from <= i
-        return self.v0 + np.bincount(self.texel[mask], weights=self.delta[mask], minlength=self.v0.size)
+        return self.v0 + np.bincount(self.texel[mask], weights=self.delta[mask].astype(np.float64),
+                                     minlength=self.v0.size)
 
     def _quantize(self, points: np.ndarray) -> np.ndarray:
         v = np.clip(points / self.points, 0.0, 1.0).astype(np.float32)  # as sun_visibility_at rounds
@@ -92,7 +95,7 @@ class VisibilityTrack:
         if self.interval is not None and i == self.interval + 1:  # the sun crossed a sample
             old = self.interval
             idx = self.finished[i]
-            np.add.at(self.done, self.texel[idx], self.delta[idx])
+            np.add.at(self.done, self.texel[idx], self.delta[idx].astype(np.float64))
             touched = np.unique(np.concatenate([self.active_texels[old], self.texel[idx]]))
             self.image[touched] = self._quantize(self.done[touched])
             changed.append(touched)
@@ -104,11 +107,11 @@ class VisibilityTrack:
             changed.append(None)
         ramps, texels = self.active[i], self.active_texels[i]
         if texels.size:
-            s, e = self.start[ramps], self.end[ramps]
+            s, e = self.start[ramps].astype(np.float64), self.end[ramps].astype(np.float64)
             with np.errstate(divide="ignore", invalid="ignore"):
                 share = np.where(p >= e, 1.0, np.where(p <= s, 0.0, (p - s) / (e - s)))
             local = np.searchsorted(texels, self.texel[ramps])
-            moving = np.bincount(local, weights=self.delta[ramps] * share, minlength=texels.size)
+            moving = np.bincount(local, weights=self.delta[ramps].astype(np.float64) * share, minlength=texels.size)
             self.image[texels] = self._quantize(self.done[texels] + moving)
             changed.append(texels)
         if any(c is None for c in changed):

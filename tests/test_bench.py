@@ -30,7 +30,7 @@ def test_bench_quick_writes_every_output(tmp_path):
         assert [p["triangles"] for p in report["polygons"][mode]] == [32, 32 * 9]
     assert len(report["dolly"]["lerp"]) == 2
     t = report["targets"]
-    assert set(t) == {"fastest_dynamic_vs_lerp", "thesis_vs_fast_gpu_idct", "cpu_rebuild_vs_read",
+    assert set(t) == {"fastest_dynamic_vs_lerp", "sunvis_vs_lerp", "thesis_vs_fast_gpu_idct", "cpu_rebuild_vs_read",
                       "polygon_growth/cpu-idct", "polygon_growth/gpu-idct/fast"}
     # 16 samples of the 32x32 lightmap, 3 bytes a texel: 16 * 32 * 32 * 3 bytes, by hand
     assert report["settings"]["lightmap"] == [32, 32]
@@ -72,7 +72,8 @@ def test_bench_quick_writes_every_output(tmp_path):
     assert "fastest dynamic" in proc.stdout
 
 
-def fake_report(lerp_mean=10.0, cpu_mean=12.0, fast_mean=14.0, thesis_median=700.0, rebuild_ms=3.0, read_ms=2.0):
+def fake_report(lerp_mean=10.0, cpu_mean=12.0, fast_mean=14.0, thesis_median=700.0, rebuild_ms=3.0, read_ms=2.0,
+                sunvis_mean=12.5):
     """A report with numbers made by hand, as run_bench would lay them out."""
     from viewer.bench import BENCH_MODES
 
@@ -81,6 +82,7 @@ def fake_report(lerp_mean=10.0, cpu_mean=12.0, fast_mean=14.0, thesis_median=700
     modes["cpu-idct"].update(wall_ms_mean=cpu_mean, wall_ms_median=cpu_mean)
     modes["gpu-idct/fast"].update(wall_ms_mean=fast_mean, wall_ms_median=fast_mean)
     modes["gpu-idct/thesis"].update(wall_ms_median=thesis_median)
+    modes["sunvis"].update(wall_ms_mean=sunvis_mean, wall_ms_median=sunvis_mean)
     sizes = (1000, 1000000)
     polygons = {m: [{"triangles": n, "wall_ms_median": ms} for n, ms in zip(sizes, (10.0, 10.5))]
                 for m in ("geometry",) + BENCH_MODES}
@@ -98,6 +100,8 @@ def test_targets_table_on_numbers_made_by_hand():
     assert t["fastest_dynamic_vs_lerp"]["mode"] == "cpu-idct"
     assert t["fastest_dynamic_vs_lerp"]["ratio"] == 1.2 and t["fastest_dynamic_vs_lerp"]["met"]  # 12 / 10 <= 1.25
     assert not evaluate(fake_report(cpu_mean=13.0))["fastest_dynamic_vs_lerp"]["met"]  # 1.3
+    assert t["sunvis_vs_lerp"]["ratio"] == 1.25 and t["sunvis_vs_lerp"]["met"]  # 12.5 / 10
+    assert not evaluate(fake_report(sunvis_mean=12.6))["sunvis_vs_lerp"]["met"]
     assert t["thesis_vs_fast_gpu_idct"]["ratio"] == 50.0 and t["thesis_vs_fast_gpu_idct"]["met"]  # 700 / 14
     assert t["thesis_vs_fast_gpu_idct"]["measured"] == "50x"
     assert not evaluate(fake_report(thesis_median=690.0))["thesis_vs_fast_gpu_idct"]["met"]
@@ -127,5 +131,6 @@ def test_the_report_prose_has_no_figures_of_its_own():
     figure = re.compile(r"\d+(\.\d+)?\s*(ms|%|codes|x\b)")
     for line in a[-3:]:  # how the fast paths got here, tried and dropped
         assert not figure.search(line), line
-    assert a[2] != b[2] and a[3] != b[3]  # dynamic / lerp, thesis / fast
-    assert "700 ms a frame" in a[3] and "900 ms a frame" in b[3]
+    assert a[2] != b[2] and a[4] != b[4]  # dynamic / lerp, thesis / fast
+    assert "sunvis / lerp" in a[3] and prose(sunvis_mean=20.0)[3] != a[3]
+    assert "700 ms a frame" in a[4] and "900 ms a frame" in b[4]

@@ -144,6 +144,10 @@ def bounds_section(report: dict) -> list[str]:
     frames_per_keyframe = s["cycle_s"] * fps / (s["N"] * s["keyframes_per_sample"])
     texels = s["lightmap"][0] * s["lightmap"][1]
     thesis = t["thesis_vs_fast_gpu_idct"]
+    sv = t.get("sunvis_vs_lerp")
+    if sv is not None:
+        sv_scene, sv_expand = _pass_median(report, "sunvis", "scene"), _pass_median(report, "sunvis", "expand")
+        sv_upload = _pass_median(report, "sunvis", "upload")
     poly = [t[f"polygon_growth/{m}"] for m in DYNAMIC_MODES]
     floor = a["growth_floor_from_geometry"][fastest]
     goal = poly[0]["goal"]
@@ -170,6 +174,13 @@ def bounds_section(report: dict) -> list[str]:
             f"At {fps:.0f} frames per second a keyframe ({s['keyframes_per_sample']} per sample interval) must be "
             f"ready within {frames_per_keyframe:.1f} frames, so each frame rebuilds about "
             f"{min(1.0, SAFETY / frames_per_keyframe):.0%} of the {texels:,} lightmap texels.",
+            *([f"* **sunvis / lerp** ({verdict(sv)}, {sv['measured']}): the scene pass ({sv_scene:.1f} ms against "
+               f"lerp's {lerp_scene:.1f} ms) reads two RGBA8 keyframes of the smooth part (sky and bounce light, "
+               "stored as its square root: a product decodes it where lerp's sRGB curve costs a pow), V_sun from "
+               "the first one's alpha, and adds the direct sun from the fragment's normal; the keyframes' expansion "
+               f"({sv_expand:.1f} ms on the frames that do it) and V_sun's update ({sv_upload:.1f} ms: the texels "
+               "whose ramps move in this sample interval, on the CPU, copied into the alpha by bands of rows) are "
+               "the rest."] if sv is not None else []),
             f"* **thesis / fast** ({verdict(thesis)}, {thesis['measured']}): the thesis's shader does K cosines and "
             f"K x 25 fetches per fragment ({modes['gpu-idct/thesis']['wall_ms_median']:.0f} ms a frame); the fast "
             "path does K fetches per lightmap texel once per keyframe and two per fragment "

@@ -40,6 +40,14 @@ def _fastest_dynamic_vs_lerp(report):
     return {"mode": fastest, "ratio": modes[fastest]["wall_ms_mean"] / modes["lerp"]["wall_ms_mean"]}
 
 
+def _mode_vs_lerp(mode):
+    def measure(report):
+        modes = report["modes"]
+        return {"mode": mode, "ratio": modes[mode]["wall_ms_mean"] / modes["lerp"]["wall_ms_mean"]}
+
+    return measure
+
+
 def _thesis_vs_fast(report):
     modes = report["modes"]
     return {"ratio": modes[SLOWEST_MODE]["wall_ms_median"] / modes[FAST_GPU_MODE]["wall_ms_median"]}
@@ -68,6 +76,8 @@ POLYGON_GOAL = 1.10
 TARGETS = (
     Target("fastest_dynamic_vs_lerp", "fastest dynamic-lightmap mode ({mode}) / lerp, mean frame", 1.25, "max",
            "wall, mean over the full-screen run", _fastest_dynamic_vs_lerp),
+    Target("sunvis_vs_lerp", "sunvis (exact shadows at the phase) / lerp, mean frame", 1.25, "max",
+           "wall, mean over the full-screen run", _mode_vs_lerp("sunvis")),
     Target("thesis_vs_fast_gpu_idct", f"{SLOWEST_MODE} / {FAST_GPU_MODE}, median frame", 50.0, "min",
            "wall, medians", _thesis_vs_fast, fmt="{:.0f}x"),
     Target("cpu_rebuild_vs_read", "cpu-idct full rebuild / numpy reading the same {mib:.0f} MiB "

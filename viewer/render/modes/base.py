@@ -87,5 +87,6 @@ class RenderMode(abc.ABC):
 def texture_bytes(tex) -> int:
     """Bytes of a moderngl texture or texture array as uploaded (width x height x layers x components x
     the dtype's size)."""
-    size = {"f1": 1, "u1": 1, "i1": 1, "f2": 2, "u2": 2, "i2": 2, "f4": 4, "u4": 4, "i4": 4}[tex.dtype]
+    size = {"f1": 1, "u1": 1, "i1": 1, "nu1": 1, "ni1": 1, "f2": 2, "u2": 2, "i2": 2, "nu2": 2, "ni2": 2,
+                "f4": 4, "u4": 4, "i4": 4}[tex.dtype]
     return int(tex.width * tex.height * getattr(tex, "layers", 1) * tex.components * size)

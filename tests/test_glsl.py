@@ -89,3 +89,14 @@ def test_dct_weights_and_sigmoid_glsl_match_python(ctx):
                 x = np.arange(width) / (width - 1)
                 assert np.allclose(got[:, 1], sigmoid(x, hour, curve), atol=2e-6)
                 assert np.allclose(got[:, 2], sigmoid(x, hour, curve), atol=2e-6)
+
+
+def test_an_include_is_pasted_once_per_program():
+    """shading.glsl includes srgb.glsl: a program that includes both (sunvis_texels.glsl does) gets one
+    copy, which GLSL requires (a function defined twice does not compile); a cycle is still an error."""
+    from viewer.render.gl import _resolve_includes, shader_source
+
+    text = _resolve_includes('#include "srgb.glsl"\n#include "shading.glsl"\n#include "srgb.glsl"\n')
+    assert text.count("float srgb_eotf(float v)") == 1 and "vec4 shade_linear" in text
+    for stage in ("VERTEX_SHADER", "FRAGMENT_SHADER"):
+        assert shader_source("sunvis_texels", stage).count("float srgb_oetf(float x)") <= 1

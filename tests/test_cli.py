@@ -224,3 +224,23 @@ def test_shot_sigmoid_curves(tmp_path):
     both = run_cli("shot", "--sigmoid", "thesis", "--no-sigmoid", "--out", tmp_path / "x.png", *TINY, env=env)
     lines = both.stderr.strip().splitlines()
     assert both.returncode == 2 and len(lines) == 1 and "not allowed with" in lines[0]
+
+
+def test_shot_and_view_start_in_sunvis_or_say_why_not(small_bake_path, tmp_path):
+    """Without --mode: sunvis where the bake has its transitions; a bake without them (made
+    elsewhere, or --no-sun-transitions) starts in gpu-idct and says so in one line."""
+    env = {"DYNLIGHT_CACHE_DIR": str(tmp_path / "cache")}
+    out = tmp_path / "s.png"
+    proc = run_cli("shot", "--bake-file", small_bake_path, "--size", "64x36", "--quiet", "--out", out, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert "(sunvis," in proc.stdout and "no sun-visibility" not in proc.stdout, proc.stdout
+    bare = tmp_path / "bare.npz"
+    assert run_cli("bake", *TINY, "--bounces", "0", "--no-sun-transitions", "--out", bare).returncode == 0
+    proc = run_cli("shot", "--bake-file", bare, "--size", "64x36", "--quiet", "--out", out, env=env)
+    assert proc.returncode == 0, proc.stderr
+    note = [line for line in proc.stdout.splitlines() if "no sun-visibility transitions" in line]
+    assert len(note) == 1 and "gpu-idct" in note[0] and "(gpu-idct/fast," in proc.stdout, proc.stdout
+    proc = run_cli("view", "--bake-file", bare, "--window", "headless", "--frames", "2", "--size", "64x36",
+                   "--quiet", env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert "starting in gpu-idct" in proc.stdout and "mode: gpu-idct/fast" in proc.stdout, proc.stdout

@@ -93,7 +93,7 @@ def markdown_key_table(keys=None) -> str:
 @dataclass
 class ViewOptions:
     data: object = None  # viewer.pipeline.ViewData
-    mode: str = "gpu-idct"
+    mode: str = "sunvis"  # viewer.render.modes.DEFAULT_MODE (the command line falls back where it cannot apply)
     phase: float = 0.3
     implementation: str = "fast"
     blur: bool = True

@@ -109,7 +109,8 @@ def _add_view_options(p: argparse.ArgumentParser) -> None:
     from viewer.render.modes import shot_modes
 
     p.add_argument("--mode", default=None,
-                   help=", ".join(shot_modes()) + " (default: gpu-idct)")
+                   help=", ".join(shot_modes()) + " (default: sunvis; gpu-idct for a bake without the sun-visibility "
+                        "transitions)")
     p.add_argument("--phase", type=float, default=None, help="phase of the sun in [0, 1) (default: 0.3)")
     p.add_argument("--coeffs", type=_positive_int, default=None,
                    help=f"K, DCT coefficients (default: {constants.COEFFS}, or N if fewer samples)")
@@ -301,6 +302,18 @@ def _cmd_bake(args) -> int:
     return 0
 
 
+def _default_mode(data, command: str) -> str:
+    """The mode to start in without --mode: sunvis, or gpu-idct (said in one line) for a bake that
+    lacks the sun-visibility transitions."""
+    from viewer.render.modes import DEFAULT_MODE, default_mode
+
+    mode = default_mode(data.bake.keys())
+    if mode != DEFAULT_MODE:
+        print(f"{command}: the bake has no sun-visibility transitions (made elsewhere, or with "
+              f"--no-sun-transitions): starting in {mode} instead of {DEFAULT_MODE}")
+    return mode
+
+
 def _has_display() -> bool:
     import os
 
@@ -312,7 +325,7 @@ def _cmd_view(args) -> int:
 
     import math
 
-    mode, impl = parse_mode(args.mode or "gpu-idct")
+    mode, impl = parse_mode(args.mode) if args.mode else (None, None)
     size = parse_size(args.size) if args.size else constants.WINDOW_SIZE
     if not (math.isfinite(args.speed) and 0.0 <= args.speed <= max(constants.SPEED_STEPS)):
         raise UserError(f"--speed must be in [0, {max(constants.SPEED_STEPS):g}], got {args.speed}")
@@ -328,6 +341,7 @@ def _cmd_view(args) -> int:
     from viewer.app import ViewOptions, run
 
     data = _view_data(args)
+    mode = mode or _default_mode(data, "view")
     options = ViewOptions(data=data, mode=mode, phase=args.phase, implementation=impl or "fast",
                           blur=not args.no_blur, sigmoid=_sigmoid(args), light_only=args.light_only,
                           paused=args.paused, speed=args.speed,
@@ -401,8 +415,9 @@ def _cmd_shot(args) -> int:
     from viewer.render.modes import FrameState
     from viewer.render.renderer import Renderer
 
-    mode = args.mode or "gpu-idct"
-    parse_mode(mode)
+    mode = args.mode
+    if mode is not None:
+        parse_mode(mode)
     size = parse_size(args.size)
     if args.out.suffix.lower() != ".png":
         raise UserError(f"--out must name a .png file, got {args.out}")
@@ -429,6 +444,7 @@ def _cmd_shot(args) -> int:
             raise UserError(f"--camera needs finite values, a pitch in [-90, 90] and a distance > 0, got {args.camera}")
         view = values
     data = _view_data(args)
+    mode = mode or _default_mode(data, "shot")
     camera = camera_for_scene(data.scene)
     if view is not None:
         camera.yaw_deg, camera.pitch_deg, camera.distance = view[:3]

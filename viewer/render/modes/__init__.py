@@ -8,7 +8,8 @@ registered later (a plug-in, a test) appears in all of them:
 * ``shot_modes()``: every name a user may give (``--mode``): each mode, then its implementations;
 * ``contact_modes()`` / ``benchmarked_modes()``: the rows of the contact sheet / of `dynlight
   bench`, a mode with implementations as one row per implementation;
-* ``compare_candidates()``: the modes a split or difference view may show on either side.
+* ``compare_candidates()``: the modes a split or difference view may show on either side;
+* ``default_mode(bake_keys)``: the mode `view` and `shot` start in without ``--mode``.
 """
 
 from viewer.render.modes import compare, cpu_idct, gpu_idct, lerp, pca, shadowmap, sunvis  # noqa: F401 (registration)
@@ -54,6 +55,18 @@ def compare_candidates() -> tuple[str, ...]:
     return tuple(n for n in mode_order() if not MODES[n].composite)
 
 
+DEFAULT_MODE = "sunvis"  # exact shadows at the phase, the best quality at the least memory, near lerp's frame time
+FALLBACK_MODE = "gpu-idct"  # for a bake the sunvis codec cannot encode (made elsewhere, --no-sun-transitions)
+
+
+def default_mode(bake_keys) -> str:
+    """DEFAULT_MODE where the bake holds what its codec needs, else FALLBACK_MODE."""
+    from viewer.codec.registry import get_codec
+
+    keys = set(bake_keys)
+    return DEFAULT_MODE if all(k in keys for k in get_codec(DEFAULT_MODE).needs) else FALLBACK_MODE
+
+
 def __getattr__(name):
     if name == "MODE_ORDER":  # computed on each access: a mode registered later is in it
         return mode_order()
@@ -61,4 +74,4 @@ def __getattr__(name):
 
 
 __all__ = ["MODES", "MODE_ORDER", "SIGMOID_CURVES", "FrameState", "RenderMode", "mode_order", "shot_modes",
-           "contact_modes", "benchmarked_modes", "compare_candidates"]
+           "contact_modes", "benchmarked_modes", "compare_candidates", "DEFAULT_MODE", "FALLBACK_MODE", "default_mode"]

@@ -153,3 +153,29 @@ def test_the_mode_follows_a_moving_sun(renderer, ctx):
     assert (err > 1.5).mean() < 1e-3 and err.max() <= 8 and err.mean() < 0.6, (err.max(), (err > 1.5).mean(), err.mean())
     moved = np.abs(want - get_codec("sunvis").decode(meta, {k: arrays[k] for k in arrays}).expand(float(phases[0])))
     assert (moved[mask].max(axis=1) > 8).mean() > 0.01  # the light did change over the frames
+
+
+def test_tile_weights_from_a_block_or_a_texture_give_the_same_light(renderer, ctx, monkeypatch):
+    """The per-tile weights travel in a uniform block where it fits the GL's limit, else in a float
+    texture (viewer/render/tile_weights.py): both layouts expand the same keyframe, byte for byte
+    (sunvis at K = 4 fits the block; pca at K = 16, 80 KiB, does not on llvmpipe)."""
+    from viewer.render import tile_weights
+    from viewer.render.modes import MODES
+
+    def keyframe(limit):
+        monkeypatch.setattr(tile_weights, "gl_limit", lambda ctx, name, fallback: limit)
+        mode = MODES["sunvis"](renderer)
+        mode.prepare()
+        try:
+            w, h = mode.size
+            mode.rebuild_rows(0, 0.3 + 0.4 / renderer.data.samples, 0, h, None)
+            return mode.weights.block, np.frombuffer(mode.slots[0].read(), np.uint8).reshape(h, w, 4)[..., :3].copy()
+        finally:
+            mode.release()
+
+    block, a = keyframe(1 << 20)
+    texture, b = keyframe(0)
+    assert block and not texture
+    assert np.array_equal(a, b) and a.std() > 2
+    monkeypatch.undo()
+    assert renderer.mode("sunvis").weights.block and not renderer.mode("pca").weights.block

@@ -14,6 +14,7 @@ from viewer.codec import pca
 from viewer.render.gl import gl_pass, release_framebuffer, set_uniform, texture_array_rgb
 from viewer.render.modes.base import register
 from viewer.render.modes.cpu_idct import KeyframedMode
+from viewer.render.tile_weights import TileWeights
 
 
 @register
@@ -31,10 +32,9 @@ class PcaMode(KeyframedMode):
             self.arrays.drop("coeffs")  # the texture holds them
         self.table = {key: np.asarray(self.arrays[key], dtype=np.float32)
                       for key in ("basis", "mean", "offset", "step")}
-        self.weights_tex = self.ctx.texture((self.k + 1, self.tiles * self.tiles), 1, dtype="f4")
-        self.weights_tex.filter = (self.ctx.NEAREST, self.ctx.NEAREST)
+        self.weights = TileWeights(self.ctx, self.k, self.tiles)
         self.fbos = [self.ctx.framebuffer(color_attachments=[tex]) for tex in self.slots]
-        self.expand_prog = self.r.program("pca_expand", {"NUM_LAYERS": self.k})
+        self.expand_prog = self.r.program("pca_expand", {"NUM_LAYERS": self.k, **self.weights.defines})
         self.empty_vao = self.ctx.vertex_array(self.expand_prog, [])
         self._table_phase = None
 
@@ -42,7 +42,7 @@ class PcaMode(KeyframedMode):
         """What this mode keeps on the GPU (viewer/bench/memory.py)."""
         from viewer.render.modes.base import texture_bytes
 
-        return {"layers (K x RGB8)": texture_bytes(self.layers), "tile weights (R32F)": texture_bytes(self.weights_tex),
+        return {"layers (K x RGB8)": texture_bytes(self.layers), self.weights.label: self.weights.nbytes,
                 f"keyframes ({len(self.slots)} x RGBA8)": sum(texture_bytes(t) for t in self.slots)}
 
     def update(self, state):
@@ -56,7 +56,7 @@ class PcaMode(KeyframedMode):
 
     def rebuild_rows(self, slot, phase, row0, row1, state):
         if self._table_phase != phase:
-            self.weights_tex.write(np.ascontiguousarray(self.weight_table(phase)))
+            self.weights.write(self.weight_table(phase))
             self._table_phase = phase
         fbo = self.fbos[slot]
         w, h = self.size
@@ -64,10 +64,9 @@ class PcaMode(KeyframedMode):
             fbo.scissor = (0, row0, w, row1 - row0)
             try:
                 self.layers.use(0)
-                self.weights_tex.use(1)
                 p = self.expand_prog
                 set_uniform(p, "u_coeffs", 0)
-                set_uniform(p, "u_weights", 1)
+                self.weights.bind(p, 1)
                 set_uniform(p, "u_tiles", self.tiles)
                 set_uniform(p, "u_size", (w, h))
                 self.empty_vao.render(vertices=3)
@@ -77,7 +76,7 @@ class PcaMode(KeyframedMode):
     def release(self):
         self.empty_vao.release()
         self.layers.release()
-        self.weights_tex.release()
+        self.weights.release()
         for fbo in self.fbos:
             release_framebuffer(fbo)
         super().release()

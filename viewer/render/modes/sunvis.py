@@ -33,6 +33,7 @@ from viewer.codec.codecs.sunvis import lighting
 from viewer.render.gl import gl_pass, release_framebuffer, set_uniform, texture_array_rgb
 from viewer.render.modes.base import register
 from viewer.render.modes.cpu_idct import KeyframedMode
+from viewer.render.tile_weights import TileWeights
 from viewer.render.visibility import VisibilityTrack
 
 
@@ -71,8 +72,7 @@ class SunvisMode(KeyframedMode):
         ctx = self.ctx
         self.rest = texture_array_rgb(ctx, arrays["rest_coeffs"], "f1", filtered=False)
         self.table = {k: np.asarray(arrays["rest_" + k], np.float32) for k in ("basis", "mean", "offset", "step")}
-        self.weights_tex = ctx.texture((self.k + 1, self.tiles * self.tiles), 1, dtype="f4")
-        self.weights_tex.filter = (ctx.NEAREST, ctx.NEAREST)
+        self.weights = TileWeights(ctx, self.k, self.tiles)
         sky = np.rint(np.clip(np.asarray(arrays["sky_visibility"], np.float64), 0.0, 1.0) * 65535)
         self.sky = ctx.texture((w, h), 1, np.ascontiguousarray(sky.astype(np.uint16)), dtype="nu2")  # R16
         self.sky.filter = (ctx.NEAREST, ctx.NEAREST)
@@ -88,7 +88,7 @@ class SunvisMode(KeyframedMode):
         self._v_slot = None  # the slot whose alpha holds the track's V
         self._phase = 0.0  # of the last update
         self.full_copies = 0  # of V into a keyframe's every row (a new first keyframe, or a jump)
-        self.smooth_prog = self.r.program("sunvis_smooth", {"NUM_LAYERS": self.k})
+        self.smooth_prog = self.r.program("sunvis_smooth", {"NUM_LAYERS": self.k, **self.weights.defines})
         self.empty_vao = ctx.vertex_array(self.smooth_prog, [])
         self.scene_prog = self.r.scene_program("sunvis")
         lo, hi = np.asarray(self.meta["rest_lo"], np.float32), np.asarray(self.meta["rest_hi"], np.float32)
@@ -100,7 +100,7 @@ class SunvisMode(KeyframedMode):
         """What this mode keeps on the GPU (viewer/bench/memory.py)."""
         from viewer.render.modes.base import texture_bytes
 
-        return {"rest layers (K x RGB8)": texture_bytes(self.rest), "tile weights (R32F)": texture_bytes(self.weights_tex),
+        return {"rest layers (K x RGB8)": texture_bytes(self.rest), self.weights.label: self.weights.nbytes,
                 "V_sky (R16)": texture_bytes(self.sky), "V_sun codes (R8)": texture_bytes(self.codes),
                 f"keyframes ({len(self.slots)} x RGBA8)": sum(texture_bytes(t) for t in self.slots)}
 
@@ -111,18 +111,18 @@ class SunvisMode(KeyframedMode):
     def rebuild_rows(self, slot, phase, row0, row1, state):
         """Rows [row0, row1) of the smooth part's keyframe at ``phase`` into slot ``slot``."""
         if self._table_phase != phase:
-            self.weights_tex.write(np.ascontiguousarray(self.weight_table(phase)))
+            self.weights.write(self.weight_table(phase))
             self._table_phase = phase
         fbo = self.fbos[slot]
         w, h = self.size
         with gl_pass(self.ctx, fbo, flags=0):  # a full-screen pass: no depth test, no culling
             fbo.scissor = (0, row0, w, row1 - row0)
             try:
-                for unit, tex in enumerate((self.rest, self.weights_tex, self.sky)):
-                    tex.use(unit)
                 p = self.smooth_prog
-                for unit, name in enumerate(("u_rest", "u_weights", "u_sky")):
+                for unit, (tex, name) in enumerate(((self.rest, "u_rest"), (self.sky, "u_sky"))):
+                    tex.use(unit)
                     set_uniform(p, name, unit)
+                self.weights.bind(p, 2)
                 set_uniform(p, "u_tiles", self.tiles)
                 set_uniform(p, "u_size", (w, h))
                 set_uniform(p, "u_rest_lo", tuple(float(x) for x in self.rest_lo))
@@ -210,8 +210,9 @@ class SunvisMode(KeyframedMode):
     def release(self):
         self.empty_vao.release()
         self.copy_vao.release()
-        for tex in (self.rest, self.weights_tex, self.sky, self.codes):
+        for tex in (self.rest, self.sky, self.codes):
             tex.release()
+        self.weights.release()
         for fbo in self.fbos:
             release_framebuffer(fbo)
         if self._texels is not None:

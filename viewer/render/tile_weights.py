@@ -1,0 +1,64 @@
+"""The per-tile weights of the principal-component expansions (`pca`, and `sunvis`'s bounce light;
+shaders/include/pca_tiles.glsl): per tile, K weights and a bias, rewritten on the CPU per keyframe.
+
+They live in a std140 uniform block where it fits GL_MAX_UNIFORM_BLOCK_SIZE (TILE_STRIDE vec4 per
+tile), else in a (K + 1) x tiles^2 R32F texture. Measured on llvmpipe (thesis-room, 1024^2, K = 4,
+32 x 32 tiles, alternating runs): a full keyframe expansion took 21-24 ms from the block against
+31-34 ms from the texture; at K = 16 the block would need 80 KiB (llvmpipe allows 64), so `pca`'s
+default reads the texture.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from viewer.render.gl import STD140_VEC4, gl_limit, set_uniform
+
+BLOCK_BINDING = 3  # uniform-block binding point of TileWeights (gpu-idct's blocks use 0..2)
+
+
+class TileWeights:
+    def __init__(self, ctx, layers: int, tiles: int):
+        self.ctx, self.k, self.count = ctx, int(layers), int(tiles) ** 2
+        self.stride = -(-(self.k + 1) // 4)  # vec4 per tile
+        self.block = self.count * self.stride * STD140_VEC4 <= gl_limit(ctx, "GL_MAX_UNIFORM_BLOCK_SIZE", 16384)
+        if self.block:
+            self.buffer = ctx.buffer(reserve=self.count * self.stride * STD140_VEC4)
+        else:
+            self.texture = ctx.texture((self.k + 1, self.count), 1, dtype="f4")
+            self.texture.filter = (ctx.NEAREST, ctx.NEAREST)
+
+    @property
+    def defines(self) -> dict:
+        """The program defines that select the layout in pca_tiles.glsl."""
+        return {"TILE_STRIDE": self.stride, "TILE_COUNT": self.count} if self.block else {}
+
+    @property
+    def nbytes(self) -> int:
+        return self.count * (self.stride * STD140_VEC4 if self.block else (self.k + 1) * 4)
+
+    @property
+    def label(self) -> str:
+        return "tile weights (uniform block)" if self.block else "tile weights (R32F)"
+
+    def write(self, table: np.ndarray) -> None:
+        """(tiles^2, K + 1) float32: each tile's weights and its bias."""
+        table = np.asarray(table, np.float32).reshape(self.count, self.k + 1)
+        if self.block:
+            padded = np.zeros((self.count, self.stride * 4), np.float32)
+            padded[:, :self.k + 1] = table
+            self.buffer.write(padded)
+        else:
+            self.texture.write(np.ascontiguousarray(table))
+
+    def bind(self, prog, unit: int) -> None:
+        """Bind for ``prog``: the block to BLOCK_BINDING, or the texture to texture ``unit``."""
+        if self.block:
+            self.buffer.bind_to_uniform_block(BLOCK_BINDING)
+            prog["TileWeights"].binding = BLOCK_BINDING
+        else:
+            self.texture.use(unit)
+            set_uniform(prog, "u_weights", unit)
+
+    def release(self) -> None:
+        (self.buffer if self.block else self.texture).release()

@@ -158,13 +158,14 @@ def test_the_mode_follows_a_moving_sun(renderer, ctx):
 def test_tile_weights_from_a_block_or_a_texture_give_the_same_light(renderer, ctx, monkeypatch):
     """The per-tile weights travel in a uniform block where it fits the GL's limit, else in a float
     texture (viewer/render/tile_weights.py): both layouts expand the same keyframe, byte for byte
-    (sunvis at K = 4 fits the block; pca at K = 16, 80 KiB, does not on llvmpipe)."""
+    (at 16 x 16 tiles; sunvis's default 64 x 64 tiles and pca's K = 16 do not fit llvmpipe's 64 KiB)."""
     from viewer.render import tile_weights
     from viewer.render.modes import MODES
 
     def keyframe(limit):
         monkeypatch.setattr(tile_weights, "gl_limit", lambda ctx, name, fallback: limit)
         mode = MODES["sunvis"](renderer)
+        mode.codec_options = {"tiles": 16}
         mode.prepare()
         try:
             w, h = mode.size
@@ -178,4 +179,4 @@ def test_tile_weights_from_a_block_or_a_texture_give_the_same_light(renderer, ct
     assert block and not texture
     assert np.array_equal(a, b) and a.std() > 2
     monkeypatch.undo()
-    assert renderer.mode("sunvis").weights.block and not renderer.mode("pca").weights.block
+    assert not renderer.mode("sunvis").weights.block and not renderer.mode("pca").weights.block

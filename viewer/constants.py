@@ -88,6 +88,10 @@ RINGING_CODES = 4  # 8-bit sRGB codes: a rebuilt value further than this outside
 COEFFS = 32  # K, DCT coefficients kept (the thesis: 32)
 QUANTIZER = "affine8"  # the viewer's default quantizer (the thesis preset: "thesis")
 PCA_TILES = 32  # the PCA codec's tiles per atlas side (32 x 32 texels at 1024^2), each with its own basis
+SUNVIS_TILES = 64  # the sunvis codec's tiles per side for its bounce light: a tile holds about as many charts
+#                    whatever the atlas size, and zdm2's 10,776 charts (about 10 a tile at 32) need smaller ones:
+#                    K = 4 at 512^2 gave 34.3 dB between samples with 32 tiles, 45.1 dB with 64 (+3.9 MiB of
+#                    tables at 1024^2); more layers at 32 tiles did not reach it (K = 12: 45.6 dB at 54 MiB)
 WINDOW_SIZE = (1280, 720)  # pixels
 FOV_DEG = 50.0  # vertical field of view
 NEAR_M, FAR_M = 0.05, 200.0  # clip planes, metres

@@ -1,11 +1,12 @@
 """The per-tile weights of the principal-component expansions (`pca`, and `sunvis`'s bounce light;
 shaders/include/pca_tiles.glsl): per tile, K weights and a bias, rewritten on the CPU per keyframe.
 
-They live in a std140 uniform block where it fits GL_MAX_UNIFORM_BLOCK_SIZE (TILE_STRIDE vec4 per
-tile), else in a (K + 1) x tiles^2 R32F texture. Measured on llvmpipe (thesis-room, 1024^2, K = 4,
-32 x 32 tiles, alternating runs): a full keyframe expansion took 21-24 ms from the block against
-31-34 ms from the texture; at K = 16 the block would need 80 KiB (llvmpipe allows 64), so `pca`'s
-default reads the texture.
+Per tile, TILE_STRIDE = ceil((K + 1) / 4) vec4: in a std140 uniform block where it fits
+GL_MAX_UNIFORM_BLOCK_SIZE, else in a TILE_STRIDE x tiles^2 RGBA32F texture, read a vec4 at a time.
+Measured on llvmpipe (thesis-room, 1024^2, K = 4, 32 x 32 tiles, alternating runs): a full keyframe
+expansion took 21-24 ms from the block against 31-34 ms from an R32F texture read one weight at a
+time. The block does not fit sunvis's default 64 x 64 tiles (128 KiB; llvmpipe allows 64) nor
+`pca`'s K = 16 (80 KiB).
 """
 
 from __future__ import annotations
@@ -25,31 +26,28 @@ class TileWeights:
         if self.block:
             self.buffer = ctx.buffer(reserve=self.count * self.stride * STD140_VEC4)
         else:
-            self.texture = ctx.texture((self.k + 1, self.count), 1, dtype="f4")
+            self.texture = ctx.texture((self.stride, self.count), 4, dtype="f4")
             self.texture.filter = (ctx.NEAREST, ctx.NEAREST)
 
     @property
     def defines(self) -> dict:
         """The program defines that select the layout in pca_tiles.glsl."""
-        return {"TILE_STRIDE": self.stride, "TILE_COUNT": self.count} if self.block else {}
+        return {"TILE_STRIDE": self.stride, "TILE_COUNT": self.count, **({"TILE_BLOCK": 1} if self.block else {})}
 
     @property
     def nbytes(self) -> int:
-        return self.count * (self.stride * STD140_VEC4 if self.block else (self.k + 1) * 4)
+        return self.count * self.stride * STD140_VEC4
 
     @property
     def label(self) -> str:
-        return "tile weights (uniform block)" if self.block else "tile weights (R32F)"
+        return "tile weights (uniform block)" if self.block else "tile weights (RGBA32F)"
 
     def write(self, table: np.ndarray) -> None:
         """(tiles^2, K + 1) float32: each tile's weights and its bias."""
         table = np.asarray(table, np.float32).reshape(self.count, self.k + 1)
-        if self.block:
-            padded = np.zeros((self.count, self.stride * 4), np.float32)
-            padded[:, :self.k + 1] = table
-            self.buffer.write(padded)
-        else:
-            self.texture.write(np.ascontiguousarray(table))
+        padded = np.zeros((self.count, self.stride * 4), np.float32)
+        padded[:, :self.k + 1] = table
+        (self.buffer if self.block else self.texture).write(padded)
 
     def bind(self, prog, unit: int) -> None:
         """Bind for ``prog``: the block to BLOCK_BINDING, or the texture to texture ``unit``."""

@@ -123,7 +123,7 @@ class SunvisCodec(TemporalCodec):
 
     def options(self, n, K=None, quantizer=None, prefilter=None, tiles=None):
         k = min(DEFAULT_K, n) if K is None else K
-        tiles = constants.PCA_TILES if tiles is None else tiles
+        tiles = constants.SUNVIS_TILES if tiles is None else tiles
         if not isinstance(k, (int, np.integer)) or isinstance(k, bool) or not 1 <= k <= n:
             raise UserError(f"--coeffs (the sunvis codec's layers of bounce light) must be in [1, N] = [1, {n}], got {k}")
         if not isinstance(tiles, (int, np.integer)) or isinstance(tiles, bool) or not 1 <= tiles <= 256:
@@ -234,8 +234,10 @@ class SunvisCodec(TemporalCodec):
         return int(sum(a.nbytes for k, a in arrays.items() if k not in ("mask", "uv")))
 
     def report_rows(self, n):
-        return [ReportRow(f"sunvis-{k}", {"K": k}, notes="transitions + analytic sun and sky, rest in per-tile PCA")
-                for k in (2, 4, 8)]
+        rows = [ReportRow(f"sunvis-{k}", {"K": k}, notes="transitions + analytic sun and sky, rest in per-tile PCA "
+                          f"({constants.SUNVIS_TILES}^2 tiles)") for k in (2, 4, 8)]
+        return rows + [ReportRow("sunvis-4/t32", {"K": 4, "tiles": 32}, notes="as sunvis-4 with 32^2 tiles (the "
+                                 "previous default)")]
 
 
 CODEC = SunvisCodec()

@@ -60,13 +60,14 @@ def sky_uniform(meta: dict, phase: float) -> tuple:
 class SunvisMode(KeyframedMode):
     name = "sunvis"
     hotkey = 8
+    codec_options: dict = {}  # of the encoding it asks for (the codec's defaults; tests ask for others)
 
     def prepare(self):
         super().prepare()
         from viewer.bake import transitions
 
         data = self.r.data
-        self.meta, arrays = data.encoding("sunvis")
+        self.meta, arrays = data.encoding("sunvis", self.codec_options)
         w, h = self.size
         self.k, self.tiles = int(self.meta["K"]), int(self.meta["tiles"])
         ctx = self.ctx

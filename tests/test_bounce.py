@@ -276,6 +276,7 @@ def test_the_gathers_hit_mapping_is_the_plain_one(monkeypatch):
     for fn in (_reference_gather, gather_free_count):
         gather = {"face_uv": face_uv, "row_of_texel": row_of_texel, "resolution": res, "face_twin": twin,
                   "face_emit": emit, "hits": np.full((rays, a + t), -7, dtype=np.int32),
+                  "fronts": np.zeros(a + t, dtype=np.int32),
                   "back": np.zeros(a + t, dtype=np.int32), "emit": np.zeros((a + t, 3), dtype=np.float32)}
         monkeypatch.setattr(constants, "GATHER_BLOCK", 1536)
         free = np.concatenate([fn(tracer, origins, frame, local[first:first + 5], first, gather, a)[None]
@@ -285,6 +286,81 @@ def test_the_gathers_hit_mapping_is_the_plain_one(monkeypatch):
     assert np.array_equal(free_ref, free_got)
     for key in ("hits", "back", "emit"):
         assert np.array_equal(ref[key], got[key]), key
+    assert np.array_equal(got["fronts"][a:], (got["hits"][:, a:] >= 0).sum(axis=0))  # counted as traced
     hits = got["hits"][:, a:]
     assert np.all(got["hits"][:, :a] == -7)  # other processes' rows untouched
     assert 0.05 < (hits == -1).mean() < 0.95 and got["back"][a:].sum() > 0 and got["emit"][a:].sum() > 0
+
+
+def _nearest_plainly(valid, xy, chart):
+    """fill_from_chart by brute force: every valid texel of the chart measured."""
+    fill = np.arange(len(valid))
+    order = xy[:, 1] * (xy[:, 0].max() + 1) + xy[:, 0]  # atlas order
+    for i in np.flatnonzero(~valid):
+        cand = np.flatnonzero(valid & (chart == chart[i]))
+        if len(cand):
+            d2 = ((xy[cand] - xy[i]) ** 2).sum(axis=1)
+            tied = cand[d2 == d2.min()]
+            fill[i] = tied[np.argmin(order[tied])]
+    return fill
+
+
+def test_fill_from_chart_is_the_nearest_valid_texel_of_the_chart_ties_to_the_first_in_atlas_order():
+    """Texels inside geometry take the light of the nearest valid texel of their own chart; of
+    equally near ones the first in the atlas's row order; a chart with no valid texel keeps its
+    own. Against brute force on random charts, holes and coverages (many exact ties on a grid)."""
+    from viewer.bake.bounce import fill_from_chart
+
+    rng = np.random.default_rng(5)
+    ties = 0
+    for trial in range(40):
+        h, w = rng.integers(2, 40, 2)
+        yy, xx = np.mgrid[0:h, 0:w]
+        chart_image = (xx * rng.integers(1, 4) // w) + 3 * (yy * rng.integers(1, 3) // h)
+        covered = rng.random((h, w)) < 0.85
+        xy = np.column_stack([xx[covered], yy[covered]])
+        chart = chart_image[covered]
+        perm = rng.permutation(len(xy))  # rows in any order
+        xy, chart = xy[perm], chart[perm]
+        valid = rng.random(len(xy)) < rng.choice([0.03, 0.3, 0.9])
+        got = fill_from_chart(valid, xy, chart)
+        assert np.array_equal(got, _nearest_plainly(valid, xy, chart)), trial
+        assert np.all(chart[got] == chart) and np.all(got[valid] == np.flatnonzero(valid))
+        for i in np.flatnonzero(~valid):  # count the texels that had a choice to make
+            cand = np.flatnonzero(valid & (chart == chart[i]))
+            if len(cand):
+                d2 = ((xy[cand] - xy[i]) ** 2).sum(axis=1)
+                ties += (d2 == d2.min()).sum() > 1
+    assert ties > 100
+
+
+def test_build_operator_is_the_plain_sparse_matrix_of_the_hits():
+    """The CSR operator (compiled loops on threads, counts as traced or counted afresh) is the one
+    scipy builds from the plain list of (texel, hit texel) pairs in ray order, divided by M, with
+    the rows of texels inside geometry (more than BACKFACE_INVALID back hits) empty."""
+    import scipy.sparse
+
+    from viewer.bake.bounce import build_operator
+
+    rng = np.random.default_rng(8)
+    m, res = 16, 400
+    t = 150_000  # enough rows for two threads
+    hits = np.where(rng.random((m, t)) < 0.3, rng.integers(0, t, (m, t)), -1).astype(np.int32)
+    back = rng.integers(0, m // 2 + 1, t).astype(np.int32)
+    texels = rng.permutation(res * res)[:t]
+    chart = (texels % res) // 100
+    invalid = back / m > constants.BACKFACE_INVALID
+    rows, ks = np.nonzero(hits.T >= 0)  # row-major: each texel's hits in ray order
+    keep = ~invalid[rows]
+    plain = scipy.sparse.csr_matrix((np.full(keep.sum(), 1.0 / m, dtype=np.float32),
+                                     hits.T[rows[keep], ks[keep]], np.r_[0, np.cumsum(
+                                         np.bincount(rows[keep], minlength=t))]), shape=(t, t))
+    for fronts in (True, False):
+        traced = {"hits": hits, "back": back}
+        if fronts:
+            traced["fronts"] = (hits >= 0).sum(axis=0).astype(np.int32)
+        g = build_operator(traced, m, texels, chart, res)
+        assert np.array_equal(g.operator.indptr, plain.indptr) and np.array_equal(g.operator.indices, plain.indices)
+        assert np.array_equal(g.operator.data, plain.data) and g.operator.data.dtype == np.float32
+        assert np.array_equal(g.invalid, invalid) and invalid.any() and not invalid.all()
+        assert np.all(np.diff(g.operator.indptr)[invalid] == 0)

@@ -396,7 +396,7 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
             charts = bounce.face_charts(atlas.chart, tables["face_twin"])
             links = bounce.texel_links(OcclusionTracer(triangles), g, charts, face_normals, triangles, offset, res)
             stats.links_s, stats.links_rays = links.seconds, links.rays
-            tables.update(bounce.resolve_tables(links, g, rank, res, charts, offset))
+            tables.update(bounce.resolve_tables(links, g, rank, res, charts, offset, tables["row_of_texel"]))
     operator = guide = None
     with TracePool(triangles, origins, frame, workers=workers, gather=tables,
                    sun_bits=settings.sun_transitions) as tracer:

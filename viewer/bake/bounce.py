@@ -58,23 +58,61 @@ class Gather:
 
 def fill_from_chart(valid: np.ndarray, xy: np.ndarray, chart: np.ndarray) -> np.ndarray:
     """(T,) index of the nearest valid texel of the same chart for every texel (itself where valid;
-    itself too where its chart has no valid texel)."""
+    itself too where its chart has no valid texel). Nearest in the atlas (Euclidean, in texels); of
+    equally near ones, the first in the atlas's row order (the lowest y, then the lowest x).
+    xy (T, 2) int texel coordinates (x, y), every texel once; chart (T,) int.
+
+    Only a valid texel with a 4-neighbour that is not a valid texel of its chart can be the nearest
+    (or an equally near) one to any texel: the step from a valid texel v toward a texel q along the
+    larger of |dx|, |dy| lands nearer to q, so were that neighbour valid, v would not be nearest. A
+    KD-tree of those border texels (the chart as a third axis, so far apart that any texel of the
+    own chart is nearer than any of another) finds the nearest few; their integer squared
+    distances and atlas indices settle ties exactly (more are asked for where all found tie)."""
     from scipy.spatial import cKDTree
 
     t = len(valid)
     fill = np.arange(t, dtype=np.int64)
     bad = np.flatnonzero(~valid)
-    good = np.flatnonzero(valid)
-    if not len(bad) or not len(good):
+    if not len(bad) or not valid.any():
         return fill
-    # charts far apart along a third axis: the nearest valid point is in the texel's own chart
-    # whenever that chart has one
-    big = 4.0 * (xy.max() + 1.0)
-    pts = np.column_stack([xy.astype(np.float64), chart.astype(np.float64) * big])
-    _, nearest = cKDTree(pts[good]).query(pts[bad])
-    src = good[nearest]
-    same = chart[src] == chart[bad]
-    fill[bad[same]] = src[same]
+    x, y = xy[:, 0].astype(np.int64), xy[:, 1].astype(np.int64)
+    c = np.asarray(chart, dtype=np.int64)
+    w = int(x.max()) + 1
+    index = y * w + x  # atlas order
+    code = np.zeros((int(y.max()) + 3, w + 2), dtype=np.int32)  # chart + 1 of each valid texel, padded
+    code[y[valid] + 1, x[valid] + 1] = c[valid] + 1
+    inner = code[1:-1, 1:-1]
+    border = (inner != code[1:-1, :-2]) | (inner != code[1:-1, 2:]) | (inner != code[:-2, 1:-1]) \
+        | (inner != code[2:, 1:-1])
+    border &= inner > 0
+    row = np.zeros(inner.shape, dtype=np.int64)
+    row[y, x] = np.arange(t)
+    cand = row[border]
+    big = 4.0 * float(max(x.max(), y.max()) + 1)
+
+    def points(i):
+        return np.column_stack([x[i], y[i], c[i] * big]).astype(np.float64)
+
+    tree = cKDTree(points(cand))
+    todo = np.arange(len(bad))
+    k = min(4, len(cand))
+    while len(todo):
+        q = bad[todo]
+        _, near = tree.query(points(q), k=k)
+        near = cand[near.reshape(len(q), k)]
+        d2 = (x[near] - x[q, None]) ** 2 + (y[near] - y[q, None]) ** 2
+        d2[c[near] != c[q, None]] = np.iinfo(np.int64).max  # another chart: not a candidate
+        best = d2.min(axis=1)
+        tied = d2 == best[:, None]
+        pick = np.where(tied, index[near], np.iinfo(np.int64).max).argmin(axis=1)
+        src = near[np.arange(len(q)), pick]
+        found = best < np.iinfo(np.int64).max
+        # all k found tie: more may tie beyond them (unless every candidate has been seen)
+        more = found & tied[:, -1] & (k < len(cand))
+        done = found & ~more
+        fill[q[done]] = src[done]
+        todo = todo[more]
+        k = min(2 * k, len(cand))
     return fill
 
 
@@ -124,26 +162,47 @@ def face_twins(scene) -> np.ndarray | None:
 
 
 def build_operator(result: dict, rays: int, texels: np.ndarray, chart: np.ndarray, resolution: int) -> Gather:
-    """The gather's operator from the traced hits (TracePool.gather_result), in the tracer's row
-    order. texels (T,) flat atlas index of each row; chart (T,) its chart."""
+    """The gather's operator from the traced hits (TracePool.gather_result: hits (M, T), ray k of
+    texel i at hits[k, i]), in the tracer's row order. texels (T,) flat atlas index of each row;
+    chart (T,) its chart. A row's entries are its front hits in ray order; rows of texels inside
+    geometry are left empty. The CSR arrays are filled by compiled loops (kernels.counts_per_row,
+    kernels.csr_rows) on threads, a share of the rows each, while this thread finds the fill."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from viewer.bake import kernels
+    from viewer.bake.parallel import cores
+
     t0 = time.perf_counter()
-    hits, back = result["hits"], result["back"]
+    hits, back = np.ascontiguousarray(result["hits"], dtype=np.int32), result["back"]
     t = hits.shape[1]
     backface = back.astype(np.float32) / np.float32(rays)
     invalid = backface > constants.BACKFACE_INVALID
+    keep_row = ~invalid  # rows of texels inside geometry are dropped (their light comes from `fill`)
     res = int(resolution)
     xy = np.column_stack([texels % res, texels // res])
-    fill = fill_from_chart(~invalid, xy, chart)
-    hits = hits.T  # (T, M), rows in order
-    keep = hits >= 0
-    keep[invalid] = False  # rows of texels inside geometry are dropped (their light comes from `fill`)
-    cols = hits[keep]
-    indptr = np.zeros(t + 1, dtype=np.int64)
-    np.cumsum(keep.sum(axis=1), out=indptr[1:])
+    parts = max(1, min(cores(), t // 65536))
+    bounds = np.linspace(0, t, parts + 1).astype(np.int64)
+    with ThreadPoolExecutor(parts) as pool:
+        if "fronts" in result:  # counted as they were traced
+            counts = np.where(keep_row, result["fronts"], 0)
+        else:
+            counts = np.empty(t, dtype=np.int64)
+            for job in [pool.submit(kernels.counts_per_row, hits, keep_row, counts, bounds[i], bounds[i + 1])
+                        for i in range(parts)]:
+                job.result()
+        indptr = np.zeros(t + 1, dtype=np.int64)
+        np.cumsum(counts, out=indptr[1:])
+        indices = np.empty(int(indptr[-1]) + 1, dtype=np.int32)  # and a scratch slot (csr_rows)
+        jobs = [pool.submit(kernels.csr_rows, hits, keep_row, indptr, indices, bounds[i], bounds[i + 1])
+                for i in range(parts)]
+        fill = fill_from_chart(keep_row, xy, chart)
+        for job in jobs:
+            job.result()
+    indices = indices[:-1]
     if indptr[-1] < np.iinfo(np.int32).max:
         indptr = indptr.astype(np.int32)
-    data = np.full(len(cols), 1.0 / rays, dtype=np.float32)
-    op = scipy.sparse.csr_matrix((data, cols, indptr), shape=(t, t))
+    data = np.full(len(indices), 1.0 / rays, dtype=np.float32)
+    op = scipy.sparse.csr_matrix((data, indices, indptr), shape=(t, t))
     if "emit" in result:
         emission = (result["emit"] / np.float32(rays)).astype(np.float32)[fill]
     else:
@@ -265,14 +324,17 @@ def window_offsets(radius: int) -> np.ndarray:
 
 
 def resolve_tables(links: TexelLinks, g, rank: np.ndarray, resolution: int, charts: np.ndarray,
-                   offset: float) -> dict:
+                   offset: float, row_of_texel: np.ndarray | None = None) -> dict:
     """What the tracing processes need to take a gather hit on a straddling texel from a texel on
     the hit's side of the wall instead (raytrace.resolve_straddling), in the tracer's row order
     (rank: g.texels index -> row): "resolve" (T,) int32 index into the tables below or -1 (not
     straddling); per straddling texel "resolve_texel" its flat atlas index and "resolve_cand" the
     rows of the texels of its window (STRADDLE_WINDOW, window_offsets order) of the same chart
     that do not straddle (-1 elsewhere); "centre" (T, 3) every row's centre point; "face_charts"
-    (charts, face_charts) and "offset" (1,) the ray offset. Empty where no texel straddles."""
+    (charts, face_charts) and "offset" (1,) the ray offset; with ``row_of_texel`` (H*W,) (gather_tables)
+    also that table with the atlas texels whose nearest covered texel straddles coded -2 - slot (the
+    tracing loop finds them among its hits' rows by their sign, raytrace.gather_free_count). Empty
+    where no texel straddles."""
     res = int(resolution)
     texels = g.texels
     t = len(texels)
@@ -292,9 +354,13 @@ def resolve_tables(links: TexelLinks, g, rank: np.ndarray, resolution: int, char
     resolve[rank[s]] = np.arange(len(s), dtype=np.int32)
     centre = np.empty_like(links.centre)
     centre[rank] = links.centre
-    return {"resolve": resolve, "resolve_cand": cand.reshape(len(s), len(offs)),
-            "resolve_texel": texels[s].astype(np.int32), "centre": centre,
-            "face_charts": np.ascontiguousarray(charts, dtype=np.int32), "offset": np.array([offset], dtype=np.float32)}
+    out = {"resolve": resolve, "resolve_cand": cand.reshape(len(s), len(offs)),
+           "resolve_texel": texels[s].astype(np.int32), "centre": centre,
+           "face_charts": np.ascontiguousarray(charts, dtype=np.int32), "offset": np.array([offset], dtype=np.float32)}
+    if row_of_texel is not None:
+        slot = resolve[row_of_texel]
+        out["row_of_texel"] = np.where(slot >= 0, -2 - slot, row_of_texel).astype(np.int32)
+    return out
 
 
 @dataclass

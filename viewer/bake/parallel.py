@@ -139,6 +139,18 @@ def _sigint_ignored():
         signal.signal(signal.SIGINT, previous)
 
 
+def _warm_gather() -> float:
+    """Seconds to import and compile (or load from numba's cache) the gather's compiled loops
+    (viewer/bake/kernels.py), done as a process of the pool starts, as its Embree scene is built."""
+    import time
+
+    from viewer.bake.kernels import warm
+
+    start = time.perf_counter()
+    warm()
+    return time.perf_counter() - start
+
+
 def _worker(conn, specs):
     from viewer.bake.raytrace import OcclusionTracer
     from viewer.threads import single_threaded_blas
@@ -148,7 +160,8 @@ def _worker(conn, specs):
     shared = {key: _Shared(shape, dtype, name=name) for key, (name, shape, dtype) in specs.items()}
     tracer = OcclusionTracer(shared["triangles"].array.reshape(-1, 3, 3))
     origins, out = shared["origins"].array, shared["out"].array
-    conn.send("ready")
+    warm_s = _warm_gather() if "gather_hits" in shared else 0.0
+    conn.send(("ready", warm_s))
     try:
         while True:
             task = conn.recv()
@@ -229,6 +242,7 @@ class TracePool:
         self.tracer = None  # this process's own Embree scene, built only when it traces alone
         self.origins = origins
         self.rays, self.embree_s = 0, 0.0
+        self.warm_s = 0.0  # seconds to load the gather's compiled loops as the processes started (the slowest)
         self.note = None
         self._shared, self._conns, self._procs = {}, [], []
         self.out = np.zeros((self.SLOTS, len(origins)), dtype=np.float32)
@@ -251,13 +265,13 @@ class TracePool:
             self.gather = {"face_uv": np.ascontiguousarray(gather["face_uv"], dtype=np.float32),
                            "row_of_texel": np.ascontiguousarray(gather["row_of_texel"], dtype=np.int32),
                            "hits": np.full((int(gather["rays"]), t), -1, dtype=np.int32),
-                           "back": np.zeros(t, dtype=np.int32)}
+                           "back": np.zeros(t, dtype=np.int32), "fronts": np.zeros(t, dtype=np.int32)}
             if gather.get("face_twin") is not None:
                 self.gather["face_twin"] = np.ascontiguousarray(gather["face_twin"], dtype=np.int32)
             if gather.get("face_emit") is not None:
                 self.gather["face_emit"] = np.ascontiguousarray(gather["face_emit"], dtype=np.float32)
                 self.gather["emit"] = np.zeros((t, 3), dtype=np.float32)
-            for key in ("resolve", "resolve_cand", "resolve_texel", "centre", "face_charts", "offset"):
+            for key in ("resolve_cand", "resolve_texel", "centre", "face_charts", "offset"):
                 if gather.get(key) is not None:  # hits on straddling texels (bounce.resolve_tables)
                     self.gather[key] = np.ascontiguousarray(gather[key])
             self.gathering = True
@@ -272,6 +286,8 @@ class TracePool:
         if self.workers <= 0:
             self.workers = 0
             self.tracer = OcclusionTracer(triangles)
+            if self.gather is not None:
+                self.warm_s = _warm_gather()
             return
         try:
             self._shared = {
@@ -300,9 +316,13 @@ class TracePool:
                     child.close()
                     self._conns.append(parent)
                     self._procs.append(proc)
-            for conn in self._conns:  # started and holding their Embree scenes: not timed as tracing
-                if conn.recv() != "ready":
+            if self.gather is not None:  # the operator's loops (bounce.build_operator), while the helpers start
+                self.warm_s = _warm_gather()
+            for conn in self._conns:  # started and holding their Embree scenes (and the gather's compiled
+                reply = conn.recv()  # loops): not timed as tracing
+                if not isinstance(reply, tuple) or reply[0] != "ready":
                     raise RuntimeError("a tracing process did not start")
+                self.warm_s = max(self.warm_s, float(reply[1]))
         except BaseException:
             self.close()
             raise
@@ -474,10 +494,11 @@ class TracePool:
         return self.collect_segments(self.submit_segments(origins, directions, lengths))
 
     def gather_result(self, copy: bool = True) -> dict:
-        """The gather's outputs (hits (M, T), back (T,), emit (T, 3) where there is emission): copies,
+        """The gather's outputs (hits (M, T), back (T,), fronts (T,) the hits recorded per texel, emit
+        (T, 3) where there is emission): copies,
         or with ``copy=False`` the pool's own arrays (in shared memory: valid until the pool closes)."""
         return {k: np.array(self.gather[k]) if copy else self.gather[k]
-                for k in ("hits", "back", "emit") if k in self.gather}
+                for k in ("hits", "back", "fronts", "emit") if k in self.gather}
 
     def close(self) -> None:
         for arrays in self._bisects:

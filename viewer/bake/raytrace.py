@@ -138,35 +138,40 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
     """sky_free_count with closest-hit rays that also record the bounce light's gather: for ray
     k of the set (global index first + k), gather["hits"][first + k, a + i] = the row (tracer order)
     of the covered texel the ray from texel a + i first hits on a front face, -1 for a miss or a back
-    face; gather["back"][a + i] += back-face hits; gather["emit"][a + i] += the hit face's emission.
+    face; gather["back"][a + i] += back-face hits; gather["fronts"][a + i] (optional) += the hits
+    recorded (those not -1); gather["emit"][a + i] += the hit face's emission.
     ``gather`` also holds the hit -> texel tables: "face_uv" (F, 6) float32 texel x = c0 + c1 u + c2 v,
-    y = c3 + c4 u + c5 v; "row_of_texel" (H*W,) int32; "resolution" W; "face_emit" (F, 3) float32
-    or None; "face_twin" (F,) int32 (optional, bounce.face_twins).
+    y = c3 + c4 u + c5 v; "row_of_texel" (H*W,) int32, the row of each atlas texel's nearest covered
+    texel, or -2 - s where that texel straddles a wall (s: its slot in the straddlers' tables,
+    bounce.resolve_tables; those hits go to resolve_straddling); "resolution" W; "face_emit" (F, 3)
+    float32 or None; "face_twin" (F,) int32 (optional, bounce.face_twins).
 
-    Per ray this is Embree's closest-hit query and some twenty passes of numpy over arrays of
-    GATHER_BLOCK rays (they stay in the core's cache). Only the front hits are mapped to texels (a
-    quarter of the rays on thesis-room, whose sky is open): their texel coordinates are complex
-    numbers x + iy, so each of the three per-face coefficients is one gather (complex64 times a real
-    barycentric is the two float32 products, exactly); gathers use mode="clip" and non-negative
-    intp indices (numpy's bounds-checked take is slower)."""
+    Per ray this is Embree's closest-hit query, one BLAS product for the directions (over all the
+    call's rows at once: BLAS's float32 results depend on how the rows are cut) and one compiled
+    loop over each block of GATHER_BLOCK rays for the rest (kernels.gather_block: the tests, the
+    twins, the map to texels, bit for bit the numpy mapping it replaced). Hits on straddling texels
+    (negative codes) are taken to the hit's side here, in numpy."""
+    from viewer.bake.kernels import gather_block
+
     t, m = origins.shape[:2]
     kk = len(local)
-    count = np.uint8 if kk < 256 else np.int32  # per-call counters: adds of the same type, no casts
+    count = np.uint8 if kk < 256 else np.int32  # per-call counters
     free = np.zeros(t, dtype=count)
     back_count = np.zeros(t, dtype=count)
-    row_of_texel, emit_face = gather["row_of_texel"], gather.get("face_emit")
+    fronts = gather["fronts"][a:a + t] if "fronts" in gather else np.zeros(t, dtype=np.int32)
+    row_of_texel = gather["row_of_texel"]
+    none3 = np.zeros((0, 3), dtype=np.float32)
+    emit_face = gather.get("face_emit")
+    emit_face = none3 if emit_face is None else np.ascontiguousarray(emit_face, dtype=np.float32)
+    emit = gather["emit"][a:a + t] if len(emit_face) else none3
     twin = gather.get("face_twin")
-    resolve = gather.get("resolve")
+    twin = np.zeros(0, dtype=np.int32) if twin is None else np.ascontiguousarray(twin, dtype=np.int32)
     res = int(gather["resolution"])
     hits = gather["hits"]
-    face_uv = gather["face_uv"]
-    coef = [np.ascontiguousarray(face_uv[:, [j, j + 3]]).view(np.complex64).reshape(-1) for j in range(3)]
+    face_uv = np.ascontiguousarray(gather["face_uv"], dtype=np.float32)
     block = max(1, min(t, constants.GATHER_BLOCK))
-    bufs = {name: np.empty(block, dtype=dt) for name, dt in
-            (("p32", np.int32), ("p", np.intp), ("u", np.float32), ("v", np.float32), ("xy", np.complex64),
-             ("c", np.complex64), ("ix", np.int32), ("iy", np.int32), ("row", np.int32), ("dot", np.float32),
-             ("miss", bool), ("pos", bool), ("back", bool))}
-    prod = np.empty((block, 3), dtype=np.float32)
+    fix = np.empty(block, dtype=np.int64)
+    fix_x, fix_y = np.empty(block, dtype=np.float32), np.empty(block, dtype=np.float32)
     dirs = np.empty(3 * t, dtype=np.float32)
     for k in range(kk):
         # one product for all the rows, as before: BLAS's float32 results depend on how the rows are cut
@@ -174,65 +179,23 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
         j = (first + k) % m
         for i0 in range(0, t, block):
             i1 = min(t, i0 + block)
-            n = i1 - i0
-            miss, pos, is_back, dot = bufs["miss"][:n], bufs["pos"][:n], bufs["back"][:n], bufs["dot"][:n]
             d = d_all[i0:i1]
             out = tracer.closest(origins[i0:i1, j], d)  # a strided view: embreex reads it in place
-            prim, u, v = out["primID"], out["u"], out["v"]
-            np.less(prim, 0, out=miss)
-            np.add(free[i0:i1], miss.view(np.uint8), out=free[i0:i1])
-            # d . Ng summed left to right in float32, as einsum("ij,ij->i") does
-            dn = np.multiply(d, out["Ng"], out=prod[:n])
-            np.add(dn[:, 0], dn[:, 1], out=dot)
-            dot += dn[:, 2]
-            np.greater(dot, 0.0, out=pos)
-            np.greater(pos, miss, out=is_back)  # a hit on a back face
-            if twin is not None and is_back.any():  # the back of a double-sided triangle: the front of its twin
-                sel = np.flatnonzero(is_back)
-                other = twin[prim[sel]]
-                sel, other = sel[other >= 0], other[other >= 0]
-                prim[sel] = other
-                u[sel], v[sel] = v[sel], u[sel]
-                is_back[sel] = False
-            np.add(back_count[i0:i1], is_back.view(np.uint8), out=back_count[i0:i1])
-            front = np.logical_not(np.logical_or(miss, is_back, out=pos), out=pos)
-            sel = np.flatnonzero(front)
-            ns = len(sel)
-            hit_rows = hits[first + k, a + i0:a + i1]
-            hit_rows.fill(-1)
-            if not ns:
-                continue
-            b = {name: buf[:ns] for name, buf in bufs.items()}
-            p = b["p"]
-            np.copyto(p, np.take(prim, sel, out=b["p32"], mode="clip"))
-            xy, c, ix, iy = b["xy"], b["c"], b["ix"], b["iy"]
-            # x + iy = (c0 + i c3) + (c1 + i c4) u + (c2 + i c5) v, summed in this order (as before)
-            np.multiply(np.take(coef[1], p, out=xy, mode="clip"), np.take(u, sel, out=b["u"], mode="clip"), out=xy)
-            xy += np.take(coef[0], p, out=c, mode="clip")
-            xy += np.multiply(np.take(coef[2], p, out=c, mode="clip"), np.take(v, sel, out=b["v"], mode="clip"),
-                              out=c)
-            np.copyto(ix, xy.real, casting="unsafe")  # truncation toward zero, as astype(np.int32)
-            np.copyto(iy, xy.imag, casting="unsafe")
-            np.clip(ix, 0, res - 1, out=ix)
-            np.clip(iy, 0, res - 1, out=iy)
-            iy *= res
-            iy += ix
-            rows = np.take(row_of_texel, iy, out=b["row"], mode="clip")
-            if resolve is not None:  # a hit on a texel that straddles a wall: from a texel on the hit's side
-                fixk = np.flatnonzero(resolve[rows] >= 0)
-                if len(fixk):
-                    fs = sel[fixk]  # rows of the block
-                    ng = out["Ng"][fs].astype(np.float64)
-                    dd = d[fs]
-                    ng *= -np.sign(np.einsum("ij,ij->i", dd, ng))[:, None] / np.maximum(
-                        np.linalg.norm(ng, axis=1), 1e-30)[:, None]
-                    at = origins[i0:i1, j][fs] + dd * out["tfar"][fs, None] + ng * float(gather["offset"][0])
-                    rows[fixk] = resolve_straddling(tracer, gather, at.astype(np.float32), xy.real[fixk],
-                                                    xy.imag[fixk], resolve[rows[fixk]],
-                                                    gather["face_charts"][p[fixk], 0])  # -1: no hit
-            hit_rows[sel] = rows
-            if emit_face is not None:  # adding the 0 of the other rays changes nothing
-                gather["emit"][a + i0 + sel] += np.take(emit_face, p, axis=0, mode="clip")
+            rows = hits[first + k, a + i0:a + i1]
+            s = gather_block(out["primID"], out["u"], out["v"], out["Ng"], d, face_uv, row_of_texel, twin, res,
+                             free[i0:i1], back_count[i0:i1], fronts[i0:i1], rows, emit_face, emit[i0:i1], fix,
+                             fix_x, fix_y)
+            if s:  # hits on texels that straddle a wall: from a texel on the hit's side
+                fs = fix[:s]  # rows of the block
+                ng = out["Ng"][fs].astype(np.float64)
+                dd = d[fs]
+                ng *= -np.sign(np.einsum("ij,ij->i", dd, ng))[:, None] / np.maximum(
+                    np.linalg.norm(ng, axis=1), 1e-30)[:, None]
+                at = origins[i0:i1, j][fs] + dd * out["tfar"][fs, None] + ng * float(gather["offset"][0])
+                rows[fs] = resolve_straddling(tracer, gather, at.astype(np.float32), fix_x[:s].copy(),
+                                              fix_y[:s].copy(), -2 - rows[fs],
+                                              gather["face_charts"][out["primID"][fs], 0])  # -1: no hit
+                fronts[i0 + fs] += rows[fs] >= 0
     gather["back"][a:a + t] += back_count
     return free.astype(np.float32)
 

@@ -1,0 +1,138 @@
+"""Compiled loops (numba) of the bake's gather: what numpy would do in some twenty passes over each
+block of rays, in one.
+
+Per gather ray, Embree's closest-hit query is followed by the miss and back-face tests, the turn
+of a double-sided triangle's back hit to its twin, and for a front hit the map from the hit's
+barycentrics to its lightmap texel and that texel's row. In numpy those are some twenty passes
+over the block (each 0.1 to 4 ns a ray; 17 ns a ray in all on thesis-room, against 60 ns inside
+Embree), in one loop a few ns. The arithmetic is numpy's, operation for operation, in float32
+(numba contracts no multiply-add into an FMA without fastmath): the results are bit for bit those
+of the numpy mapping (tests/test_bounce.py compares them with a plain numpy version).
+
+Compiled on first use and kept in numba's cache (``cache=True``: next to this file, or numba's
+user-wide cache where this folder cannot be written); the tracing processes load it when they
+start (viewer/bake/parallel.py), before any ray is timed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True, boundscheck=False)
+def gather_block(prim, u, v, ng, d, face_uv, row_of_texel, twin, res, free, back, fronts, rows, emit_face, emit,
+                 fix, fix_x, fix_y):  # pragma: no cover - compiled
+    """One block of gather rays after Embree's closest-hit query, in place.
+
+    prim (n,) int32 primID (-1: miss; a back hit on a face with a twin becomes the twin, u and v
+    swapped); u, v (n,) float32; ng (n, 3) float32 geometric normals; d (n, 3) float32 directions;
+    face_uv (F, 6) float32 (texel x = c0 + c1 u + c2 v, y = c3 + c4 u + c5 v); row_of_texel (H*W,)
+    int32 (negative: a straddling texel's code, raytrace.gather_free_count); twin (F,) int32 or
+    an empty array (no twins); res W. Adds 1 to free[i] on a miss and to back[i] on a back hit
+    (both (n,) counters of one integer type) and to fronts[i] (n,) int32 on a front hit on a texel
+    that is not coded; writes rows[i] (n,) int32: the hit texel's row (or its negative code), -1 for
+    a miss or a back hit; adds emit_face[prim] (F, 3) float32 to emit[i]
+    (n, 3) float32 for a front hit where emit_face has rows. Returns s, the number of front hits on
+    coded (straddling) texels: fix[:s] their indices in the block, fix_x, fix_y[:s] their atlas
+    texel coordinates (before truncation)."""
+    n = prim.shape[0]
+    top = res - 1
+    twins = twin.shape[0] > 0
+    emits = emit_face.shape[0] > 0
+    s = 0
+    for i in range(n):
+        p = prim[i]
+        if p < 0:
+            free[i] += 1
+            rows[i] = -1
+            continue
+        # d . Ng summed left to right in float32, as einsum("ij,ij->i") does
+        dot = d[i, 0] * ng[i, 0] + d[i, 1] * ng[i, 1]
+        dot = dot + d[i, 2] * ng[i, 2]
+        if dot > 0:  # a back face
+            if twins and twin[p] >= 0:  # the back of a double-sided triangle: the front of its twin
+                p = twin[p]
+                prim[i] = p
+                t = u[i]
+                u[i] = v[i]
+                v[i] = t
+            else:
+                back[i] += 1
+                rows[i] = -1
+                continue
+        # x = (c1 u + c0) + c2 v, the order of the complex64 sums of the numpy mapping
+        x = face_uv[p, 1] * u[i] + face_uv[p, 0]
+        x = x + face_uv[p, 2] * v[i]
+        y = face_uv[p, 4] * u[i] + face_uv[p, 3]
+        y = y + face_uv[p, 5] * v[i]
+        ix = min(max(np.int32(x), 0), top)  # truncation toward zero, as astype(np.int32)
+        iy = min(max(np.int32(y), 0), top)
+        r = row_of_texel[iy * res + ix]
+        rows[i] = r
+        if r < 0:
+            fix[s] = i
+            fix_x[s] = x
+            fix_y[s] = y
+            s += 1
+        else:
+            fronts[i] += 1
+        if emits:
+            for c in range(3):
+                emit[i, c] += emit_face[p, c]
+    return s
+
+
+@njit(cache=True, nogil=True, boundscheck=False)
+def counts_per_row(hits, keep_row, counts, a, b):  # pragma: no cover - compiled
+    """counts[i] = how many of texel i's hits are non-negative (hits (M, T) int32: ray k of texel i
+    at hits[k, i], the hit texel's row or -1), 0 where not keep_row[i]; for texels a..b."""
+    m = hits.shape[0]
+    for i in range(a, b):
+        counts[i] = 0
+    for k in range(m):
+        for i in range(a, b):
+            counts[i] += hits[k, i] >= 0
+    for i in range(a, b):
+        if not keep_row[i]:
+            counts[i] = 0
+
+
+@njit(cache=True, nogil=True, boundscheck=False)
+def csr_rows(hits, keep_row, indptr, indices, a, b):  # pragma: no cover - compiled
+    """The gather operator's CSR rows from its hits (M, T) int32: for every texel i of a..b with
+    keep_row[i], its non-negative hits in ray order go to indices[indptr[i]:indptr[i + 1]] (indptr
+    (T + 1,) int64, the running sum of counts_per_row). indices has one slot more at its end, where
+    the hits that are not kept are written (no branch to mispredict). Texels are taken 16 at a
+    time, ray by ray: one cache line of hits a ray."""
+    m = hits.shape[0]
+    scratch = indices.shape[0] - 1
+    pos = np.empty(16, dtype=np.int64)
+    for i0 in range(a, b, 16):
+        n = min(b, i0 + 16) - i0
+        for j in range(n):
+            pos[j] = indptr[i0 + j] if keep_row[i0 + j] else scratch
+        for k in range(m):
+            for j in range(n):
+                v = hits[k, i0 + j]
+                p = pos[j]
+                ok = v >= 0 and p != scratch
+                indices[p if ok else scratch] = v
+                pos[j] = p + 1 if ok else p
+
+
+def warm() -> None:
+    """Compile the gather's loops (or load them from numba's cache) for the argument types the bake
+    passes (raytrace.gather_free_count: uint8 counters, int32 tables, float32 arrays, all
+    C-contiguous; bounce.build_operator), so that no ray waits for them."""
+    one_i, one_f = np.zeros(1, dtype=np.int32), np.zeros(1, dtype=np.float32)
+    vec3 = np.zeros((1, 3), dtype=np.float32)
+    none3 = np.zeros((0, 3), dtype=np.float32)
+    counter = np.zeros(1, dtype=np.uint8)
+    gather_block(one_i - 1, one_f, one_f, vec3, vec3, np.zeros((1, 6), dtype=np.float32), one_i,
+                 np.zeros(0, dtype=np.int32), 1, counter, counter.copy(), one_i.copy(), one_i.copy(), none3, none3,
+                 np.zeros(1, dtype=np.int64), one_f.copy(), one_f.copy())
+    hits, keep = np.zeros((1, 1), dtype=np.int32), np.ones(1, dtype=bool)
+    counts = np.zeros(1, dtype=np.int64)
+    counts_per_row(hits, keep, counts, 0, 1)
+    csr_rows(hits, keep, np.array([0, 1], dtype=np.int64), np.zeros(2, dtype=np.int32), 0, 1)

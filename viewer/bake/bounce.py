@@ -39,6 +39,7 @@ import numpy as np
 import scipy.sparse
 
 from viewer import constants
+from viewer.bake.raytrace import window_offsets
 
 
 @dataclass
@@ -315,12 +316,6 @@ def texel_links(tracer, g, charts: np.ndarray, face_normals: np.ndarray, triangl
         opened.append(image.reshape(res, res))
     return TexelLinks(centre=centre, chart=chart, straddle=straddle, open_x=opened[0], open_y=opened[1],
                       closed_links=closed, rays=rays, seconds=time.perf_counter() - t0)
-
-
-def window_offsets(radius: int) -> np.ndarray:
-    """(C, 2) int (dy, dx): the offsets of a (2 radius + 1)^2 window without its centre."""
-    r = int(radius)
-    return np.array([(dy, dx) for dy in range(-r, r + 1) for dx in range(-r, r + 1) if dy or dx], dtype=np.int64)
 
 
 def resolve_tables(links: TexelLinks, g, rank: np.ndarray, resolution: int, charts: np.ndarray,

@@ -21,12 +21,14 @@ from numba import njit
 
 
 @njit(cache=True, nogil=True, boundscheck=False)
-def gather_block(prim, u, v, ng, d, face_uv, row_of_texel, twin, res, free, back, fronts, rows, emit_face, emit,
-                 fix, fix_x, fix_y):  # pragma: no cover - compiled
+def gather_block(prim, u, v, ng, d, origins, j, i0, tfar, offset, face_uv, row_of_texel, twin, res, free, back,
+                 fronts, rows, emit_face, emit, fix, fix_x, fix_y, fix_at):  # pragma: no cover - compiled
     """One block of gather rays after Embree's closest-hit query, in place.
 
     prim (n,) int32 primID (-1: miss; a back hit on a face with a twin becomes the twin, u and v
     swapped); u, v (n,) float32; ng (n, 3) float32 geometric normals; d (n, 3) float32 directions;
+    origins (T, M, 3) float32 the texels' ray origins, ray i of the block leaving from
+    origins[i0 + i, j]; tfar (n,) float32 the hits' distances; offset (metres);
     face_uv (F, 6) float32 (texel x = c0 + c1 u + c2 v, y = c3 + c4 u + c5 v); row_of_texel (H*W,)
     int32 (negative: a straddling texel's code, raytrace.gather_free_count); twin (F,) int32 or
     an empty array (no twins); res W. Adds 1 to free[i] on a miss and to back[i] on a back hit
@@ -35,7 +37,9 @@ def gather_block(prim, u, v, ng, d, face_uv, row_of_texel, twin, res, free, back
     a miss or a back hit; adds emit_face[prim] (F, 3) float32 to emit[i]
     (n, 3) float32 for a front hit where emit_face has rows. Returns s, the number of front hits on
     coded (straddling) texels: fix[:s] their indices in the block, fix_x, fix_y[:s] their atlas
-    texel coordinates (before truncation)."""
+    texel coordinates (before truncation), fix_at[:s] (3,) float32 the hit points moved ``offset``
+    off the face toward the ray's side (in float64, as numpy did it: o + d tfar in float32, then
+    the unit normal turned against d, times offset)."""
     n = prim.shape[0]
     top = res - 1
     twins = twin.shape[0] > 0
@@ -74,6 +78,15 @@ def gather_block(prim, u, v, ng, d, face_uv, row_of_texel, twin, res, free, back
             fix[s] = i
             fix_x[s] = x
             fix_y[s] = y
+            n0, n1, n2 = np.float64(ng[i, 0]), np.float64(ng[i, 1]), np.float64(ng[i, 2])
+            side = np.float64(d[i, 0]) * n0 + np.float64(d[i, 1]) * n1
+            side = side + np.float64(d[i, 2]) * n2
+            sign = 1.0 if side > 0 else (-1.0 if side < 0 else 0.0)
+            length = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+            f = -sign / max(length, 1e-30)
+            for c in range(3):
+                p32 = origins[i0 + i, j, c] + d[i, c] * tfar[i]
+                fix_at[s, c] = np.float32(np.float64(p32) + (np.float64(ng[i, c]) * f) * offset)
             s += 1
         else:
             fronts[i] += 1
@@ -129,9 +142,10 @@ def warm() -> None:
     vec3 = np.zeros((1, 3), dtype=np.float32)
     none3 = np.zeros((0, 3), dtype=np.float32)
     counter = np.zeros(1, dtype=np.uint8)
-    gather_block(one_i - 1, one_f, one_f, vec3, vec3, np.zeros((1, 6), dtype=np.float32), one_i,
+    gather_block(one_i - 1, one_f, one_f, vec3, vec3, np.zeros((1, 1, 3), dtype=np.float32), 0, 0, one_f, 0.0,
+                 np.zeros((1, 6), dtype=np.float32), one_i,
                  np.zeros(0, dtype=np.int32), 1, counter, counter.copy(), one_i.copy(), one_i.copy(), none3, none3,
-                 np.zeros(1, dtype=np.int64), one_f.copy(), one_f.copy())
+                 np.zeros(1, dtype=np.int64), one_f.copy(), one_f.copy(), vec3.copy())
     hits, keep = np.zeros((1, 1), dtype=np.int32), np.ones(1, dtype=bool)
     counts = np.zeros(1, dtype=np.int64)
     counts_per_row(hits, keep, counts, 0, 1)

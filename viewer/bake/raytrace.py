@@ -150,7 +150,9 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
     call's rows at once: BLAS's float32 results depend on how the rows are cut) and one compiled
     loop over each block of GATHER_BLOCK rays for the rest (kernels.gather_block: the tests, the
     twins, the map to texels, bit for bit the numpy mapping it replaced). Hits on straddling texels
-    (negative codes) are taken to the hit's side here, in numpy."""
+    (negative codes) are taken to the hit's side after the loop, all of the call's at once
+    (resolve_straddling: its Python and numpy work per batch cost 7 ns a ray on thesis-room when it
+    ran once per block)."""
     from viewer.bake.kernels import gather_block
 
     t, m = origins.shape[:2]
@@ -172,7 +174,10 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
     block = max(1, min(t, constants.GATHER_BLOCK))
     fix = np.empty(block, dtype=np.int64)
     fix_x, fix_y = np.empty(block, dtype=np.float32), np.empty(block, dtype=np.float32)
+    fix_at = np.empty((block, 3), dtype=np.float32)
+    offset = float(gather["offset"][0]) if "offset" in gather else 0.0
     dirs = np.empty(3 * t, dtype=np.float32)
+    straddling = []
     for k in range(kk):
         # one product for all the rows, as before: BLAS's float32 results depend on how the rows are cut
         d_all = np.matmul(frame, local[k], out=dirs).reshape(t, 3)
@@ -182,22 +187,26 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
             d = d_all[i0:i1]
             out = tracer.closest(origins[i0:i1, j], d)  # a strided view: embreex reads it in place
             rows = hits[first + k, a + i0:a + i1]
-            s = gather_block(out["primID"], out["u"], out["v"], out["Ng"], d, face_uv, row_of_texel, twin, res,
-                             free[i0:i1], back_count[i0:i1], fronts[i0:i1], rows, emit_face, emit[i0:i1], fix,
-                             fix_x, fix_y)
-            if s:  # hits on texels that straddle a wall: from a texel on the hit's side
+            s = gather_block(out["primID"], out["u"], out["v"], out["Ng"], d, origins, j, i0, out["tfar"], offset,
+                             face_uv, row_of_texel, twin, res, free[i0:i1], back_count[i0:i1], fronts[i0:i1], rows,
+                             emit_face, emit[i0:i1], fix, fix_x, fix_y, fix_at)
+            if s:  # hits on texels that straddle a wall: taken to the hit's side after the loop
                 fs = fix[:s]  # rows of the block
-                ng = out["Ng"][fs].astype(np.float64)
-                dd = d[fs]
-                ng *= -np.sign(np.einsum("ij,ij->i", dd, ng))[:, None] / np.maximum(
-                    np.linalg.norm(ng, axis=1), 1e-30)[:, None]
-                at = origins[i0:i1, j][fs] + dd * out["tfar"][fs, None] + ng * float(gather["offset"][0])
-                rows[fs] = resolve_straddling(tracer, gather, at.astype(np.float32), fix_x[:s].copy(),
-                                              fix_y[:s].copy(), -2 - rows[fs],
-                                              gather["face_charts"][out["primID"][fs], 0])  # -1: no hit
-                fronts[i0 + fs] += rows[fs] >= 0
+                straddling.append((np.full(s, first + k), i0 + fs, fix_at[:s].copy(), fix_x[:s].copy(),
+                                   fix_y[:s].copy(), -2 - rows[fs], out["primID"][fs]))
+    if straddling:  # one batch for the call: a texel on the hit's side, or -1 (no hit)
+        ray, row, at, xf, yf, slot, prim = (np.concatenate(x) for x in zip(*straddling))
+        found = resolve_straddling(tracer, gather, at, xf, yf, slot, gather["face_charts"][prim, 0])
+        hits[ray, a + row] = found
+        np.add.at(fronts, row, found >= 0)
     gather["back"][a:a + t] += back_count
     return free.astype(np.float32)
+
+
+def window_offsets(radius: int) -> np.ndarray:
+    """(C, 2) int (dy, dx): the offsets of a (2 radius + 1)^2 window without its centre."""
+    r = int(radius)
+    return np.array([(dy, dx) for dy in range(-r, r + 1) for dx in range(-r, r + 1) if dy or dx], dtype=np.int64)
 
 
 def segments_blocked(tracer, a: np.ndarray, b: np.ndarray, chart: np.ndarray, face_charts: np.ndarray,
@@ -241,8 +250,6 @@ def resolve_straddling(tracer, gather: dict, points: np.ndarray, xf: np.ndarray,
     (segments_blocked), -1 where it sees none (the hit adds nothing). points (n, 3) float32 hit
     points offset toward the ray's side; xf, yf (n,) the hits' atlas texel coordinates; slot (n,)
     index into the straddlers' tables; chart (n,) the hit face's chart."""
-    from viewer.bake.bounce import window_offsets
-
     cand = gather["resolve_cand"][slot]  # (n, C) rows or -1
     radius = int(round((np.sqrt(cand.shape[1] + 1) - 1) / 2))
     offs = window_offsets(radius)

@@ -66,9 +66,10 @@ def fill_from_chart(valid: np.ndarray, xy: np.ndarray, chart: np.ndarray) -> np.
     Only a valid texel with a 4-neighbour that is not a valid texel of its chart can be the nearest
     (or an equally near) one to any texel: the step from a valid texel v toward a texel q along the
     larger of |dx|, |dy| lands nearer to q, so were that neighbour valid, v would not be nearest. A
-    KD-tree of those border texels (the chart as a third axis, so far apart that any texel of the
-    own chart is nearer than any of another) finds the nearest few; their integer squared
-    distances and atlas indices settle ties exactly (more are asked for where all found tie)."""
+    KD-tree of those border texels (each chart moved along x by its number times four atlas
+    widths, so that any texel of the own chart is nearer than any of another) finds the nearest
+    few; their integer squared distances and atlas indices settle ties exactly (more are asked for
+    where all that were found tie)."""
     from scipy.spatial import cKDTree
 
     t = len(valid)
@@ -79,39 +80,38 @@ def fill_from_chart(valid: np.ndarray, xy: np.ndarray, chart: np.ndarray) -> np.
     x, y = xy[:, 0].astype(np.int64), xy[:, 1].astype(np.int64)
     c = np.asarray(chart, dtype=np.int64)
     w = int(x.max()) + 1
-    index = y * w + x  # atlas order
     code = np.zeros((int(y.max()) + 3, w + 2), dtype=np.int32)  # chart + 1 of each valid texel, padded
-    code[y[valid] + 1, x[valid] + 1] = c[valid] + 1
+    at = (y + 1) * (w + 2) + (x + 1)
+    code.reshape(-1)[at[valid]] = c[valid] + 1
     inner = code[1:-1, 1:-1]
     border = (inner != code[1:-1, :-2]) | (inner != code[1:-1, 2:]) | (inner != code[:-2, 1:-1]) \
         | (inner != code[2:, 1:-1])
     border &= inner > 0
-    row = np.zeros(inner.shape, dtype=np.int64)
-    row[y, x] = np.arange(t)
-    cand = row[border]
+    row = np.zeros(code.shape, dtype=np.int32)
+    row.reshape(-1)[at] = np.arange(t, dtype=np.int32)
+    cand = row[1:-1, 1:-1][border].astype(np.int64)
     big = 4.0 * float(max(x.max(), y.max()) + 1)
 
     def points(i):
-        return np.column_stack([x[i], y[i], c[i] * big]).astype(np.float64)
+        return np.column_stack([x[i] + c[i] * big, y[i]]).astype(np.float64)
 
     tree = cKDTree(points(cand))
-    todo = np.arange(len(bad))
+    todo = bad
     k = min(4, len(cand))
     while len(todo):
-        q = bad[todo]
-        _, near = tree.query(points(q), k=k)
-        near = cand[near.reshape(len(q), k)]
-        d2 = (x[near] - x[q, None]) ** 2 + (y[near] - y[q, None]) ** 2
-        d2[c[near] != c[q, None]] = np.iinfo(np.int64).max  # another chart: not a candidate
+        _, near = tree.query(points(todo), k=k)
+        near = cand[near.reshape(len(todo), k)]
+        d2 = (x[near] - x[todo, None]) ** 2 + (y[near] - y[todo, None]) ** 2
+        d2[c[near] != c[todo, None]] = np.iinfo(np.int64).max  # another chart: not a candidate
         best = d2.min(axis=1)
         tied = d2 == best[:, None]
-        pick = np.where(tied, index[near], np.iinfo(np.int64).max).argmin(axis=1)
-        src = near[np.arange(len(q)), pick]
+        pick = np.where(tied, y[near] * w + x[near], np.iinfo(np.int64).max).argmin(axis=1)
+        src = near[np.arange(len(todo)), pick]
         found = best < np.iinfo(np.int64).max
         # all k found tie: more may tie beyond them (unless every candidate has been seen)
         more = found & tied[:, -1] & (k < len(cand))
         done = found & ~more
-        fill[q[done]] = src[done]
+        fill[todo[done]] = src[done]
         todo = todo[more]
         k = min(2 * k, len(cand))
     return fill

@@ -160,7 +160,7 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
     count = np.uint8 if kk < 256 else np.int32  # per-call counters
     free = np.zeros(t, dtype=count)
     back_count = np.zeros(t, dtype=count)
-    fronts = gather["fronts"][a:a + t] if "fronts" in gather else np.zeros(t, dtype=np.int32)
+    fronts = np.zeros(t, dtype=count)
     row_of_texel = gather["row_of_texel"]
     none3 = np.zeros((0, 3), dtype=np.float32)
     emit_face = gather.get("face_emit")
@@ -198,8 +198,10 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
         ray, row, at, xf, yf, slot, prim = (np.concatenate(x) for x in zip(*straddling))
         found = resolve_straddling(tracer, gather, at, xf, yf, slot, gather["face_charts"][prim, 0])
         hits[ray, a + row] = found
-        np.add.at(fronts, row, found >= 0)
+        np.add.at(fronts, row, (found >= 0).astype(count))
     gather["back"][a:a + t] += back_count
+    if "fronts" in gather:
+        gather["fronts"][a:a + t] += fronts
     return free.astype(np.float32)
 
 

@@ -218,7 +218,6 @@ def _reference_gather(tracer, origins, frame, local, first, gather, a):
     t, m = origins.shape[:2]
     free = np.zeros(t, dtype=np.int32)
     face_uv, twin, res = gather["face_uv"], gather.get("face_twin"), int(gather["resolution"])
-    row_of_texel = gather["row_of_texel"]
     for k in range(len(local)):
         d = (frame @ local[k]).reshape(t, 3)
         out = tracer.closest(np.ascontiguousarray(origins[:, (first + k) % m]), d)
@@ -236,7 +235,7 @@ def _reference_gather(tracer, origins, frame, local, first, gather, a):
         c = face_uv[p]
         x = np.clip((c[:, 0] + c[:, 1] * u + c[:, 2] * v).astype(np.int32), 0, res - 1)
         y = np.clip((c[:, 3] + c[:, 4] * u + c[:, 5] * v).astype(np.int32), 0, res - 1)
-        gather["hits"][first + k, a:a + t] = np.where(front, row_of_texel[y * res + x], -1)
+        gather["hits"][first + k, a:a + t] = np.where(front, y * res + x, -1)
         gather["back"][a:a + t] += is_back
         if gather.get("face_emit") is not None:
             gather["emit"][a:a + t] += gather["face_emit"][p] * front[:, None]
@@ -336,8 +335,8 @@ def test_fill_from_chart_is_the_nearest_valid_texel_of_the_chart_ties_to_the_fir
 
 def test_build_operator_is_the_plain_sparse_matrix_of_the_hits():
     """The CSR operator (compiled loops on threads, counts as traced or counted afresh) is the one
-    scipy builds from the plain list of (texel, hit texel) pairs in ray order, divided by M, with
-    the rows of texels inside geometry (more than BACKFACE_INVALID back hits) empty."""
+    scipy builds from the plain list of (texel, hit texel's row) pairs in ray order, divided by M,
+    with the rows of texels inside geometry (more than BACKFACE_INVALID back hits) empty."""
     import scipy.sparse
 
     from viewer.bake.bounce import build_operator
@@ -345,7 +344,8 @@ def test_build_operator_is_the_plain_sparse_matrix_of_the_hits():
     rng = np.random.default_rng(8)
     m, res = 16, 400
     t = 150_000  # enough rows for two threads
-    hits = np.where(rng.random((m, t)) < 0.3, rng.integers(0, t, (m, t)), -1).astype(np.int32)
+    hits = np.where(rng.random((m, t)) < 0.3, rng.integers(0, res * res, (m, t)), -1).astype(np.int32)  # texels
+    row_of_texel = rng.integers(0, t, res * res).astype(np.int32)
     back = rng.integers(0, m // 2 + 1, t).astype(np.int32)
     texels = rng.permutation(res * res)[:t]
     chart = (texels % res) // 100
@@ -353,13 +353,13 @@ def test_build_operator_is_the_plain_sparse_matrix_of_the_hits():
     rows, ks = np.nonzero(hits.T >= 0)  # row-major: each texel's hits in ray order
     keep = ~invalid[rows]
     plain = scipy.sparse.csr_matrix((np.full(keep.sum(), 1.0 / m, dtype=np.float32),
-                                     hits.T[rows[keep], ks[keep]], np.r_[0, np.cumsum(
+                                     row_of_texel[hits.T[rows[keep], ks[keep]]], np.r_[0, np.cumsum(
                                          np.bincount(rows[keep], minlength=t))]), shape=(t, t))
     for fronts in (True, False):
         traced = {"hits": hits, "back": back}
         if fronts:
             traced["fronts"] = (hits >= 0).sum(axis=0).astype(np.int32)
-        g = build_operator(traced, m, texels, chart, res)
+        g = build_operator(traced, m, texels, chart, res, row_of_texel)
         assert np.array_equal(g.operator.indptr, plain.indptr) and np.array_equal(g.operator.indices, plain.indices)
         assert np.array_equal(g.operator.data, plain.data) and g.operator.data.dtype == np.float32
         assert np.array_equal(g.invalid, invalid) and invalid.any() and not invalid.all()

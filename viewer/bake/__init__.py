@@ -423,7 +423,7 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
             t0 = time.perf_counter()
             traced = tracer.gather_result(copy=False)  # the operator is built before the pool closes
             operator = bounce.build_operator(traced, settings.sky_rays, g.texels[order], texel_chart[g.texels][order],
-                                             res)
+                                             res, tables["row_of_texel"])
             del traced
             stats.gather_s = time.perf_counter() - t0
             if links is not None:  # the denoise averages neither across walls nor straddling or invalid texels

@@ -118,9 +118,10 @@ def fill_from_chart(valid: np.ndarray, xy: np.ndarray, chart: np.ndarray) -> np.
 
 
 def gather_tables(scene, atlas_uv: np.ndarray, resolution: int, row_of_texel: np.ndarray, rays: int) -> dict:
-    """What the tracing processes need to turn a hit into a texel row (raytrace.gather_free_count):
-    per face the affine map barycentrics (u, v) -> atlas texel coordinates, the row of every atlas
-    texel's nearest covered texel and the double-sided twins (face_twins). No per-face emission
+    """What the tracing processes need to turn a hit into an atlas texel (raytrace.gather_free_count):
+    per face the affine map barycentrics (u, v) -> atlas texel coordinates and the double-sided
+    twins (face_twins); and the row of every atlas texel's nearest covered texel (build_operator
+    turns the hit texels into rows with it; the straddlers' slots are found through it). No per-face emission
     ("face_emit" is None): the operator's columns name the hit texels, and emission.py weighs the
     emitter texels among them. resolve_tables adds what takes hits on straddling texels to the
     hit's side."""
@@ -162,12 +163,15 @@ def face_twins(scene) -> np.ndarray | None:
     return twin if (twin >= 0).any() else None
 
 
-def build_operator(result: dict, rays: int, texels: np.ndarray, chart: np.ndarray, resolution: int) -> Gather:
+def build_operator(result: dict, rays: int, texels: np.ndarray, chart: np.ndarray, resolution: int,
+                   row_of_texel: np.ndarray) -> Gather:
     """The gather's operator from the traced hits (TracePool.gather_result: hits (M, T), ray k of
-    texel i at hits[k, i]), in the tracer's row order. texels (T,) flat atlas index of each row;
-    chart (T,) its chart. A row's entries are its front hits in ray order; rows of texels inside
-    geometry are left empty. The CSR arrays are filled by compiled loops (kernels.counts_per_row,
-    kernels.csr_rows) on threads, a share of the rows each, while this thread finds the fill."""
+    texel i at hits[k, i], the atlas texel it hit or -1), in the tracer's row order. texels (T,)
+    flat atlas index of each row; chart (T,) its chart; row_of_texel (H*W,) the row of each atlas
+    texel's nearest covered texel (gather_tables). A row's entries are its front hits in ray
+    order, as rows; rows of texels inside geometry are left empty. The CSR arrays are filled by
+    compiled loops (kernels.counts_per_row, csr_rows, to_rows) on threads, a share of the rows each,
+    while this thread finds the fill."""
     from concurrent.futures import ThreadPoolExecutor
 
     from viewer.bake import kernels
@@ -194,8 +198,13 @@ def build_operator(result: dict, rays: int, texels: np.ndarray, chart: np.ndarra
         indptr = np.zeros(t + 1, dtype=np.int64)
         np.cumsum(counts, out=indptr[1:])
         indices = np.empty(int(indptr[-1]) + 1, dtype=np.int32)  # and a scratch slot (csr_rows)
-        jobs = [pool.submit(kernels.csr_rows, hits, keep_row, indptr, indices, bounds[i], bounds[i + 1])
-                for i in range(parts)]
+        table = np.ascontiguousarray(row_of_texel, dtype=np.int32)
+
+        def share(i):
+            kernels.csr_rows(hits, keep_row, indptr, indices, bounds[i], bounds[i + 1])
+            kernels.to_rows(indices, table, indptr[bounds[i]], indptr[bounds[i + 1]])
+
+        jobs = [pool.submit(share, i) for i in range(parts)]
         fill = fill_from_chart(keep_row, xy, chart)
         for job in jobs:
             job.result()
@@ -327,9 +336,9 @@ def resolve_tables(links: TexelLinks, g, rank: np.ndarray, resolution: int, char
     rows of the texels of its window (STRADDLE_WINDOW, window_offsets order) of the same chart
     that do not straddle (-1 elsewhere); "centre" (T, 3) every row's centre point; "face_charts"
     (charts, face_charts) and "offset" (1,) the ray offset; with ``row_of_texel`` (H*W,) (gather_tables)
-    also that table with the atlas texels whose nearest covered texel straddles coded -2 - slot (the
-    tracing loop finds them among its hits' rows by their sign, raytrace.gather_free_count). Empty
-    where no texel straddles."""
+    also "straddle_bits", one bit per atlas texel (np.packbits, little bit order): its nearest
+    covered texel straddles (the tracing loop's test of its front hits, kernels.gather_block: 128 KB
+    at 1024^2, where a table of rows would be 4 MB). Empty where no texel straddles."""
     res = int(resolution)
     texels = g.texels
     t = len(texels)
@@ -353,8 +362,7 @@ def resolve_tables(links: TexelLinks, g, rank: np.ndarray, resolution: int, char
            "resolve_texel": texels[s].astype(np.int32), "centre": centre,
            "face_charts": np.ascontiguousarray(charts, dtype=np.int32), "offset": np.array([offset], dtype=np.float32)}
     if row_of_texel is not None:
-        slot = resolve[row_of_texel]
-        out["row_of_texel"] = np.where(slot >= 0, -2 - slot, row_of_texel).astype(np.int32)
+        out["straddle_bits"] = np.packbits(resolve[row_of_texel] >= 0, bitorder="little")
     return out
 
 

@@ -21,35 +21,37 @@ from numba import njit
 
 
 @njit(cache=True, nogil=True, boundscheck=False)
-def gather_block(prim, u, v, ng, d, origins, j, i0, tfar, offset, face_uv, row_of_texel, twin, res, free, back,
-                 fronts, rows, emit_face, emit, fix, fix_x, fix_y, fix_at):  # pragma: no cover - compiled
+def gather_block(prim, u, v, ng, d, origins, j, i0, tfar, offset, face_uv, straddle_bits, twin, res, free, back,
+                 fronts, texels, emit_face, emit, fix, fix_x, fix_y, fix_at):  # pragma: no cover - compiled
     """One block of gather rays after Embree's closest-hit query, in place.
 
     prim (n,) int32 primID (-1: miss; a back hit on a face with a twin becomes the twin, u and v
     swapped); u, v (n,) float32; ng (n, 3) float32 geometric normals; d (n, 3) float32 directions;
     origins (T, M, 3) float32 the texels' ray origins, ray i of the block leaving from
     origins[i0 + i, j]; tfar (n,) float32 the hits' distances; offset (metres);
-    face_uv (F, 6) float32 (texel x = c0 + c1 u + c2 v, y = c3 + c4 u + c5 v); row_of_texel (H*W,)
-    int32 (negative: a straddling texel's code, raytrace.gather_free_count); twin (F,) int32 or
-    an empty array (no twins); res W. Adds 1 to free[i] on a miss and to back[i] on a back hit
-    and to fronts[i] on a front hit on a texel that is not coded (all three (n,) counters of one
-    integer type); writes rows[i] (n,) int32: the hit texel's row (or its negative code), -1 for
-    a miss or a back hit; adds emit_face[prim] (F, 3) float32 to emit[i]
-    (n, 3) float32 for a front hit where emit_face has rows. Returns s, the number of front hits on
-    coded (straddling) texels: fix[:s] their indices in the block, fix_x, fix_y[:s] their atlas
-    texel coordinates (before truncation), fix_at[:s] (3,) float32 the hit points moved ``offset``
-    off the face toward the ray's side (in float64, as numpy did it: o + d tfar in float32, then
-    the unit normal turned against d, times offset)."""
+    face_uv (F, 6) float32 (texel x = c0 + c1 u + c2 v, y = c3 + c4 u + c5 v); straddle_bits
+    (H*W/8,) uint8, a bit per atlas texel whose nearest covered texel straddles a wall (little
+    bit order; an empty array: none does); twin (F,) int32 or an empty array (no twins); res W.
+    Adds 1 to free[i] on a miss, to back[i] on a back hit and to fronts[i] on a front hit on a
+    texel whose bit is not set (all three (n,) counters of one integer type); writes texels[i] (n,)
+    int32: the flat atlas index y W + x of the texel a front hit lands on, -1 for a miss or a back
+    hit; adds emit_face[prim] (F, 3) float32 to emit[i] (n, 3) float32 for a front hit where
+    emit_face has rows. Returns s, the number of front hits on texels whose bit is set: fix[:s]
+    their indices in the block, fix_x, fix_y[:s] their atlas texel coordinates (before
+    truncation), fix_at[:s] (3,) float32 the hit points moved ``offset`` off the face toward the
+    ray's side (in float64, as numpy did it: o + d tfar in float32, then the unit normal turned
+    against d, times offset)."""
     n = prim.shape[0]
     top = res - 1
     twins = twin.shape[0] > 0
     emits = emit_face.shape[0] > 0
+    straddlers = straddle_bits.shape[0] > 0
     s = 0
     for i in range(n):
         p = prim[i]
         if p < 0:
             free[i] += 1
-            rows[i] = -1
+            texels[i] = -1
             continue
         # d . Ng summed left to right in float32, as einsum("ij,ij->i") does
         dot = d[i, 0] * ng[i, 0] + d[i, 1] * ng[i, 1]
@@ -63,7 +65,7 @@ def gather_block(prim, u, v, ng, d, origins, j, i0, tfar, offset, face_uv, row_o
                 v[i] = t
             else:
                 back[i] += 1
-                rows[i] = -1
+                texels[i] = -1
                 continue
         # x = (c1 u + c0) + c2 v, the order of the complex64 sums of the numpy mapping
         x = face_uv[p, 1] * u[i] + face_uv[p, 0]
@@ -72,9 +74,9 @@ def gather_block(prim, u, v, ng, d, origins, j, i0, tfar, offset, face_uv, row_o
         y = y + face_uv[p, 5] * v[i]
         ix = min(max(np.int32(x), 0), top)  # truncation toward zero, as astype(np.int32)
         iy = min(max(np.int32(y), 0), top)
-        r = row_of_texel[iy * res + ix]
-        rows[i] = r
-        if r < 0:
+        texel = iy * res + ix
+        texels[i] = texel
+        if straddlers and (straddle_bits[texel >> 3] >> (texel & 7)) & 1:
             fix[s] = i
             fix_x[s] = x
             fix_y[s] = y
@@ -135,6 +137,15 @@ def csr_rows(hits, keep_row, indptr, indices, a, b):  # pragma: no cover - compi
                 pos[j] = p + 1 if ok else p
 
 
+@njit(cache=True, nogil=True, boundscheck=False)
+def to_rows(indices, row_of_texel, a, b):  # pragma: no cover - compiled
+    """indices[a:b] (atlas texels) -> row_of_texel[indices[a:b]], in place: one load after the other
+    that waits on none (in the tracing loop the same loads cost 5 ns a ray, measured on
+    thesis-room: a 4 MB table, read between Embree's queries)."""
+    for q in range(a, b):
+        indices[q] = row_of_texel[indices[q]]
+
+
 def warm() -> None:
     """Compile the gather's loops (or load them from numba's cache) for the argument types the bake
     passes (raytrace.gather_free_count: uint8 counters, int32 tables, float32 arrays, all
@@ -144,10 +155,11 @@ def warm() -> None:
     none3 = np.zeros((0, 3), dtype=np.float32)
     counter = np.zeros(1, dtype=np.uint8)
     gather_block(one_i - 1, one_f, one_f, vec3, vec3, np.zeros((1, 1, 3), dtype=np.float32), 0, 0, one_f, 0.0,
-                 np.zeros((1, 6), dtype=np.float32), one_i,
+                 np.zeros((1, 6), dtype=np.float32), np.zeros(1, dtype=np.uint8),
                  np.zeros(0, dtype=np.int32), 1, counter, counter.copy(), counter.copy(), one_i.copy(), none3, none3,
                  np.zeros(1, dtype=np.int64), one_f.copy(), one_f.copy(), vec3.copy())
     hits, keep = np.zeros((1, 1), dtype=np.int32), np.ones(1, dtype=bool)
+    to_rows(np.zeros(1, dtype=np.int32), one_i.copy(), 0, 1)
     counts = np.zeros(1, dtype=np.int64)
     counts_per_row(hits, keep, counts, 0, 1)
     csr_rows(hits, keep, np.array([0, 1], dtype=np.int64), np.zeros(2, dtype=np.int32), 0, 1)

@@ -271,7 +271,7 @@ class TracePool:
             if gather.get("face_emit") is not None:
                 self.gather["face_emit"] = np.ascontiguousarray(gather["face_emit"], dtype=np.float32)
                 self.gather["emit"] = np.zeros((t, 3), dtype=np.float32)
-            for key in ("resolve_cand", "resolve_texel", "centre", "face_charts", "offset"):
+            for key in ("straddle_bits", "resolve", "resolve_cand", "resolve_texel", "centre", "face_charts", "offset"):
                 if gather.get(key) is not None:  # hits on straddling texels (bounce.resolve_tables)
                     self.gather[key] = np.ascontiguousarray(gather[key])
             self.gathering = True

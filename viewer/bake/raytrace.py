@@ -136,21 +136,23 @@ def sky_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.nda
 def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.ndarray, first: int, gather: dict,
                       a: int = 0) -> np.ndarray:
     """sky_free_count with closest-hit rays that also record the bounce light's gather: for ray
-    k of the set (global index first + k), gather["hits"][first + k, a + i] = the row (tracer order)
-    of the covered texel the ray from texel a + i first hits on a front face, -1 for a miss or a back
-    face; gather["back"][a + i] += back-face hits; gather["fronts"][a + i] (optional) += the hits
-    recorded (those not -1); gather["emit"][a + i] += the hit face's emission.
-    ``gather`` also holds the hit -> texel tables: "face_uv" (F, 6) float32 texel x = c0 + c1 u + c2 v,
-    y = c3 + c4 u + c5 v; "row_of_texel" (H*W,) int32, the row of each atlas texel's nearest covered
-    texel, or -2 - s where that texel straddles a wall (s: its slot in the straddlers' tables,
-    bounce.resolve_tables; those hits go to resolve_straddling); "resolution" W; "face_emit" (F, 3)
-    float32 or None; "face_twin" (F,) int32 (optional, bounce.face_twins).
+    k of the set (global index first + k), gather["hits"][first + k, a + i] = the atlas texel
+    (flat index y W + x) that the ray from texel a + i first hits on a front face (a hit on a
+    straddling texel: the texel of its window on the hit's side, resolve_straddling), -1 for a
+    miss, a back face or a straddler's hit that sees no texel; gather["back"][a + i] += back-face
+    hits; gather["fronts"][a + i] (optional) += the hits recorded (those not -1); gather["emit"][a +
+    i] += the hit face's emission. ``gather`` also holds the hit -> texel tables: "face_uv" (F, 6)
+    float32 texel x = c0 + c1 u + c2 v, y = c3 + c4 u + c5 v; "resolution" W; "face_emit" (F, 3)
+    float32 or None; "face_twin" (F,) int32 (optional, bounce.face_twins); where texels straddle
+    walls, the tables of bounce.resolve_tables ("straddle_bits", "resolve", ...) and "row_of_texel"
+    (H*W,) int32 (gather_tables; the row of each atlas texel's nearest covered texel).
 
     Per ray this is Embree's closest-hit query, one BLAS product for the directions (over all the
     call's rows at once: BLAS's float32 results depend on how the rows are cut) and one compiled
     loop over each block of GATHER_BLOCK rays for the rest (kernels.gather_block: the tests, the
-    twins, the map to texels, bit for bit the numpy mapping it replaced). Hits on straddling texels
-    (negative codes) are taken to the hit's side after the loop, all of the call's at once
+    twins, the map to texels, bit for bit the numpy mapping it replaced; the hit texels' rows are
+    looked up later, bounce.build_operator). Hits on straddling texels are taken to the hit's side
+    after the loop, all of the call's at once
     (resolve_straddling: its Python and numpy work per batch cost 7 ns a ray on thesis-room when it
     ran once per block)."""
     from viewer.bake.kernels import gather_block
@@ -161,7 +163,8 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
     free = np.zeros(t, dtype=count)
     back_count = np.zeros(t, dtype=count)
     fronts = np.zeros(t, dtype=count)
-    row_of_texel = gather["row_of_texel"]
+    straddle_bits = gather.get("straddle_bits")
+    straddle_bits = np.zeros(0, dtype=np.uint8) if straddle_bits is None else straddle_bits
     none3 = np.zeros((0, 3), dtype=np.float32)
     emit_face = gather.get("face_emit")
     emit_face = none3 if emit_face is None else np.ascontiguousarray(emit_face, dtype=np.float32)
@@ -186,16 +189,17 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
             i1 = min(t, i0 + block)
             d = d_all[i0:i1]
             out = tracer.closest(origins[i0:i1, j], d)  # a strided view: embreex reads it in place
-            rows = hits[first + k, a + i0:a + i1]
+            texels = hits[first + k, a + i0:a + i1]
             s = gather_block(out["primID"], out["u"], out["v"], out["Ng"], d, origins, j, i0, out["tfar"], offset,
-                             face_uv, row_of_texel, twin, res, free[i0:i1], back_count[i0:i1], fronts[i0:i1], rows,
-                             emit_face, emit[i0:i1], fix, fix_x, fix_y, fix_at)
+                             face_uv, straddle_bits, twin, res, free[i0:i1], back_count[i0:i1], fronts[i0:i1],
+                             texels, emit_face, emit[i0:i1], fix, fix_x, fix_y, fix_at)
             if s:  # hits on texels that straddle a wall: taken to the hit's side after the loop
                 fs = fix[:s]  # rows of the block
                 straddling.append((np.full(s, first + k), i0 + fs, fix_at[:s].copy(), fix_x[:s].copy(),
-                                   fix_y[:s].copy(), -2 - rows[fs], out["primID"][fs]))
+                                   fix_y[:s].copy(), texels[fs], out["primID"][fs]))
     if straddling:  # one batch for the call: a texel on the hit's side, or -1 (no hit)
-        ray, row, at, xf, yf, slot, prim = (np.concatenate(x) for x in zip(*straddling))
+        ray, row, at, xf, yf, texel, prim = (np.concatenate(x) for x in zip(*straddling))
+        slot = gather["resolve"][gather["row_of_texel"][texel]]
         found = resolve_straddling(tracer, gather, at, xf, yf, slot, gather["face_charts"][prim, 0])
         hits[ray, a + row] = found
         np.add.at(fronts, row, (found >= 0).astype(count))
@@ -247,9 +251,10 @@ def segments_blocked(tracer, a: np.ndarray, b: np.ndarray, chart: np.ndarray, fa
 
 def resolve_straddling(tracer, gather: dict, points: np.ndarray, xf: np.ndarray, yf: np.ndarray,
                        slot: np.ndarray, chart: np.ndarray) -> np.ndarray:
-    """Rows for gather hits that landed on straddling texels (bounce.resolve_tables): the texel of
-    the straddler's window nearest to the hit (in the atlas) whose centre the hit point sees
-    (segments_blocked), -1 where it sees none (the hit adds nothing). points (n, 3) float32 hit
+    """Atlas texels (flat y W + x) for gather hits that landed on straddling texels
+    (bounce.resolve_tables): the texel of the straddler's window nearest to the hit (in the atlas)
+    whose centre the hit point sees (segments_blocked), -1 where it sees none (the hit adds
+    nothing). points (n, 3) float32 hit
     points offset toward the ray's side; xf, yf (n,) the hits' atlas texel coordinates; slot (n,)
     index into the straddlers' tables; chart (n,) the hit face's chart."""
     cand = gather["resolve_cand"][slot]  # (n, C) rows or -1
@@ -262,15 +267,17 @@ def resolve_straddling(tracer, gather: dict, points: np.ndarray, xf: np.ndarray,
     dist = (cx - xf[:, None]) ** 2 + (cy - yf[:, None]) ** 2
     dist[cand < 0] = np.inf
     order = np.argsort(dist, axis=1, kind="stable")
+    step = offs[:, 0] * res + offs[:, 1]  # the window's texels, in the atlas
     out = np.full(len(slot), -1, dtype=np.int32)
     todo = np.arange(len(slot))
     for j in range(cand.shape[1]):
-        c = cand[todo, order[todo, j]]
-        todo, c = todo[c >= 0], c[c >= 0]  # sorted: once a hit has no candidate left it has none after
+        o = order[todo, j]
+        c = cand[todo, o]
+        todo, c, o = todo[c >= 0], c[c >= 0], o[c >= 0]  # sorted: once a hit has no candidate left it has none after
         if not len(todo):
             break
         blocked = segments_blocked(tracer, points[todo], gather["centre"][c], chart[todo], gather["face_charts"])
-        out[todo[~blocked]] = c[~blocked]
+        out[todo[~blocked]] = texel[todo[~blocked]] + step[o[~blocked]]
         todo = todo[blocked]
     return out
 

@@ -56,9 +56,10 @@ EMISSION_NEAR_TEXELS = 2.0  # texel sizes (receiver's + emitter's): the light sa
 #                             q^2 / (q^2 + this^2), q = distance / sizes, leaving the near field to the gather.
 #                             Furnace (E0 exact), mean error at 64^2 / 128^2: 0: -1.7 / -0.8 %, 1: -0.3 / +0.0 %,
 #                             2: -0.0 / +0.15 % (95th percentile 3 %), 4: +0.05 / +0.15 % with more noise
-GATHER_BLOCK = 32768  # rays; the gather maps its hits to texels this many at a time, so that its
-#                       temporaries stay in a core's cache (measured on thesis-room and zdm2: 8k-32k alike;
-#                       64k and more 1.5-2x slower, whole rows 10-20 % slower)
+GATHER_BLOCK = 32768  # rays; the gather traces and maps its hits this many at a time (one Embree call and
+#                       one compiled loop a block: kernels.gather_block). Measured on thesis-room, one
+#                       process: 8k-128k alike within the noise (75-78 % of the time inside Embree); with
+#                       numpy's passes it was 8k-32k alike, 64k and more 1.5-2x slower
 
 # --- Lighting model (linear light; 1.0 is the brightest storable value) -----------------
 # L(texel, p) = SUN_RGB * max(N . toward_sun(p), 0) * visibility

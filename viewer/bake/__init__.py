@@ -132,9 +132,10 @@ class BakeStats:
     raw_sun_s: float = 0.0  # ... and their wall time
     raw_sky_rays: int = 0
     raw_sky_s: float = 0.0
-    gather_s: float = 0.0  # the bounce light's gather rays (tracing and the operator)
+    gather_s: float = 0.0  # the bounce light's operator built from the gather's hits (their rays: sky_s)
     gather_rays: int = 0
-    gather_embree_s: float = 0.0  # of gather_s, inside Embree's closest-hit queries
+    gather_embree_s: float = 0.0  # of sky_s, inside Embree's closest-hit queries
+    gather_warm_s: float = 0.0  # the gather's compiled loops loaded (or compiled) as the pool started
     bounce_s: float = 0.0  # the bounces on the coefficient layers, the denoise and the fill
     links_s: float = 0.0  # the links between texels and the straddling texels (bounce.texel_links)
     links_rays: int = 0
@@ -401,6 +402,7 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
     with TracePool(triangles, origins, frame, workers=workers, gather=tables,
                    sun_bits=settings.sun_transitions) as tracer:
         del origins  # the pool holds them (in shared memory when it has helpers)
+        stats.gather_warm_s = tracer.warm_s
         if tracer.note:
             print(f"dynlight: warning: {tracer.note}", file=sys.stderr)
         finder = None

@@ -70,6 +70,11 @@ def fill_from_chart(valid: np.ndarray, xy: np.ndarray, chart: np.ndarray) -> np.
     widths, so that any texel of the own chart is nearer than any of another) finds the nearest
     few; their integer squared distances and atlas indices settle ties exactly (more are asked for
     where all that were found tie)."""
+    return _fill(valid, xy[:, 0].astype(np.int64), xy[:, 1].astype(np.int64), chart)
+
+
+def _fill(valid: np.ndarray, x: np.ndarray, y: np.ndarray, chart: np.ndarray) -> np.ndarray:
+    """fill_from_chart with the texel coordinates apart: x, y (T,) int64."""
     from scipy.spatial import cKDTree
 
     t = len(valid)
@@ -77,7 +82,6 @@ def fill_from_chart(valid: np.ndarray, xy: np.ndarray, chart: np.ndarray) -> np.
     bad = np.flatnonzero(~valid)
     if not len(bad) or not valid.any():
         return fill
-    x, y = xy[:, 0].astype(np.int64), xy[:, 1].astype(np.int64)
     c = np.asarray(chart, dtype=np.int64)
     w = int(x.max()) + 1
     code = np.zeros((int(y.max()) + 3, w + 2), dtype=np.int32)  # chart + 1 of each valid texel, padded
@@ -184,7 +188,7 @@ def build_operator(result: dict, rays: int, texels: np.ndarray, chart: np.ndarra
     invalid = backface > constants.BACKFACE_INVALID
     keep_row = ~invalid  # rows of texels inside geometry are dropped (their light comes from `fill`)
     res = int(resolution)
-    xy = np.column_stack([texels % res, texels // res])
+    texels = np.asarray(texels, dtype=np.int64)
     parts = max(1, min(cores(), t // 65536))
     bounds = np.linspace(0, t, parts + 1).astype(np.int64)
     with ThreadPoolExecutor(parts) as pool:
@@ -200,18 +204,21 @@ def build_operator(result: dict, rays: int, texels: np.ndarray, chart: np.ndarra
         indices = np.empty(int(indptr[-1]) + 1, dtype=np.int32)  # and a scratch slot (csr_rows)
         table = np.ascontiguousarray(row_of_texel, dtype=np.int32)
 
+        data = np.empty(len(indices) - 1, dtype=np.float32)
+
         def share(i):
             kernels.csr_rows(hits, keep_row, indptr, indices, bounds[i], bounds[i + 1])
-            kernels.to_rows(indices, table, indptr[bounds[i]], indptr[bounds[i + 1]])
+            a, b = indptr[bounds[i]], indptr[bounds[i + 1]]
+            kernels.to_rows(indices, table, a, b)
+            kernels.set_all(data, np.float32(1.0 / rays), a, b)
 
         jobs = [pool.submit(share, i) for i in range(parts)]
-        fill = fill_from_chart(keep_row, xy, chart)
+        fill = _fill(keep_row, texels % res, texels // res, chart)
         for job in jobs:
             job.result()
     indices = indices[:-1]
     if indptr[-1] < np.iinfo(np.int32).max:
         indptr = indptr.astype(np.int32)
-    data = np.full(len(indices), 1.0 / rays, dtype=np.float32)
     op = scipy.sparse.csr_matrix((data, indices, indptr), shape=(t, t))
     if "emit" in result:
         emission = (result["emit"] / np.float32(rays)).astype(np.float32)[fill]

@@ -146,6 +146,13 @@ def to_rows(indices, row_of_texel, a, b):  # pragma: no cover - compiled
         indices[q] = row_of_texel[indices[q]]
 
 
+@njit(cache=True, nogil=True, boundscheck=False)
+def set_all(out, value, a, b):  # pragma: no cover - compiled
+    """out[a:b] = value, without the GIL (numpy's fill holds it)."""
+    for q in range(a, b):
+        out[q] = value
+
+
 def warm() -> None:
     """Compile the gather's loops (or load them from numba's cache) for the argument types the bake
     passes (raytrace.gather_free_count: uint8 counters, int32 tables, float32 arrays, all
@@ -160,6 +167,7 @@ def warm() -> None:
                  np.zeros(1, dtype=np.int64), one_f.copy(), one_f.copy(), vec3.copy())
     hits, keep = np.zeros((1, 1), dtype=np.int32), np.ones(1, dtype=bool)
     to_rows(np.zeros(1, dtype=np.int32), one_i.copy(), 0, 1)
+    set_all(one_f.copy(), np.float32(1.0), 0, 1)
     counts = np.zeros(1, dtype=np.int64)
     counts_per_row(hits, keep, counts, 0, 1)
     csr_rows(hits, keep, np.array([0, 1], dtype=np.int64), np.zeros(2, dtype=np.int32), 0, 1)

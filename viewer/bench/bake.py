@@ -5,6 +5,16 @@ bake, a few samples' sun rays and a chunk of its sky rays are traced again back 
 nothing else to do in between (wall clock, ``time.perf_counter``). The bake's own rate divides
 all its rays by the wall time of the whole tracing stages (ray setup, lighting, encoding,
 dilation included). The time inside ``EmbreeScene.run`` of every tracing process is reported too.
+
+The gather (bounce light) has a ratio of its own, ``gather.throughput_ratio``: its closest-hit
+rays over the wall time of the sky + gather stage (the rays' directions, the tests, the map of
+each hit to its texel, the straddling texels' hits taken to the hit's side and their segments,
+the pool's hand-outs) plus the operator's build (the CSR arrays, the rows of the hit texels, the
+fill of the texels inside geometry), against the same rays over the time inside ``run()``
+(averaged over the processes: a stricter yardstick than the calibration, which times the ray
+setup with the rays). Not in it: the pool's start, where the compiled loops of the gather are
+loaded from numba's cache, or compiled on a first run (``gather.warm_s``, reported apart), as the
+processes build their Embree scenes.
 """
 
 from __future__ import annotations
@@ -56,7 +66,10 @@ def run_bake_benchmark(scene_spec: str, settings, json_path: Path | None, progre
         "gather": {"rays": s.gather_rays, "stage_s": s.sky_s + s.gather_s if s.gather_rays else 0.0,
                    "inside_run_s": s.gather_embree_s,
                    "rays_per_s": s.gather_rays / (s.sky_s + s.gather_s) if s.gather_rays else 0.0,
-                   "inside_run_rays_per_s": s.gather_rays / s.gather_embree_s if s.gather_embree_s else 0.0},
+                   "inside_run_rays_per_s": s.gather_rays / s.gather_embree_s if s.gather_embree_s else 0.0,
+                   # the stage's rate over the rate inside run(): Embree's share of the stage's wall time
+                   "throughput_ratio": s.gather_embree_s / (s.sky_s + s.gather_s) if s.gather_rays else 0.0,
+                   "operator_s": s.gather_s, "warm_s": s.gather_warm_s},
         "bounces": settings.bounces,
         # the emission's light samples: occlusion rays toward emitter points (none without emitters)
         "emission": {"stage_s": s.emission_s, "light_rays": s.light_rays, "light_s": s.light_s,
@@ -96,8 +109,10 @@ def run_bake_benchmark(scene_spec: str, settings, json_path: Path | None, progre
                                f"to back on the same processes; {report['inside_run_rays_per_s'] / 1e6:.1f} M/s by "
                                "the time inside run())"),
         ("gather", (f"{s.gather_rays / 1e6:.1f} M closest-hit rays (the sky rays), "
-                    f"{report['gather']['rays_per_s'] / 1e6:.1f} M/s with the operator, "
-                    f"{report['gather']['inside_run_rays_per_s'] / 1e6:.1f} M/s inside run(); bounces "
+                    f"{report['gather']['rays_per_s'] / 1e6:.1f} M/s with the operator "
+                    f"({s.gather_s:.2f} s), {report['gather']['inside_run_rays_per_s'] / 1e6:.1f} M/s inside "
+                    f"run(): {report['gather']['throughput_ratio']:.0%} (goal >= 70%; compiled loops loaded in "
+                    f"{s.gather_warm_s:.2f} s as the pool started); bounces "
                     f"{settings.bounces} in {s.bounce_s:.1f} s, encode {s.encode_s:.1f} s; links "
                     f"{s.links_rays / 1e6:.1f} M segments in {s.links_s:.1f} s")
                    if s.gather_rays else "none (--bounces 0, no emission)"),

@@ -87,6 +87,9 @@ def test_bench_bake_reports_throughput(tmp_path):
     assert report["rays"]["total"] == report["rays"]["sun"] + report["rays"]["sky"] > 0
     assert 0 < report["throughput_ratio"] <= 1.0
     assert "embreex raw rays/s" in proc.stdout
+    gather = report["gather"]  # the default bake has bounce light: its gather's own ratio
+    assert gather["rays"] > 0 and 0 < gather["throughput_ratio"] <= 1.0 and gather["warm_s"] >= 0
+    assert abs(gather["throughput_ratio"] - gather["rays_per_s"] / gather["inside_run_rays_per_s"]) < 1e-9
 
 
 def test_help_and_version():

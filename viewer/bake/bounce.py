@@ -82,18 +82,13 @@ def _fill(valid: np.ndarray, x: np.ndarray, y: np.ndarray, chart: np.ndarray) ->
     bad = np.flatnonzero(~valid)
     if not len(bad) or not valid.any():
         return fill
+    from viewer.bake.kernels import border_texels
+
     c = np.asarray(chart, dtype=np.int64)
     w = int(x.max()) + 1
     code = np.zeros((int(y.max()) + 3, w + 2), dtype=np.int32)  # chart + 1 of each valid texel, padded
-    at = (y + 1) * (w + 2) + (x + 1)
-    code.reshape(-1)[at[valid]] = c[valid] + 1
-    inner = code[1:-1, 1:-1]
-    border = (inner != code[1:-1, :-2]) | (inner != code[1:-1, 2:]) | (inner != code[:-2, 1:-1]) \
-        | (inner != code[2:, 1:-1])
-    border &= inner > 0
-    row = np.zeros(code.shape, dtype=np.int32)
-    row.reshape(-1)[at] = np.arange(t, dtype=np.int32)
-    cand = row[1:-1, 1:-1][border].astype(np.int64)
+    cand = np.empty(t, dtype=np.int64)
+    cand = cand[:border_texels(x, y, c, valid, code, cand)]
     big = 4.0 * float(max(x.max(), y.max()) + 1)
 
     def points(i):

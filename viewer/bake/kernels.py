@@ -153,6 +153,28 @@ def set_all(out, value, a, b):  # pragma: no cover - compiled
         out[q] = value
 
 
+@njit(cache=True, nogil=True, boundscheck=False)
+def border_texels(x, y, chart, valid, code, out):  # pragma: no cover - compiled
+    """The valid texels with a 4-neighbour that is not a valid texel of their chart (bounce._fill):
+    their indices go to out[:n], in index order; returns n. x, y, chart (T,) int64, valid (T,) bool;
+    code (H + 2, W + 2) int32 zeros, filled here with chart + 1 of each valid texel (a margin of
+    zeros around the atlas)."""
+    t = x.shape[0]
+    for i in range(t):
+        if valid[i]:
+            code[y[i] + 1, x[i] + 1] = chart[i] + 1
+    n = 0
+    for i in range(t):
+        if valid[i]:
+            yy, xx = y[i] + 1, x[i] + 1
+            own = code[yy, xx]
+            if code[yy, xx - 1] != own or code[yy, xx + 1] != own or code[yy - 1, xx] != own \
+                    or code[yy + 1, xx] != own:
+                out[n] = i
+                n += 1
+    return n
+
+
 def warm() -> None:
     """Compile the gather's loops (or load them from numba's cache) for the argument types the bake
     passes (raytrace.gather_free_count: uint8 counters, int32 tables, float32 arrays, all
@@ -168,6 +190,8 @@ def warm() -> None:
     hits, keep = np.zeros((1, 1), dtype=np.int32), np.ones(1, dtype=bool)
     to_rows(np.zeros(1, dtype=np.int32), one_i.copy(), 0, 1)
     set_all(one_f.copy(), np.float32(1.0), 0, 1)
+    one_l = np.zeros(1, dtype=np.int64)
+    border_texels(one_l, one_l, one_l, keep, np.zeros((3, 3), dtype=np.int32), one_l.copy())
     counts = np.zeros(1, dtype=np.int64)
     counts_per_row(hits, keep, counts, 0, 1)
     csr_rows(hits, keep, np.array([0, 1], dtype=np.int64), np.zeros(2, dtype=np.int32), 0, 1)

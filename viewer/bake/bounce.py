@@ -120,8 +120,8 @@ def gather_tables(scene, atlas_uv: np.ndarray, resolution: int, row_of_texel: np
     """What the tracing processes need to turn a hit into an atlas texel (raytrace.gather_free_count):
     per face the affine map barycentrics (u, v) -> atlas texel coordinates and the double-sided
     twins (face_twins); and the row of every atlas texel's nearest covered texel (build_operator
-    turns the hit texels into rows with it; the straddlers' slots are found through it). No per-face emission
-    ("face_emit" is None): the operator's columns name the hit texels, and emission.py weighs the
+    turns the hit texels into rows with it; the straddlers' slots are found through it). No
+    per-face emission ("face_emit" is None): the operator's columns name the hit texels, and emission.py weighs the
     emitter texels among them. resolve_tables adds what takes hits on straddling texels to the
     hit's side."""
     uvt = atlas_uv.astype(np.float64) * float(resolution)  # (F, 3, 2)
@@ -198,7 +198,6 @@ def build_operator(result: dict, rays: int, texels: np.ndarray, chart: np.ndarra
         np.cumsum(counts, out=indptr[1:])
         indices = np.empty(int(indptr[-1]) + 1, dtype=np.int32)  # and a scratch slot (csr_rows)
         table = np.ascontiguousarray(row_of_texel, dtype=np.int32)
-
         data = np.empty(len(indices) - 1, dtype=np.float32)
 
         def share(i):

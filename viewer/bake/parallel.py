@@ -257,7 +257,7 @@ class TracePool:
         self._bisects = []  # bisection tasks in flight (their shared arrays), oldest first
         self._segments: list = []  # submitted segment batches not yet collected (their shared memory)
         # the bounce light's gather (sky rays traced as closest-hit rays, raytrace.gather_free_count):
-        # inputs face_uv, row_of_texel, face_emit (or None), rays; outputs hits, back, emit
+        # inputs face_uv, row_of_texel, face_emit (or None), rays; outputs hits (atlas texels), back, fronts, emit
         self.gather = None
         self.gathering = False
         if gather is not None:

@@ -132,9 +132,10 @@ class BakeStats:
     raw_sun_s: float = 0.0  # ... and their wall time
     raw_sky_rays: int = 0
     raw_sky_s: float = 0.0
-    gather_s: float = 0.0  # the bounce light's gather rays (tracing and the operator)
+    gather_s: float = 0.0  # the bounce light's operator built from the gather's hits (their rays: sky_s)
     gather_rays: int = 0
-    gather_embree_s: float = 0.0  # of gather_s, inside Embree's closest-hit queries
+    gather_embree_s: float = 0.0  # of sky_s, inside Embree's closest-hit queries
+    gather_warm_s: float = 0.0  # the gather's compiled loops loaded (or compiled) as the pool started
     bounce_s: float = 0.0  # the bounces on the coefficient layers, the denoise and the fill
     links_s: float = 0.0  # the links between texels and the straddling texels (bounce.texel_links)
     links_rays: int = 0
@@ -396,11 +397,12 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
             charts = bounce.face_charts(atlas.chart, tables["face_twin"])
             links = bounce.texel_links(OcclusionTracer(triangles), g, charts, face_normals, triangles, offset, res)
             stats.links_s, stats.links_rays = links.seconds, links.rays
-            tables.update(bounce.resolve_tables(links, g, rank, res, charts, offset))
+            tables.update(bounce.resolve_tables(links, g, rank, res, charts, offset, tables["row_of_texel"]))
     operator = guide = None
     with TracePool(triangles, origins, frame, workers=workers, gather=tables,
                    sun_bits=settings.sun_transitions) as tracer:
         del origins  # the pool holds them (in shared memory when it has helpers)
+        stats.gather_warm_s = tracer.warm_s
         if tracer.note:
             print(f"dynlight: warning: {tracer.note}", file=sys.stderr)
         finder = None
@@ -423,7 +425,7 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
             t0 = time.perf_counter()
             traced = tracer.gather_result(copy=False)  # the operator is built before the pool closes
             operator = bounce.build_operator(traced, settings.sky_rays, g.texels[order], texel_chart[g.texels][order],
-                                             res)
+                                             res, tables["row_of_texel"])
             del traced
             stats.gather_s = time.perf_counter() - t0
             if links is not None:  # the denoise averages neither across walls nor straddling or invalid texels

@@ -39,6 +39,7 @@ import numpy as np
 import scipy.sparse
 
 from viewer import constants
+from viewer.bake.raytrace import window_offsets
 
 
 @dataclass
@@ -58,31 +59,69 @@ class Gather:
 
 def fill_from_chart(valid: np.ndarray, xy: np.ndarray, chart: np.ndarray) -> np.ndarray:
     """(T,) index of the nearest valid texel of the same chart for every texel (itself where valid;
-    itself too where its chart has no valid texel)."""
+    itself too where its chart has no valid texel). Nearest in the atlas (Euclidean, in texels); of
+    equally near ones, the first in the atlas's row order (the lowest y, then the lowest x).
+    xy (T, 2) int texel coordinates (x, y), every texel once; chart (T,) int.
+
+    Only a valid texel with a 4-neighbour that is not a valid texel of its chart can be the nearest
+    (or an equally near) one to any texel: the step from a valid texel v toward a texel q along the
+    larger of |dx|, |dy| lands nearer to q, so were that neighbour valid, v would not be nearest. A
+    KD-tree of those border texels (each chart moved along x by its number times four atlas
+    widths, so that any texel of the own chart is nearer than any of another) finds the nearest
+    few; their integer squared distances and atlas indices settle ties exactly (more are asked for
+    where all that were found tie)."""
+    return _fill(valid, xy[:, 0].astype(np.int64), xy[:, 1].astype(np.int64), chart)
+
+
+def _fill(valid: np.ndarray, x: np.ndarray, y: np.ndarray, chart: np.ndarray) -> np.ndarray:
+    """fill_from_chart with the texel coordinates apart: x, y (T,) int64."""
     from scipy.spatial import cKDTree
 
     t = len(valid)
     fill = np.arange(t, dtype=np.int64)
     bad = np.flatnonzero(~valid)
-    good = np.flatnonzero(valid)
-    if not len(bad) or not len(good):
+    if not len(bad) or not valid.any():
         return fill
-    # charts far apart along a third axis: the nearest valid point is in the texel's own chart
-    # whenever that chart has one
-    big = 4.0 * (xy.max() + 1.0)
-    pts = np.column_stack([xy.astype(np.float64), chart.astype(np.float64) * big])
-    _, nearest = cKDTree(pts[good]).query(pts[bad])
-    src = good[nearest]
-    same = chart[src] == chart[bad]
-    fill[bad[same]] = src[same]
+    from viewer.bake.kernels import border_texels
+
+    c = np.asarray(chart, dtype=np.int64)
+    w = int(x.max()) + 1
+    code = np.zeros((int(y.max()) + 3, w + 2), dtype=np.int32)  # chart + 1 of each valid texel, padded
+    cand = np.empty(t, dtype=np.int64)
+    cand = cand[:border_texels(x, y, c, valid, code, cand)]
+    big = 4.0 * float(max(x.max(), y.max()) + 1)
+
+    def points(i):
+        return np.column_stack([x[i] + c[i] * big, y[i]]).astype(np.float64)
+
+    tree = cKDTree(points(cand))
+    todo = bad
+    k = min(4, len(cand))
+    while len(todo):
+        _, near = tree.query(points(todo), k=k)
+        near = cand[near.reshape(len(todo), k)]
+        d2 = (x[near] - x[todo, None]) ** 2 + (y[near] - y[todo, None]) ** 2
+        d2[c[near] != c[todo, None]] = np.iinfo(np.int64).max  # another chart: not a candidate
+        best = d2.min(axis=1)
+        tied = d2 == best[:, None]
+        pick = np.where(tied, y[near] * w + x[near], np.iinfo(np.int64).max).argmin(axis=1)
+        src = near[np.arange(len(todo)), pick]
+        found = best < np.iinfo(np.int64).max
+        # all k found tie: more may tie beyond them (unless every candidate has been seen)
+        more = found & tied[:, -1] & (k < len(cand))
+        done = found & ~more
+        fill[todo[done]] = src[done]
+        todo = todo[more]
+        k = min(2 * k, len(cand))
     return fill
 
 
 def gather_tables(scene, atlas_uv: np.ndarray, resolution: int, row_of_texel: np.ndarray, rays: int) -> dict:
-    """What the tracing processes need to turn a hit into a texel row (raytrace.gather_free_count):
-    per face the affine map barycentrics (u, v) -> atlas texel coordinates, the row of every atlas
-    texel's nearest covered texel and the double-sided twins (face_twins). No per-face emission
-    ("face_emit" is None): the operator's columns name the hit texels, and emission.py weighs the
+    """What the tracing processes need to turn a hit into an atlas texel (raytrace.gather_free_count):
+    per face the affine map barycentrics (u, v) -> atlas texel coordinates and the double-sided
+    twins (face_twins); and the row of every atlas texel's nearest covered texel (build_operator
+    turns the hit texels into rows with it; the straddlers' slots are found through it). No
+    per-face emission ("face_emit" is None): the operator's columns name the hit texels, and emission.py weighs the
     emitter texels among them. resolve_tables adds what takes hits on straddling texels to the
     hit's side."""
     uvt = atlas_uv.astype(np.float64) * float(resolution)  # (F, 3, 2)
@@ -123,27 +162,58 @@ def face_twins(scene) -> np.ndarray | None:
     return twin if (twin >= 0).any() else None
 
 
-def build_operator(result: dict, rays: int, texels: np.ndarray, chart: np.ndarray, resolution: int) -> Gather:
-    """The gather's operator from the traced hits (TracePool.gather_result), in the tracer's row
-    order. texels (T,) flat atlas index of each row; chart (T,) its chart."""
+def build_operator(result: dict, rays: int, texels: np.ndarray, chart: np.ndarray, resolution: int,
+                   row_of_texel: np.ndarray) -> Gather:
+    """The gather's operator from the traced hits (TracePool.gather_result: hits (M, T), ray k of
+    texel i at hits[k, i], the atlas texel it hit or -1), in the tracer's row order. texels (T,)
+    flat atlas index of each row; chart (T,) its chart; row_of_texel (H*W,) the row of each atlas
+    texel's nearest covered texel (gather_tables). A row's entries are its front hits in ray
+    order, as rows; rows of texels inside geometry are left empty. The CSR arrays are filled by
+    compiled loops (kernels.counts_per_row, csr_rows, to_rows) on threads, a share of the rows each,
+    while this thread finds the fill."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from viewer.bake import kernels
+    from viewer.bake.parallel import cores
+
     t0 = time.perf_counter()
-    hits, back = result["hits"], result["back"]
+    hits, back = np.ascontiguousarray(result["hits"], dtype=np.int32), result["back"]
     t = hits.shape[1]
     backface = back.astype(np.float32) / np.float32(rays)
     invalid = backface > constants.BACKFACE_INVALID
+    keep_row = ~invalid  # rows of texels inside geometry are dropped (their light comes from `fill`)
     res = int(resolution)
-    xy = np.column_stack([texels % res, texels // res])
-    fill = fill_from_chart(~invalid, xy, chart)
-    hits = hits.T  # (T, M), rows in order
-    keep = hits >= 0
-    keep[invalid] = False  # rows of texels inside geometry are dropped (their light comes from `fill`)
-    cols = hits[keep]
-    indptr = np.zeros(t + 1, dtype=np.int64)
-    np.cumsum(keep.sum(axis=1), out=indptr[1:])
+    texels = np.asarray(texels, dtype=np.int64)
+    parts = max(1, min(cores(), t // 65536))
+    bounds = np.linspace(0, t, parts + 1).astype(np.int64)
+    with ThreadPoolExecutor(parts) as pool:
+        if "fronts" in result:  # counted as they were traced
+            counts = np.where(keep_row, result["fronts"], 0)
+        else:
+            counts = np.empty(t, dtype=np.int64)
+            for job in [pool.submit(kernels.counts_per_row, hits, keep_row, counts, bounds[i], bounds[i + 1])
+                        for i in range(parts)]:
+                job.result()
+        indptr = np.zeros(t + 1, dtype=np.int64)
+        np.cumsum(counts, out=indptr[1:])
+        indices = np.empty(int(indptr[-1]) + 1, dtype=np.int32)  # and a scratch slot (csr_rows)
+        table = np.ascontiguousarray(row_of_texel, dtype=np.int32)
+        data = np.empty(len(indices) - 1, dtype=np.float32)
+
+        def share(i):
+            kernels.csr_rows(hits, keep_row, indptr, indices, bounds[i], bounds[i + 1])
+            a, b = indptr[bounds[i]], indptr[bounds[i + 1]]
+            kernels.to_rows(indices, table, a, b)
+            kernels.set_all(data, np.float32(1.0 / rays), a, b)
+
+        jobs = [pool.submit(share, i) for i in range(parts)]
+        fill = _fill(keep_row, texels % res, texels // res, chart)
+        for job in jobs:
+            job.result()
+    indices = indices[:-1]
     if indptr[-1] < np.iinfo(np.int32).max:
         indptr = indptr.astype(np.int32)
-    data = np.full(len(cols), 1.0 / rays, dtype=np.float32)
-    op = scipy.sparse.csr_matrix((data, cols, indptr), shape=(t, t))
+    op = scipy.sparse.csr_matrix((data, indices, indptr), shape=(t, t))
     if "emit" in result:
         emission = (result["emit"] / np.float32(rays)).astype(np.float32)[fill]
     else:
@@ -258,21 +328,18 @@ def texel_links(tracer, g, charts: np.ndarray, face_normals: np.ndarray, triangl
                       closed_links=closed, rays=rays, seconds=time.perf_counter() - t0)
 
 
-def window_offsets(radius: int) -> np.ndarray:
-    """(C, 2) int (dy, dx): the offsets of a (2 radius + 1)^2 window without its centre."""
-    r = int(radius)
-    return np.array([(dy, dx) for dy in range(-r, r + 1) for dx in range(-r, r + 1) if dy or dx], dtype=np.int64)
-
-
 def resolve_tables(links: TexelLinks, g, rank: np.ndarray, resolution: int, charts: np.ndarray,
-                   offset: float) -> dict:
+                   offset: float, row_of_texel: np.ndarray | None = None) -> dict:
     """What the tracing processes need to take a gather hit on a straddling texel from a texel on
     the hit's side of the wall instead (raytrace.resolve_straddling), in the tracer's row order
     (rank: g.texels index -> row): "resolve" (T,) int32 index into the tables below or -1 (not
     straddling); per straddling texel "resolve_texel" its flat atlas index and "resolve_cand" the
     rows of the texels of its window (STRADDLE_WINDOW, window_offsets order) of the same chart
     that do not straddle (-1 elsewhere); "centre" (T, 3) every row's centre point; "face_charts"
-    (charts, face_charts) and "offset" (1,) the ray offset. Empty where no texel straddles."""
+    (charts, face_charts) and "offset" (1,) the ray offset; with ``row_of_texel`` (H*W,) (gather_tables)
+    also "straddle_bits", one bit per atlas texel (np.packbits, little bit order): its nearest
+    covered texel straddles (the tracing loop's test of its front hits, kernels.gather_block: 128 KB
+    at 1024^2, where a table of rows would be 4 MB). Empty where no texel straddles."""
     res = int(resolution)
     texels = g.texels
     t = len(texels)
@@ -292,9 +359,12 @@ def resolve_tables(links: TexelLinks, g, rank: np.ndarray, resolution: int, char
     resolve[rank[s]] = np.arange(len(s), dtype=np.int32)
     centre = np.empty_like(links.centre)
     centre[rank] = links.centre
-    return {"resolve": resolve, "resolve_cand": cand.reshape(len(s), len(offs)),
-            "resolve_texel": texels[s].astype(np.int32), "centre": centre,
-            "face_charts": np.ascontiguousarray(charts, dtype=np.int32), "offset": np.array([offset], dtype=np.float32)}
+    out = {"resolve": resolve, "resolve_cand": cand.reshape(len(s), len(offs)),
+           "resolve_texel": texels[s].astype(np.int32), "centre": centre,
+           "face_charts": np.ascontiguousarray(charts, dtype=np.int32), "offset": np.array([offset], dtype=np.float32)}
+    if row_of_texel is not None:
+        out["straddle_bits"] = np.packbits(resolve[row_of_texel] >= 0, bitorder="little")
+    return out
 
 
 @dataclass

@@ -136,105 +136,83 @@ def sky_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.nda
 def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.ndarray, first: int, gather: dict,
                       a: int = 0) -> np.ndarray:
     """sky_free_count with closest-hit rays that also record the bounce light's gather: for ray
-    k of the set (global index first + k), gather["hits"][first + k, a + i] = the row (tracer order)
-    of the covered texel the ray from texel a + i first hits on a front face, -1 for a miss or a back
-    face; gather["back"][a + i] += back-face hits; gather["emit"][a + i] += the hit face's emission.
-    ``gather`` also holds the hit -> texel tables: "face_uv" (F, 6) float32 texel x = c0 + c1 u + c2 v,
-    y = c3 + c4 u + c5 v; "row_of_texel" (H*W,) int32; "resolution" W; "face_emit" (F, 3) float32
-    or None; "face_twin" (F,) int32 (optional, bounce.face_twins).
+    k of the set (global index first + k), gather["hits"][first + k, a + i] = the atlas texel
+    (flat index y W + x) that the ray from texel a + i first hits on a front face (a hit on a
+    straddling texel: the texel of its window on the hit's side, resolve_straddling), -1 for a
+    miss, a back face or a straddler's hit that sees no texel; gather["back"][a + i] += back-face
+    hits; gather["fronts"][a + i] (optional) += the hits recorded (those not -1); gather["emit"][a +
+    i] += the hit face's emission. ``gather`` also holds the hit -> texel tables: "face_uv" (F, 6)
+    float32 texel x = c0 + c1 u + c2 v, y = c3 + c4 u + c5 v; "resolution" W; "face_emit" (F, 3)
+    float32 or None; "face_twin" (F,) int32 (optional, bounce.face_twins); where texels straddle
+    walls, the tables of bounce.resolve_tables ("straddle_bits", "resolve", ...) and "row_of_texel"
+    (H*W,) int32 (gather_tables; the row of each atlas texel's nearest covered texel).
 
-    Per ray this is Embree's closest-hit query and some twenty passes of numpy over arrays of
-    GATHER_BLOCK rays (they stay in the core's cache). Only the front hits are mapped to texels (a
-    quarter of the rays on thesis-room, whose sky is open): their texel coordinates are complex
-    numbers x + iy, so each of the three per-face coefficients is one gather (complex64 times a real
-    barycentric is the two float32 products, exactly); gathers use mode="clip" and non-negative
-    intp indices (numpy's bounds-checked take is slower)."""
+    Per ray this is Embree's closest-hit query, one BLAS product for the directions (over all the
+    call's rows at once: BLAS's float32 results depend on how the rows are cut) and one compiled
+    loop over each block of GATHER_BLOCK rays for the rest (kernels.gather_block: the tests, the
+    twins, the map to texels, bit for bit the numpy mapping it replaced; the hit texels' rows are
+    looked up later, bounce.build_operator). Hits on straddling texels are taken to the hit's side
+    after the loop, all of the call's at once
+    (resolve_straddling: its Python and numpy work per batch cost 7 ns a ray on thesis-room when it
+    ran once per block)."""
+    from viewer.bake.kernels import gather_block
+
     t, m = origins.shape[:2]
     kk = len(local)
-    count = np.uint8 if kk < 256 else np.int32  # per-call counters: adds of the same type, no casts
+    count = np.uint8 if kk < 256 else np.int32  # per-call counters
     free = np.zeros(t, dtype=count)
     back_count = np.zeros(t, dtype=count)
-    row_of_texel, emit_face = gather["row_of_texel"], gather.get("face_emit")
+    fronts = np.zeros(t, dtype=count)
+    straddle_bits = gather.get("straddle_bits")
+    straddle_bits = np.zeros(0, dtype=np.uint8) if straddle_bits is None else straddle_bits
+    none3 = np.zeros((0, 3), dtype=np.float32)
+    emit_face = gather.get("face_emit")
+    emit_face = none3 if emit_face is None else np.ascontiguousarray(emit_face, dtype=np.float32)
+    emit = gather["emit"][a:a + t] if len(emit_face) else none3
     twin = gather.get("face_twin")
-    resolve = gather.get("resolve")
+    twin = np.zeros(0, dtype=np.int32) if twin is None else np.ascontiguousarray(twin, dtype=np.int32)
     res = int(gather["resolution"])
     hits = gather["hits"]
-    face_uv = gather["face_uv"]
-    coef = [np.ascontiguousarray(face_uv[:, [j, j + 3]]).view(np.complex64).reshape(-1) for j in range(3)]
+    face_uv = np.ascontiguousarray(gather["face_uv"], dtype=np.float32)
     block = max(1, min(t, constants.GATHER_BLOCK))
-    bufs = {name: np.empty(block, dtype=dt) for name, dt in
-            (("p32", np.int32), ("p", np.intp), ("u", np.float32), ("v", np.float32), ("xy", np.complex64),
-             ("c", np.complex64), ("ix", np.int32), ("iy", np.int32), ("row", np.int32), ("dot", np.float32),
-             ("miss", bool), ("pos", bool), ("back", bool))}
-    prod = np.empty((block, 3), dtype=np.float32)
+    fix = np.empty(block, dtype=np.int64)
+    fix_x, fix_y = np.empty(block, dtype=np.float32), np.empty(block, dtype=np.float32)
+    fix_at = np.empty((block, 3), dtype=np.float32)
+    offset = float(gather["offset"][0]) if "offset" in gather else 0.0
     dirs = np.empty(3 * t, dtype=np.float32)
+    straddling = []
     for k in range(kk):
         # one product for all the rows, as before: BLAS's float32 results depend on how the rows are cut
         d_all = np.matmul(frame, local[k], out=dirs).reshape(t, 3)
         j = (first + k) % m
         for i0 in range(0, t, block):
             i1 = min(t, i0 + block)
-            n = i1 - i0
-            miss, pos, is_back, dot = bufs["miss"][:n], bufs["pos"][:n], bufs["back"][:n], bufs["dot"][:n]
             d = d_all[i0:i1]
             out = tracer.closest(origins[i0:i1, j], d)  # a strided view: embreex reads it in place
-            prim, u, v = out["primID"], out["u"], out["v"]
-            np.less(prim, 0, out=miss)
-            np.add(free[i0:i1], miss.view(np.uint8), out=free[i0:i1])
-            # d . Ng summed left to right in float32, as einsum("ij,ij->i") does
-            dn = np.multiply(d, out["Ng"], out=prod[:n])
-            np.add(dn[:, 0], dn[:, 1], out=dot)
-            dot += dn[:, 2]
-            np.greater(dot, 0.0, out=pos)
-            np.greater(pos, miss, out=is_back)  # a hit on a back face
-            if twin is not None and is_back.any():  # the back of a double-sided triangle: the front of its twin
-                sel = np.flatnonzero(is_back)
-                other = twin[prim[sel]]
-                sel, other = sel[other >= 0], other[other >= 0]
-                prim[sel] = other
-                u[sel], v[sel] = v[sel], u[sel]
-                is_back[sel] = False
-            np.add(back_count[i0:i1], is_back.view(np.uint8), out=back_count[i0:i1])
-            front = np.logical_not(np.logical_or(miss, is_back, out=pos), out=pos)
-            sel = np.flatnonzero(front)
-            ns = len(sel)
-            hit_rows = hits[first + k, a + i0:a + i1]
-            hit_rows.fill(-1)
-            if not ns:
-                continue
-            b = {name: buf[:ns] for name, buf in bufs.items()}
-            p = b["p"]
-            np.copyto(p, np.take(prim, sel, out=b["p32"], mode="clip"))
-            xy, c, ix, iy = b["xy"], b["c"], b["ix"], b["iy"]
-            # x + iy = (c0 + i c3) + (c1 + i c4) u + (c2 + i c5) v, summed in this order (as before)
-            np.multiply(np.take(coef[1], p, out=xy, mode="clip"), np.take(u, sel, out=b["u"], mode="clip"), out=xy)
-            xy += np.take(coef[0], p, out=c, mode="clip")
-            xy += np.multiply(np.take(coef[2], p, out=c, mode="clip"), np.take(v, sel, out=b["v"], mode="clip"),
-                              out=c)
-            np.copyto(ix, xy.real, casting="unsafe")  # truncation toward zero, as astype(np.int32)
-            np.copyto(iy, xy.imag, casting="unsafe")
-            np.clip(ix, 0, res - 1, out=ix)
-            np.clip(iy, 0, res - 1, out=iy)
-            iy *= res
-            iy += ix
-            rows = np.take(row_of_texel, iy, out=b["row"], mode="clip")
-            if resolve is not None:  # a hit on a texel that straddles a wall: from a texel on the hit's side
-                fixk = np.flatnonzero(resolve[rows] >= 0)
-                if len(fixk):
-                    fs = sel[fixk]  # rows of the block
-                    ng = out["Ng"][fs].astype(np.float64)
-                    dd = d[fs]
-                    ng *= -np.sign(np.einsum("ij,ij->i", dd, ng))[:, None] / np.maximum(
-                        np.linalg.norm(ng, axis=1), 1e-30)[:, None]
-                    at = origins[i0:i1, j][fs] + dd * out["tfar"][fs, None] + ng * float(gather["offset"][0])
-                    rows[fixk] = resolve_straddling(tracer, gather, at.astype(np.float32), xy.real[fixk],
-                                                    xy.imag[fixk], resolve[rows[fixk]],
-                                                    gather["face_charts"][p[fixk], 0])  # -1: no hit
-            hit_rows[sel] = rows
-            if emit_face is not None:  # adding the 0 of the other rays changes nothing
-                gather["emit"][a + i0 + sel] += np.take(emit_face, p, axis=0, mode="clip")
+            texels = hits[first + k, a + i0:a + i1]
+            s = gather_block(out["primID"], out["u"], out["v"], out["Ng"], d, origins, j, i0, out["tfar"], offset,
+                             face_uv, straddle_bits, twin, res, free[i0:i1], back_count[i0:i1], fronts[i0:i1],
+                             texels, emit_face, emit[i0:i1], fix, fix_x, fix_y, fix_at)
+            if s:  # hits on texels that straddle a wall: taken to the hit's side after the loop
+                fs = fix[:s]  # rows of the block
+                straddling.append((np.full(s, first + k), i0 + fs, fix_at[:s].copy(), fix_x[:s].copy(),
+                                   fix_y[:s].copy(), texels[fs], out["primID"][fs]))
+    if straddling:  # one batch for the call: a texel on the hit's side, or -1 (no hit)
+        ray, row, at, xf, yf, texel, prim = (np.concatenate(x) for x in zip(*straddling))
+        slot = gather["resolve"][gather["row_of_texel"][texel]]
+        found = resolve_straddling(tracer, gather, at, xf, yf, slot, gather["face_charts"][prim, 0])
+        hits[ray, a + row] = found
+        np.add.at(fronts, row, (found >= 0).astype(count))
     gather["back"][a:a + t] += back_count
+    if "fronts" in gather:
+        gather["fronts"][a:a + t] += fronts
     return free.astype(np.float32)
+
+
+def window_offsets(radius: int) -> np.ndarray:
+    """(C, 2) int (dy, dx): the offsets of a (2 radius + 1)^2 window without its centre."""
+    r = int(radius)
+    return np.array([(dy, dx) for dy in range(-r, r + 1) for dx in range(-r, r + 1) if dy or dx], dtype=np.int64)
 
 
 def segments_blocked(tracer, a: np.ndarray, b: np.ndarray, chart: np.ndarray, face_charts: np.ndarray,
@@ -273,13 +251,12 @@ def segments_blocked(tracer, a: np.ndarray, b: np.ndarray, chart: np.ndarray, fa
 
 def resolve_straddling(tracer, gather: dict, points: np.ndarray, xf: np.ndarray, yf: np.ndarray,
                        slot: np.ndarray, chart: np.ndarray) -> np.ndarray:
-    """Rows for gather hits that landed on straddling texels (bounce.resolve_tables): the texel of
-    the straddler's window nearest to the hit (in the atlas) whose centre the hit point sees
-    (segments_blocked), -1 where it sees none (the hit adds nothing). points (n, 3) float32 hit
+    """Atlas texels (flat y W + x) for gather hits that landed on straddling texels
+    (bounce.resolve_tables): the texel of the straddler's window nearest to the hit (in the atlas)
+    whose centre the hit point sees (segments_blocked), -1 where it sees none (the hit adds
+    nothing). points (n, 3) float32 hit
     points offset toward the ray's side; xf, yf (n,) the hits' atlas texel coordinates; slot (n,)
     index into the straddlers' tables; chart (n,) the hit face's chart."""
-    from viewer.bake.bounce import window_offsets
-
     cand = gather["resolve_cand"][slot]  # (n, C) rows or -1
     radius = int(round((np.sqrt(cand.shape[1] + 1) - 1) / 2))
     offs = window_offsets(radius)
@@ -290,15 +267,17 @@ def resolve_straddling(tracer, gather: dict, points: np.ndarray, xf: np.ndarray,
     dist = (cx - xf[:, None]) ** 2 + (cy - yf[:, None]) ** 2
     dist[cand < 0] = np.inf
     order = np.argsort(dist, axis=1, kind="stable")
+    step = offs[:, 0] * res + offs[:, 1]  # the window's texels, in the atlas
     out = np.full(len(slot), -1, dtype=np.int32)
     todo = np.arange(len(slot))
     for j in range(cand.shape[1]):
-        c = cand[todo, order[todo, j]]
-        todo, c = todo[c >= 0], c[c >= 0]  # sorted: once a hit has no candidate left it has none after
+        o = order[todo, j]
+        c = cand[todo, o]
+        todo, c, o = todo[c >= 0], c[c >= 0], o[c >= 0]  # sorted: once a hit has no candidate left it has none after
         if not len(todo):
             break
         blocked = segments_blocked(tracer, points[todo], gather["centre"][c], chart[todo], gather["face_charts"])
-        out[todo[~blocked]] = c[~blocked]
+        out[todo[~blocked]] = texel[todo[~blocked]] + step[o[~blocked]]
         todo = todo[blocked]
     return out
 

@@ -19,8 +19,14 @@ BLOCK_BINDING = 3  # uniform-block binding point of TileWeights (gpu-idct's bloc
 
 
 class TileWeights:
-    def __init__(self, ctx, layers: int, tiles: int):
+    """The weights of one encoding's tables (``basis``, ``mean``, ``offset``, ``step``: viewer/codec/pca.py)
+    for N samples, written for one phase at a time (``at``)."""
+
+    def __init__(self, ctx, layers: int, tiles: int, tables: dict, samples: int):
         self.ctx, self.k, self.count = ctx, int(layers), int(tiles) ** 2
+        self.tables = {key: np.asarray(tables[key], np.float32) for key in ("basis", "mean", "offset", "step")}
+        self.samples = int(samples)
+        self.phase = None  # of the weights written last
         self.stride = -(-(self.k + 1) // 4)  # vec4 per tile
         self.block = self.count * self.stride * STD140_VEC4 <= gl_limit(ctx, "GL_MAX_UNIFORM_BLOCK_SIZE", 16384)
         if self.block:
@@ -41,6 +47,20 @@ class TileWeights:
     @property
     def label(self) -> str:
         return "tile weights (uniform block)" if self.block else "tile weights (RGBA32F)"
+
+    def table(self, phase: float) -> np.ndarray:
+        """(tiles^2, K + 1) float32 at ``phase``: each tile's weights (times 255: the layers are read as
+        bytes / 255) and its bias."""
+        from viewer.codec import pca
+
+        weight, bias = pca.weights(self.tables, phase * self.samples)
+        return np.concatenate([weight * np.float32(255.0), bias[:, None]], axis=1).astype(np.float32)
+
+    def at(self, phase: float) -> None:
+        """The weights of ``phase`` on the GPU (written only when the phase changed)."""
+        if self.phase != phase:
+            self.write(self.table(phase))
+            self.phase = phase
 
     def write(self, table: np.ndarray) -> None:
         """(tiles^2, K + 1) float32: each tile's weights and its bias."""

@@ -8,9 +8,6 @@ cached) on first use of the mode. No prefilter: the blur switch does not apply.
 
 from __future__ import annotations
 
-import numpy as np
-
-from viewer.codec import pca
 from viewer.render.gl import gl_pass, release_framebuffer, set_uniform, texture_array_rgb
 from viewer.render.modes.base import register
 from viewer.render.modes.cpu_idct import KeyframedMode
@@ -30,13 +27,10 @@ class PcaMode(KeyframedMode):
         self.layers = texture_array_rgb(self.ctx, self.arrays["coeffs"], "f1", filtered=False)
         if hasattr(self.arrays, "drop"):
             self.arrays.drop("coeffs")  # the texture holds them
-        self.table = {key: np.asarray(self.arrays[key], dtype=np.float32)
-                      for key in ("basis", "mean", "offset", "step")}
-        self.weights = TileWeights(self.ctx, self.k, self.tiles)
+        self.weights = TileWeights(self.ctx, self.k, self.tiles, self.arrays, int(self.meta["N"]))
         self.fbos = [self.ctx.framebuffer(color_attachments=[tex]) for tex in self.slots]
         self.expand_prog = self.r.program("pca_expand", {"NUM_LAYERS": self.k, **self.weights.defines})
         self.empty_vao = self.ctx.vertex_array(self.expand_prog, [])
-        self._table_phase = None
 
     def gpu_bytes(self) -> dict:
         """What this mode keeps on the GPU (viewer/bench/memory.py)."""
@@ -48,16 +42,8 @@ class PcaMode(KeyframedMode):
     def update(self, state):
         self.keyframed_update(state, "expand")
 
-    def weight_table(self, phase: float) -> np.ndarray:
-        """(tiles^2, K + 1) float32: each tile's weights (times 255: the layers are read as bytes / 255)
-        and its bias at ``phase``."""
-        weight, bias = pca.weights(self.table, phase * int(self.meta["N"]))
-        return np.concatenate([weight * np.float32(255.0), bias[:, None]], axis=1).astype(np.float32)
-
     def rebuild_rows(self, slot, phase, row0, row1, state):
-        if self._table_phase != phase:
-            self.weights.write(self.weight_table(phase))
-            self._table_phase = phase
+        self.weights.at(phase)
         fbo = self.fbos[slot]
         w, h = self.size
         with gl_pass(self.ctx, fbo, flags=0):  # a full-screen pass: no depth test, no culling

@@ -72,8 +72,8 @@ class SunvisMode(KeyframedMode):
         self.k, self.tiles = int(self.meta["K"]), int(self.meta["tiles"])
         ctx = self.ctx
         self.rest = texture_array_rgb(ctx, arrays["rest_coeffs"], "f1", filtered=False)
-        self.table = {k: np.asarray(arrays["rest_" + k], np.float32) for k in ("basis", "mean", "offset", "step")}
-        self.weights = TileWeights(ctx, self.k, self.tiles)
+        self.weights = TileWeights(ctx, self.k, self.tiles, {k: arrays["rest_" + k] for k in
+                                                             ("basis", "mean", "offset", "step")}, int(self.meta["N"]))
         sky = np.rint(np.clip(np.asarray(arrays["sky_visibility"], np.float64), 0.0, 1.0) * 65535)
         self.sky = ctx.texture((w, h), 1, np.ascontiguousarray(sky.astype(np.uint16)), dtype="nu2")  # R16
         self.sky.filter = (ctx.NEAREST, ctx.NEAREST)
@@ -94,7 +94,6 @@ class SunvisMode(KeyframedMode):
         self.scene_prog = self.r.scene_program("sunvis")
         lo, hi = np.asarray(self.meta["rest_lo"], np.float32), np.asarray(self.meta["rest_hi"], np.float32)
         self.rest_lo, self.rest_step = lo, (hi - lo) / np.float32(pca.LEVELS)
-        self._table_phase = None
         self._texels = None  # texel_lightmap's program, normals and target, made on first use
 
     def gpu_bytes(self) -> dict:
@@ -105,15 +104,9 @@ class SunvisMode(KeyframedMode):
                 "V_sky (R16)": texture_bytes(self.sky), "V_sun codes (R8)": texture_bytes(self.codes),
                 f"keyframes ({len(self.slots)} x RGBA8)": sum(texture_bytes(t) for t in self.slots)}
 
-    def weight_table(self, phase: float) -> np.ndarray:
-        weight, bias = pca.weights(self.table, phase * int(self.meta["N"]))
-        return np.concatenate([weight * np.float32(255.0), bias[:, None]], axis=1).astype(np.float32)
-
     def rebuild_rows(self, slot, phase, row0, row1, state):
         """Rows [row0, row1) of the smooth part's keyframe at ``phase`` into slot ``slot``."""
-        if self._table_phase != phase:
-            self.weights.write(self.weight_table(phase))
-            self._table_phase = phase
+        self.weights.at(phase)
         fbo = self.fbos[slot]
         w, h = self.size
         with gl_pass(self.ctx, fbo, flags=0):  # a full-screen pass: no depth test, no culling

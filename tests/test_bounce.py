@@ -218,8 +218,10 @@ def _reference_gather(tracer, origins, frame, local, first, gather, a):
     t, m = origins.shape[:2]
     free = np.zeros(t, dtype=np.int32)
     face_uv, twin, res = gather["face_uv"], gather.get("face_twin"), int(gather["resolution"])
+    f = frame.reshape(t, 3, 3)  # f[i, axis] = (tx, ty, n)[axis]
     for k in range(len(local)):
-        d = (frame @ local[k]).reshape(t, 3)
+        l0, l1, l2 = local[k]
+        d = np.ascontiguousarray((f[:, :, 0] * l0 + f[:, :, 1] * l1) + f[:, :, 2] * l2)  # float32, in this order
         out = tracer.closest(np.ascontiguousarray(origins[:, (first + k) % m]), d)
         prim = out["primID"]
         hit = prim >= 0
@@ -260,7 +262,7 @@ def test_the_gathers_hit_mapping_is_the_plain_one(monkeypatch):
     twin = bounce.face_twins(scene)
     assert twin is not None
     rng = np.random.default_rng(3)
-    t, m, res, rays, a = 20000, 3, 64, 12, 700  # enough rows for BLAS to cut a whole product differently
+    t, m, res, rays, a = 20000, 3, 64, 12, 700
     origins = np.ascontiguousarray(np.c_[rng.uniform(-1.9, 1.9, (t * m, 2)), rng.uniform(0.01, 4.0, t * m)]
                                    .reshape(t, m, 3), dtype=np.float32)
     normals = rng.normal(size=(t, 3))

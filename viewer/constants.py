@@ -73,8 +73,9 @@ SKY_NIGHT_FRACTION = 0.35  # sky_scale at the horizon (sunrise, sunset) relative
 SAMPLE_ENCODING = "srgb8"  # uint8 = round(255 * sRGB_OETF(clip(L, 0, 1))), IEC 61966-2-1 curve
 
 # --- Files ------------------------------------------------------------------------------
-BAKE_ALGORITHM = 8  # bump whenever the bake's output changes for the same inputs (cache key); 8: the fill of
-#                    texels inside geometry ties to the first texel in atlas order (bounce.fill_from_chart)
+BAKE_ALGORITHM = 9  # bump whenever the bake's output changes for the same inputs (cache key); 8: the fill of
+#                    texels inside geometry ties to the first texel in atlas order (bounce.fill_from_chart);
+#                    9: the gather's ray directions by a compiled loop, not a BLAS product (last-bit changes)
 BAKE_FORMAT = "dynlight-bake"
 BAKE_VERSION = 1
 CACHE_ENV = "DYNLIGHT_CACHE_DIR"  # overrides the cache directory

@@ -175,6 +175,28 @@ def border_texels(x, y, chart, valid, code, out):  # pragma: no cover - compiled
     return n
 
 
+@njit(cache=True, nogil=True, boundscheck=False)
+def turn_directions(frame, local, a, b, out):  # pragma: no cover - compiled
+    """out[k, i - a] = direction k of ``local`` (K, 3) float32 (tangent-frame coordinates) turned
+    into the world by texel i's frame (raytrace.sky_frames: frame[3 i + axis] = (tx, ty, n)[axis]),
+    for texels a..b: (tx l0 + ty l1) + n l2 per axis, in float32 in that order, so that a texel's
+    direction does not depend on which rows a call gets (a BLAS product's float32 results do).
+    Each texel's frame is read once for all K directions: read once per direction, the frames'
+    memory traffic cost 6-7 ns a ray here."""
+    kk = local.shape[0]
+    for i in range(a, b):
+        r = 3 * i
+        o = i - a
+        x0, x1, x2 = frame[r, 0], frame[r, 1], frame[r, 2]
+        y0, y1, y2 = frame[r + 1, 0], frame[r + 1, 1], frame[r + 1, 2]
+        z0, z1, z2 = frame[r + 2, 0], frame[r + 2, 1], frame[r + 2, 2]
+        for k in range(kk):
+            l0, l1, l2 = local[k, 0], local[k, 1], local[k, 2]
+            out[k, o, 0] = (x0 * l0 + x1 * l1) + x2 * l2
+            out[k, o, 1] = (y0 * l0 + y1 * l1) + y2 * l2
+            out[k, o, 2] = (z0 * l0 + z1 * l1) + z2 * l2
+
+
 def warm() -> None:
     """Compile the gather's loops (or load them from numba's cache) for the argument types the bake
     passes (raytrace.gather_free_count: uint8 counters, int32 tables, float32 arrays, all
@@ -187,6 +209,7 @@ def warm() -> None:
                  np.zeros((1, 6), dtype=np.float32), np.zeros(1, dtype=np.uint8),
                  np.zeros(0, dtype=np.int32), 1, counter, counter.copy(), counter.copy(), one_i.copy(), none3, none3,
                  np.zeros(1, dtype=np.int64), one_f.copy(), one_f.copy(), vec3.copy())
+    turn_directions(np.zeros((3, 3), dtype=np.float32), vec3.copy(), 0, 1, np.zeros((1, 1, 3), dtype=np.float32))
     hits, keep = np.zeros((1, 1), dtype=np.int32), np.ones(1, dtype=bool)
     to_rows(np.zeros(1, dtype=np.int32), one_i.copy(), 0, 1)
     set_all(one_f.copy(), np.float32(1.0), 0, 1)

@@ -147,15 +147,15 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
     walls, the tables of bounce.resolve_tables ("straddle_bits", "resolve", ...) and "row_of_texel"
     (H*W,) int32 (gather_tables; the row of each atlas texel's nearest covered texel).
 
-    Per ray this is Embree's closest-hit query, one BLAS product for the directions (over all the
-    call's rows at once: BLAS's float32 results depend on how the rows are cut) and one compiled
-    loop over each block of GATHER_BLOCK rays for the rest (kernels.gather_block: the tests, the
+    Per ray this is Embree's closest-hit query and two compiled loops over each block of
+    GATHER_BLOCK rays: the rays' directions (kernels.turn_directions: 1 ns a ray, where a BLAS
+    product over the call's rows cost 7) and the rest (kernels.gather_block: the tests, the
     twins, the map to texels, bit for bit the numpy mapping it replaced; the hit texels' rows are
     looked up later, bounce.build_operator). Hits on straddling texels are taken to the hit's side
     after the loop, all of the call's at once
     (resolve_straddling: its Python and numpy work per batch cost 7 ns a ray on thesis-room when it
     ran once per block)."""
-    from viewer.bake.kernels import gather_block
+    from viewer.bake.kernels import gather_block, turn_directions
 
     t, m = origins.shape[:2]
     kk = len(local)
@@ -179,15 +179,15 @@ def gather_free_count(tracer, origins: np.ndarray, frame: np.ndarray, local: np.
     fix_x, fix_y = np.empty(block, dtype=np.float32), np.empty(block, dtype=np.float32)
     fix_at = np.empty((block, 3), dtype=np.float32)
     offset = float(gather["offset"][0]) if "offset" in gather else 0.0
-    dirs = np.empty(3 * t, dtype=np.float32)
+    dirs = np.empty((kk, block, 3), dtype=np.float32)
+    local = np.ascontiguousarray(local, dtype=np.float32)
     straddling = []
-    for k in range(kk):
-        # one product for all the rows, as before: BLAS's float32 results depend on how the rows are cut
-        d_all = np.matmul(frame, local[k], out=dirs).reshape(t, 3)
-        j = (first + k) % m
-        for i0 in range(0, t, block):
-            i1 = min(t, i0 + block)
-            d = d_all[i0:i1]
+    for i0 in range(0, t, block):  # a block of texels, all the call's rays from each
+        i1 = min(t, i0 + block)
+        turn_directions(frame, local, i0, i1, dirs)  # each texel's frame read once for the K rays
+        for k in range(kk):
+            j = (first + k) % m
+            d = dirs[k, :i1 - i0]
             out = tracer.closest(origins[i0:i1, j], d)  # a strided view: embreex reads it in place
             texels = hits[first + k, a + i0:a + i1]
             s = gather_block(out["primID"], out["u"], out["v"], out["Ng"], d, origins, j, i0, out["tfar"], offset,

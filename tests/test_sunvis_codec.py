@@ -103,8 +103,22 @@ def test_a_bake_without_transitions_is_one_line_exit_2(tmp_path):
     assert run_cli("encode", bake, "--codec", "pca", "--coeffs", "2", "--out", out).returncode == 0  # pca applies
 
 
+@pytest.fixture(params=["cpu", "gpu"])
+def sunvis_mode(request, renderer, ctx):
+    """The `sunvis` mode with its keyframes built on the CPU and uploaded (the default on llvmpipe)
+    or rendered on the GPU (the default on a hardware GL), prepared and released."""
+    from viewer.render.modes import MODES
+
+    mode = MODES["sunvis"](renderer)
+    mode.cpu_keyframes = request.param == "cpu"
+    mode.prepare()
+    assert mode.cpu == (request.param == "cpu")
+    yield mode
+    mode.release()
+
+
 @pytest.mark.parametrize("phase", [0.0, 0.3, 0.5 + 0.37 / 16, 0.97, 0.999])  # between samples and in the wrap
-def test_the_mode_equals_the_python_reference(renderer, ctx, phase):
+def test_the_mode_equals_the_python_reference(sunvis_mode, renderer, phase):
     """What the `sunvis` mode shows (keyframes of the smooth part, V_sun updated texel by texel, the
     direct sun added per point: sunvis_texels.glsl runs the scene pass's sum at texel centres)
     against the codec's reference rebuild, texel for texel, on covered texels: within the two 8-bit
@@ -113,8 +127,7 @@ def test_the_mode_equals_the_python_reference(renderer, ctx, phase):
     output's rounding alone (0.375 codes)."""
     from viewer.codec.registry import get_codec
 
-    mode = renderer.mode("sunvis")
-    got = mode.texel_lightmap(phase).astype(np.float32)
+    got = sunvis_mode.texel_lightmap(phase).astype(np.float32)
     meta, arrays = renderer.data.encoding("sunvis")
     want = get_codec("sunvis").decode(meta, {k: arrays[k] for k in arrays}).expand(phase)
     mask = renderer.data.bake["mask"]
@@ -122,7 +135,7 @@ def test_the_mode_equals_the_python_reference(renderer, ctx, phase):
     assert (err > 1.5).mean() < 1e-3 and err.max() <= 8 and err.mean() < 0.6, (err.max(), (err > 1.5).mean(), err.mean())
     assert want[mask].std() > 5
 
-def test_the_mode_follows_a_moving_sun(renderer, ctx):
+def test_the_mode_follows_a_moving_sun(sunvis_mode, renderer, ctx):
     """Frames with the sun moving over several samples and keyframes (V_sun rewritten only where its
     ramps move, copied into the first keyframe's alpha by bands of rows): what they leave equals the
     reference at the last frame's phase, as a jump there does."""
@@ -133,14 +146,14 @@ def test_the_mode_follows_a_moving_sun(renderer, ctx):
 
     data = renderer.data
     n = data.samples
-    mode = renderer.mode("sunvis")
+    mode = sunvis_mode
     target = Offscreen(ctx, (48, 27))
     view_proj = camera_for_scene(data.scene).view_proj(48 / 27)
     phases = 0.30 + np.arange(40) / (n * 9.0)  # 40 frames, 9 per sample interval
     try:
         before = mode.full_copies
         for p in phases:
-            renderer.frame("sunvis", FrameState(phase=float(p)), view_proj, target.fbo)
+            renderer.frame(mode, FrameState(phase=float(p)), view_proj, target.fbo)
         copies = mode.full_copies - before
         got = mode.texel_lightmap().astype(np.float32)
     finally:
@@ -166,6 +179,7 @@ def test_tile_weights_from_a_block_or_a_texture_give_the_same_light(renderer, ct
         monkeypatch.setattr(tile_weights, "gl_limit", lambda ctx, name, fallback: limit)
         mode = MODES["sunvis"](renderer)
         mode.codec_options = {"tiles": 16}
+        mode.cpu_keyframes = False  # the smooth pass on the GPU reads the weights
         mode.prepare()
         try:
             w, h = mode.size
@@ -179,4 +193,42 @@ def test_tile_weights_from_a_block_or_a_texture_give_the_same_light(renderer, ct
     assert block and not texture
     assert np.array_equal(a, b) and a.std() > 2
     monkeypatch.undo()
-    assert not renderer.mode("sunvis").weights.block and not renderer.mode("pca").weights.block
+    assert not renderer.mode("pca").weights.block
+
+
+def test_cpu_keyframes_equal_the_gpu_pass(renderer, ctx):
+    """The smooth part built on the CPU (sunvis_cpu.smooth_rows, in bands) equals its numpy
+    reference byte for byte but for float32 rounding (a code off at a few texels), and the GPU's
+    smooth pass within a code: the two paths of the mode show the same light."""
+    from viewer.render import sunvis_cpu
+    from viewer.render.modes import MODES
+
+    phase = 0.3 + 0.4 / renderer.data.samples
+    images = {}
+    for cpu in (True, False):
+        mode = MODES["sunvis"](renderer)
+        mode.cpu_keyframes = cpu
+        mode.prepare()
+        try:
+            w, h = mode.size
+            for row0 in range(0, h, 24):  # bands, as frames build them
+                mode.rebuild_rows(1, phase, row0, min(h, row0 + 24), None)
+            images[cpu] = np.frombuffer(mode.slots[1].read(), np.uint8).reshape(h, w, 4)[..., :3].astype(int)
+            if cpu:
+                ref = sunvis_cpu.smooth_reference(mode.rest_rows, mode.sky_cpu, mode._table[1], mode.tiles,
+                                                  mode.rest_lo, mode.rest_step,
+                                                  np.asarray(sunvis_cpu_sky(mode, phase), np.float32))
+                assert np.array_equal(images[cpu], mode.memory[1].reshape(h, w, 4)[..., :3])  # what was uploaded
+        finally:
+            mode.release()
+    diff = np.abs(images[True] - ref)
+    assert diff.max() <= 1 and (diff > 0).mean() < 1e-3, (diff.max(), (diff > 0).mean())
+    mask = renderer.data.bake["mask"]
+    gpu = np.abs(images[True] - images[False])[mask]
+    assert gpu.max() <= 1 and images[True][mask].std() > 5, gpu.max()
+
+
+def sunvis_cpu_sky(mode, phase):
+    from viewer.render.modes.sunvis import sky_uniform
+
+    return sky_uniform(mode.meta, phase)

@@ -232,3 +232,30 @@ def sunvis_cpu_sky(mode, phase):
     from viewer.render.modes.sunvis import sky_uniform
 
     return sky_uniform(mode.meta, phase)
+
+
+@pytest.mark.parametrize("k,h,w,tiles", [(4, 12, 50, 16), (3, 9, 7, 3), (6, 16, 16, 4)])
+def test_cpu_keyframe_rows_match_their_reference_on_any_tiling(k, h, w, tiles):
+    """sunvis_cpu.smooth_rows over bands against its numpy reference, for atlas sides that are not a
+    multiple of the tiles (tile columns of unequal widths, as the shaders cut them), K = 4 (the
+    unrolled sum) and others, clamped light at both ends; the alpha bytes are left alone."""
+    from viewer.render import sunvis_cpu
+
+    rng = np.random.default_rng(k * 100 + w)
+    codes = rng.integers(0, 256, (k, h, w * 3), dtype=np.uint8)
+    sky = rng.random((h, w), dtype=np.float32)
+    table = rng.normal(0.0, 0.6, (tiles * tiles, k + 1)).astype(np.float32)
+    table[:, k] = rng.uniform(-20, 200, tiles * tiles)
+    lo = np.asarray([0.01, -0.02, 0.0], np.float32)
+    step = np.asarray([1.0, 0.8, 1.2], np.float32) / 255
+    sky_rgb = np.asarray([0.3, 0.35, 0.5], np.float32)
+    out = np.full((h, w * 4), 7, np.uint8)
+    scratch = np.zeros((4, w * 3), np.float32)
+    for row0 in range(0, h, 5):
+        sunvis_cpu.smooth_rows(codes, sky, table, tiles, lo, step, sky_rgb, row0, min(h, row0 + 5), out, scratch)
+    got = out.reshape(h, w, 4)
+    want = sunvis_cpu.smooth_reference(codes, sky, table, tiles, lo, step, sky_rgb).astype(int)
+    assert np.abs(got[..., :3].astype(int) - want).max() <= 1
+    assert (got[..., :3] != want).mean() < 0.02
+    assert np.all(got[..., 3] == 7)
+    assert (want == 0).any() and (want == 255).any()  # both clamps reached

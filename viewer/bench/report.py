@@ -177,10 +177,15 @@ def bounds_section(report: dict) -> list[str]:
             *([f"* **sunvis / lerp** ({verdict(sv)}, {sv['measured']}): the scene pass ({sv_scene:.1f} ms against "
                f"lerp's {lerp_scene:.1f} ms) reads two RGBA8 keyframes of the smooth part (sky and bounce light, "
                "stored as its square root: a product decodes it where lerp's sRGB curve costs a pow), V_sun from "
-               "the first one's alpha, and adds the direct sun from the fragment's normal; the keyframes' expansion "
-               f"({sv_expand:.1f} ms on the frames that do it) and V_sun's update ({sv_upload:.1f} ms: the texels "
-               "whose ramps move in this sample interval, on the CPU, copied into the alpha by bands of rows) are "
-               "the rest."] if sv is not None else []),
+               "the first one's alpha, and adds the direct sun from the fragment's normal; the keyframes' smooth "
+               f"part ({sv_expand:.1f} ms on the frames that do it: "
+               + ("built on the CPU, a band of rows split over the cores, as the rasterizer's threads wait"
+                  if software else "a full-screen pass over a band of rows")
+               + f") and V_sun's update ({sv_upload:.1f} ms: the texels whose ramps move in this sample interval, "
+               + ("rewritten on the CPU, their rows uploaded with the keyframe's RGB, so the frame has no pass but "
+                  "the scene's; a render pass into the keyframe cost about 6 ms a frame on llvmpipe"
+                  if software else "rewritten on the CPU, uploaded and copied into the alpha by bands of rows")
+               + ") are the rest."] if sv is not None else []),
             f"* **thesis / fast** ({verdict(thesis)}, {thesis['measured']}): the thesis's shader does K cosines and "
             f"K x 25 fetches per fragment ({modes['gpu-idct/thesis']['wall_ms_median']:.0f} ms a frame); the fast "
             "path does K fetches per lightmap texel once per keyframe and two per fragment "

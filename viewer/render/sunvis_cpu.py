@@ -39,7 +39,6 @@ def smooth_rows(codes, sky, table, tiles, lo, step, sky_rgb, row0, row1, out, sc
     half the time of a loop over the layers)."""
     k_layers, h, n = codes.shape
     w = n // 3
-    seg = n // tiles  # bytes of a row in one tile (the atlas side is a multiple of the tiles)
     rest, lo_p, st_p, sr_p = scratch[0], scratch[1], scratch[2], scratch[3]
     for i in range(n):
         lo_p[i] = lo[i % 3]
@@ -47,18 +46,19 @@ def smooth_rows(codes, sky, table, tiles, lo, step, sky_rgb, row0, row1, out, sc
         sr_p[i] = sky_rgb[i % 3]
     for y in range(row0, row1):
         ty = (y * tiles) // h
-        for tc in range(tiles):
+        for tc in range(tiles):  # texels x of tile column tc: (x tiles) // w == tc, as the shaders have it
             t = ty * tiles + tc
+            i0, i1 = 3 * ((tc * w + tiles - 1) // tiles), 3 * (((tc + 1) * w + tiles - 1) // tiles)
             b = table[t, k_layers]
             if k_layers == 4:
                 w0, w1, w2, w3 = table[t, 0], table[t, 1], table[t, 2], table[t, 3]
                 c0, c1, c2, c3 = codes[0, y], codes[1, y], codes[2, y], codes[3, y]
-                for i in range(tc * seg, tc * seg + seg):
+                for i in range(i0, i1):
                     q = b + w0 * np.float32(c0[i]) + w1 * np.float32(c1[i]) + w2 * np.float32(c2[i]) \
                         + w3 * np.float32(c3[i])
                     rest[i] = lo_p[i] + q * st_p[i]
             else:
-                for i in range(tc * seg, tc * seg + seg):
+                for i in range(i0, i1):
                     q = b
                     for k in range(k_layers):
                         q += table[t, k] * np.float32(codes[k, y, i])

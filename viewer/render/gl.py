@@ -542,6 +542,18 @@ def gl_pass(ctx, fbo, flags: int = FRAME_FLAGS, cull_face: str = "back"):
             previous.use()
 
 
+@contextmanager
+def rows_pass(ctx, fbo, row0: int, row1: int):
+    """A full-screen pass (no depth test, no culling: gl_pass with no flags) into rows [row0, row1)
+    of ``fbo`` only, by scissor, as the keyframe rebuilds draw a band of rows per frame."""
+    with gl_pass(ctx, fbo, flags=0):
+        fbo.scissor = (0, row0, fbo.size[0], row1 - row0)
+        try:
+            yield fbo
+        finally:
+            fbo.scissor = None
+
+
 def is_software_renderer(ctx) -> bool:
     renderer = ctx.info.get("GL_RENDERER", "").lower()
     return any(word in renderer for word in ("llvmpipe", "softpipe", "swrast", "software"))

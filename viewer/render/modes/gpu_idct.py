@@ -19,7 +19,7 @@ import numpy as np
 
 from viewer import constants
 from viewer.codec.dct import weights
-from viewer.render.gl import gl_pass, layer_block, release_framebuffer, set_uniform
+from viewer.render.gl import layer_block, release_framebuffer, rows_pass, set_uniform
 from viewer.render.modes.base import register
 from viewer.render.modes.cpu_idct import KeyframedMode
 
@@ -72,17 +72,13 @@ class GpuIdctMode(KeyframedMode):
         bias = (wts * offset).sum(axis=0) + data.coeff_meta["center"]
         layer_block(self.ctx, weight, buf=self.weight_block)
         fbo = self.fbos[slot]
-        with gl_pass(self.ctx, fbo, flags=0):  # a full-screen pass: no depth test, no culling
-            fbo.scissor = (0, row0, self.size[0], row1 - row0)
-            try:
-                tex.use(0)
-                self.weight_block.bind_to_uniform_block(0)
-                p = self.expand_prog
-                set_uniform(p, "u_coeffs", 0)
-                set_uniform(p, "u_bias", tuple(float(b) for b in bias))
-                self.empty_vao.render(vertices=3)
-            finally:
-                fbo.scissor = None
+        with rows_pass(self.ctx, fbo, row0, row1):
+            tex.use(0)
+            self.weight_block.bind_to_uniform_block(0)
+            p = self.expand_prog
+            set_uniform(p, "u_coeffs", 0)
+            set_uniform(p, "u_bias", tuple(float(b) for b in bias))
+            self.empty_vao.render(vertices=3)
 
     def dequant_blocks(self, prefilter):
         """(scale, offset) uniform buffers of the thesis path's dequantization, made on first use."""

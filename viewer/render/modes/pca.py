@@ -8,7 +8,7 @@ cached) on first use of the mode. No prefilter: the blur switch does not apply.
 
 from __future__ import annotations
 
-from viewer.render.gl import gl_pass, release_framebuffer, set_uniform, texture_array_rgb
+from viewer.render.gl import release_framebuffer, rows_pass, set_uniform, texture_array_rgb
 from viewer.render.modes.base import register
 from viewer.render.modes.cpu_idct import KeyframedMode
 from viewer.render.tile_weights import TileWeights
@@ -46,18 +46,14 @@ class PcaMode(KeyframedMode):
         self.weights.at(phase)
         fbo = self.fbos[slot]
         w, h = self.size
-        with gl_pass(self.ctx, fbo, flags=0):  # a full-screen pass: no depth test, no culling
-            fbo.scissor = (0, row0, w, row1 - row0)
-            try:
-                self.layers.use(0)
-                p = self.expand_prog
-                set_uniform(p, "u_coeffs", 0)
-                self.weights.bind(p, 1)
-                set_uniform(p, "u_tiles", self.tiles)
-                set_uniform(p, "u_size", (w, h))
-                self.empty_vao.render(vertices=3)
-            finally:
-                fbo.scissor = None
+        with rows_pass(self.ctx, fbo, row0, row1):
+            self.layers.use(0)
+            p = self.expand_prog
+            set_uniform(p, "u_coeffs", 0)
+            self.weights.bind(p, 1)
+            set_uniform(p, "u_tiles", self.tiles)
+            set_uniform(p, "u_size", (w, h))
+            self.empty_vao.render(vertices=3)
 
     def release(self):
         self.empty_vao.release()

@@ -41,7 +41,8 @@ import numpy as np
 
 from viewer.codec import pca
 from viewer.codec.codecs.sunvis import lighting
-from viewer.render.gl import gl_pass, is_software_renderer, release_framebuffer, set_uniform, texture_array_rgb
+from viewer.render.gl import (gl_pass, is_software_renderer, release_framebuffer, rows_pass, set_uniform,
+                              texture_array_rgb)
 from viewer.render.modes.base import register
 from viewer.render.modes.cpu_idct import KeyframedMode
 from viewer.render.tile_weights import TileWeights
@@ -146,22 +147,18 @@ class SunvisMode(KeyframedMode):
         self.weights.at(phase)
         fbo = self.fbos[slot]
         w, h = self.size
-        with gl_pass(self.ctx, fbo, flags=0):  # a full-screen pass: no depth test, no culling
-            fbo.scissor = (0, row0, w, row1 - row0)
-            try:
-                p = self.smooth_prog
-                for unit, (tex, name) in enumerate(((self.rest, "u_rest"), (self.sky, "u_sky"))):
-                    tex.use(unit)
-                    set_uniform(p, name, unit)
-                self.weights.bind(p, 2)
-                set_uniform(p, "u_tiles", self.tiles)
-                set_uniform(p, "u_size", (w, h))
-                set_uniform(p, "u_rest_lo", tuple(float(x) for x in self.rest_lo))
-                set_uniform(p, "u_rest_step", tuple(float(x) for x in self.rest_step))
-                set_uniform(p, "u_sky_rgb", sky_uniform(self.meta, phase))
-                self.empty_vao.render(vertices=3)
-            finally:
-                fbo.scissor = None
+        with rows_pass(self.ctx, fbo, row0, row1):
+            p = self.smooth_prog
+            for unit, (tex, name) in enumerate(((self.rest, "u_rest"), (self.sky, "u_sky"))):
+                tex.use(unit)
+                set_uniform(p, name, unit)
+            self.weights.bind(p, 2)
+            set_uniform(p, "u_tiles", self.tiles)
+            set_uniform(p, "u_size", (w, h))
+            set_uniform(p, "u_rest_lo", tuple(float(x) for x in self.rest_lo))
+            set_uniform(p, "u_rest_step", tuple(float(x) for x in self.rest_step))
+            set_uniform(p, "u_sky_rgb", sky_uniform(self.meta, phase))
+            self.empty_vao.render(vertices=3)
 
     def _rebuild_rows_cpu(self, slot, phase, row0, row1):
         from viewer.render.sunvis_cpu import smooth_rows
@@ -206,14 +203,12 @@ class SunvisMode(KeyframedMode):
         fbo = self.fbos[slot]
         fbo.color_mask = (False, False, False, True)  # applied by fbo.use(), in gl_pass
         try:
-            with gl_pass(self.ctx, fbo, flags=0):
-                fbo.scissor = (0, row0, w, row1 - row0)
+            with rows_pass(self.ctx, fbo, row0, row1):
                 try:
                     self.codes.use(0)
                     set_uniform(self.copy_prog, "u_codes", 0)
                     self.copy_vao.render(vertices=3)
                 finally:
-                    fbo.scissor = None
                     fbo.color_mask = (True, True, True, True)
                     fbo.use()  # the GL's colour mask is global: every channel again
         finally:

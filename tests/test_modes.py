@@ -235,3 +235,25 @@ def test_a_new_mode_declares_where_it_appears():
         MODES.pop("hidden", None)
         MODES[lent.name] = lent
     assert "two-way" not in shot_modes()
+
+
+def test_cpu_idct_split_bands_equal_whole_ones(renderer, ctx):
+    """cpu-idct splits a band of SPLIT_ROWS rows or more over two threads: its keyframe equals the
+    one built from bands too short to split, within a code (float32 products cut differently)."""
+    from viewer.render.modes import MODES, FrameState, cpu_idct
+
+    mode = MODES["cpu-idct"](renderer)
+    mode.prepare()
+    try:
+        state = FrameState(phase=0.3)
+        w, h = mode.size
+        assert h >= 2 * cpu_idct.SPLIT_ROWS and mode._pool is not None
+        phase = 0.3 + 0.25 / renderer.data.samples
+        mode.rebuild_rows(0, phase, 0, h, state)  # split
+        step = cpu_idct.SPLIT_ROWS - 1
+        for row0 in range(0, h, step):  # not split
+            mode.rebuild_rows(1, phase, row0, min(h, row0 + step), state)
+        a, b = (np.frombuffer(mode.slots[i].read(), np.uint8).reshape(h, w, 4).astype(int) for i in (0, 1))
+    finally:
+        mode.release()
+    assert np.abs(a - b).max() <= 1 and (a != b).mean() < 1e-3 and a[..., :3].std() > 5

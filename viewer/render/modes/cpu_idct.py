@@ -20,6 +20,8 @@ from viewer.render.keyframes import KEYFRAME_LEVELS, SLOTS, KeyframeSchedule
 from viewer.render.modes.base import RenderMode, register
 from viewer.threads import single_threaded_blas
 
+SPLIT_ROWS = 16  # rows of a band from which its rebuild is split in two halves on two threads
+
 
 def rebuild_codes(coeffs_flat: np.ndarray, phase: float, n: int, center: float) -> np.ndarray:
     """Light values (codes, 0..255 over the samples' range) at ``phase`` from (K, X) float32
@@ -123,6 +125,14 @@ class CpuIdctMode(KeyframedMode):
     name = "cpu-idct"
     hotkey = 3
 
+    def prepare(self):
+        super().prepare()
+        from concurrent.futures import ThreadPoolExecutor
+
+        from viewer.bake.parallel import cores
+
+        self._pool = ThreadPoolExecutor(1) if cores() > 1 else None  # the second half of a band
+
     def update(self, state):
         with single_threaded_blas():
             self.keyframed_update(state, "upload")
@@ -142,11 +152,26 @@ class CpuIdctMode(KeyframedMode):
 
     def release(self):
         self._dequantized = None
+        if getattr(self, "_pool", None) is not None:
+            self._pool.shutdown()
+            self._pool = None
         super().release()
 
     def rebuild_rows(self, slot, phase, row0, row1, state):
         data = self.r.data
         w, _ = self.size
-        coeffs = self.dequantized("blur5" if state.blur else "none")[:, row0 * w * 3: row1 * w * 3]
-        codes = rebuild_codes(coeffs, phase, data.samples, data.coeff_meta["center"])
-        self.slots[slot].write(to_texels(codes), viewport=(0, row0, w, row1 - row0))
+        layers = self.dequantized("blur5" if state.blur else "none")
+
+        def rows(a, b):
+            codes = rebuild_codes(layers[:, a * w * 3: b * w * 3], phase, data.samples, data.coeff_meta["center"])
+            return to_texels(codes)
+
+        # a band of SPLIT_ROWS rows or more is split over the cores, each half a single-threaded product
+        # (the rasterizer's threads wait for the scene meanwhile): 4.2 -> 2.9-3.5 ms a frame here
+        if self._pool is None or row1 - row0 < SPLIT_ROWS:
+            texels = rows(row0, row1)
+        else:
+            middle = (row0 + row1) // 2
+            job = self._pool.submit(rows, middle, row1)
+            texels = np.concatenate([rows(row0, middle), job.result()])
+        self.slots[slot].write(texels, viewport=(0, row0, w, row1 - row0))

@@ -247,7 +247,7 @@ def test_cpu_idct_split_bands_equal_whole_ones(renderer, ctx):
     try:
         state = FrameState(phase=0.3)
         w, h = mode.size
-        assert h >= 2 * cpu_idct.SPLIT_ROWS and mode._pool is not None
+        assert h >= 2 * cpu_idct.SPLIT_ROWS and mode._pool.parts == 2
         phase = 0.3 + 0.25 / renderer.data.samples
         mode.rebuild_rows(0, phase, 0, h, state)  # split
         step = cpu_idct.SPLIT_ROWS - 1

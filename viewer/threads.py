@@ -1,4 +1,5 @@
-"""Keeping BLAS to one thread where other work needs the cores.
+"""Keeping BLAS to one thread where other work needs the cores, and splitting a band of rows over
+the cores where the rasterizer waits anyway (BandPool).
 
 OpenBLAS's threads spin for a while after each call and steal the cores that the next piece of
 work needs: a software rasterizer about to draw (measured: the next scene pass of cpu-idct took
@@ -19,3 +20,33 @@ def single_threaded_blas():
     if _CONTROLLER is None:
         _CONTROLLER = ThreadpoolController()
     return _CONTROLLER.limit(limits=1, user_api="blas")
+
+
+class BandPool:
+    """Runs fn(a, b, i) on ``parts`` shares [a, b) of a band of rows at once, share 0 on the calling
+    thread and the others on helper threads (fn releases the GIL: a compiled loop, or a BLAS product
+    under single_threaded_blas). The keyframe rebuilds of `cpu-idct` and `sunvis` use it on a
+    software rasterizer, whose own threads wait for the scene meanwhile. ``parts`` defaults to the
+    cores (viewer.bake.parallel.cores), at most ``most``."""
+
+    def __init__(self, most: int = 4):
+        from concurrent.futures import ThreadPoolExecutor
+
+        from viewer.bake.parallel import cores
+
+        self.parts = max(1, min(cores(), most))
+        self._pool = ThreadPoolExecutor(self.parts - 1) if self.parts > 1 else None
+
+    def map(self, fn, row0: int, row1: int, min_rows: int = 1) -> list:
+        """[fn(a, b, i) for the shares i of rows [row0, row1)], in order; one share below
+        ``min_rows`` rows a share."""
+        parts = max(1, min(self.parts, (row1 - row0) // max(1, min_rows)))
+        bounds = [row0 + (row1 - row0) * i // parts for i in range(parts + 1)]
+        jobs = [self._pool.submit(fn, bounds[i], bounds[i + 1], i) for i in range(1, parts)]
+        first = fn(bounds[0], bounds[1], 0)
+        return [first] + [job.result() for job in jobs]
+
+    def shutdown(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None

@@ -15,6 +15,15 @@ import numpy as np
 
 from viewer.render.gl import STD140_VEC4, gl_limit, set_uniform
 
+def tile_table(tables: dict, phase: float, samples: int, scale: float = 1.0) -> np.ndarray:
+    """(tiles^2, K + 1) float32 C-contiguous at ``phase``: each tile's K weights (of the codes,
+    times ``scale``) and its bias (viewer/codec/pca.py weights); tables: basis, mean, offset, step."""
+    from viewer.codec import pca
+
+    weight, bias = pca.weights(tables, phase * samples)
+    return np.ascontiguousarray(np.concatenate([weight * np.float32(scale), bias[:, None]], axis=1), np.float32)
+
+
 BLOCK_BINDING = 3  # uniform-block binding point of TileWeights (gpu-idct's blocks use 0..2)
 
 
@@ -51,10 +60,7 @@ class TileWeights:
     def table(self, phase: float) -> np.ndarray:
         """(tiles^2, K + 1) float32 at ``phase``: each tile's weights (times 255: the layers are read as
         bytes / 255) and its bias."""
-        from viewer.codec import pca
-
-        weight, bias = pca.weights(self.tables, phase * self.samples)
-        return np.concatenate([weight * np.float32(255.0), bias[:, None]], axis=1).astype(np.float32)
+        return tile_table(self.tables, phase, self.samples, 255.0)
 
     def at(self, phase: float) -> None:
         """The weights of ``phase`` on the GPU (written only when the phase changed)."""

@@ -18,7 +18,7 @@ from viewer.codec.quantize import QUANTIZERS
 from viewer.render.gl import set_uniform
 from viewer.render.keyframes import KEYFRAME_LEVELS, SLOTS, KeyframeSchedule
 from viewer.render.modes.base import RenderMode, register
-from viewer.threads import single_threaded_blas
+from viewer.threads import BandPool, single_threaded_blas
 
 SPLIT_ROWS = 16  # rows of a band from which its rebuild is split in two halves on two threads
 
@@ -127,11 +127,7 @@ class CpuIdctMode(KeyframedMode):
 
     def prepare(self):
         super().prepare()
-        from concurrent.futures import ThreadPoolExecutor
-
-        from viewer.bake.parallel import cores
-
-        self._pool = ThreadPoolExecutor(1) if cores() > 1 else None  # the second half of a band
+        self._pool = BandPool(most=2)  # a band in two halves
 
     def update(self, state):
         with single_threaded_blas():
@@ -154,7 +150,6 @@ class CpuIdctMode(KeyframedMode):
         self._dequantized = None
         if getattr(self, "_pool", None) is not None:
             self._pool.shutdown()
-            self._pool = None
         super().release()
 
     def rebuild_rows(self, slot, phase, row0, row1, state):
@@ -162,16 +157,11 @@ class CpuIdctMode(KeyframedMode):
         w, _ = self.size
         layers = self.dequantized("blur5" if state.blur else "none")
 
-        def rows(a, b):
+        def rows(a, b, i):
             codes = rebuild_codes(layers[:, a * w * 3: b * w * 3], phase, data.samples, data.coeff_meta["center"])
             return to_texels(codes)
 
-        # a band of SPLIT_ROWS rows or more is split over the cores, each half a single-threaded product
-        # (the rasterizer's threads wait for the scene meanwhile): 4.2 -> 2.9-3.5 ms a frame here
-        if self._pool is None or row1 - row0 < SPLIT_ROWS:
-            texels = rows(row0, row1)
-        else:
-            middle = (row0 + row1) // 2
-            job = self._pool.submit(rows, middle, row1)
-            texels = np.concatenate([rows(row0, middle), job.result()])
+        # a band of SPLIT_ROWS rows or more is split over two cores, each half a single-threaded
+        # product (the rasterizer's threads wait for the scene meanwhile): 4.2 -> 2.9-3.5 ms a frame here
+        texels = np.concatenate(self._pool.map(rows, row0, row1, min_rows=SPLIT_ROWS // 2))
         self.slots[slot].write(texels, viewport=(0, row0, w, row1 - row0))

@@ -45,8 +45,9 @@ from viewer.render.gl import (gl_pass, is_software_renderer, release_framebuffer
                               texture_array_rgb)
 from viewer.render.modes.base import register
 from viewer.render.modes.cpu_idct import KeyframedMode
-from viewer.render.tile_weights import TileWeights
+from viewer.render.tile_weights import TileWeights, tile_table
 from viewer.render.visibility import VisibilityTrack
+from viewer.threads import BandPool
 
 
 def sun_uniforms(meta: dict, phase: float) -> dict:
@@ -107,13 +108,8 @@ class SunvisMode(KeyframedMode):
             self.rest_rows = np.ascontiguousarray(np.asarray(arrays["rest_coeffs"], np.uint8).reshape(self.k, h, w * 3))
             self.sky_cpu = np.ascontiguousarray(np.asarray(arrays["sky_visibility"], np.float32).reshape(h, w))
             self.memory = [np.zeros((h, w * 4), np.uint8) for _ in self.slots]
-            from concurrent.futures import ThreadPoolExecutor
-
-            from viewer.bake.parallel import cores
-
-            threads = max(1, min(cores(), 4))
-            self.scratch = np.zeros((threads, 4, w * 3), np.float32)  # a band is split over the cores
-            self.pool = ThreadPoolExecutor(threads - 1) if threads > 1 else None
+            self.pool = BandPool()  # a band is split over the cores
+            self.scratch = np.zeros((self.pool.parts, 4, w * 3), np.float32)
             self._table = (None, None)  # (phase, (tiles^2, K + 1) weights and bias)
             return
         self.rest = texture_array_rgb(ctx, arrays["rest_coeffs"], "f1", filtered=False)
@@ -164,21 +160,15 @@ class SunvisMode(KeyframedMode):
         from viewer.render.sunvis_cpu import smooth_rows
 
         if self._table[0] != phase:
-            weight, bias = pca.weights(self.tables, phase * int(self.meta["N"]))
-            self._table = (phase, np.ascontiguousarray(np.concatenate([weight, bias[:, None]], axis=1), np.float32))
+            self._table = (phase, tile_table(self.tables, phase, int(self.meta["N"])))
         out = self.memory[slot]
         sky_rgb = np.asarray(sky_uniform(self.meta, phase), np.float32)
-        parts = np.linspace(row0, row1, len(self.scratch) + 1).astype(int) if row1 - row0 >= 32 else [row0, row1]
 
-        def part(i):
+        def share(a, b, i):
             smooth_rows(self.rest_rows, self.sky_cpu, self._table[1], self.tiles, self.rest_lo, self.rest_step,
-                        sky_rgb, int(parts[i]), int(parts[i + 1]), out, self.scratch[i])
+                        sky_rgb, a, b, out, self.scratch[i])
 
-        # the rasterizer's threads wait for the frame's scene meanwhile: the cores are free
-        jobs = [self.pool.submit(part, i) for i in range(1, len(parts) - 1)]
-        part(0)
-        for job in jobs:
-            job.result()
+        self.pool.map(share, row0, row1, min_rows=16)
         w, _ = self.size
         self.slots[slot].write(out[row0:row1], viewport=(0, row0, w, row1 - row0))
 
@@ -272,7 +262,6 @@ class SunvisMode(KeyframedMode):
         self.memory = None
         if getattr(self, "pool", None) is not None:
             self.pool.shutdown()
-            self.pool = None
         if self._texels is not None:
             prog, normal, target, fbo, vao = self._texels
             vao.release()

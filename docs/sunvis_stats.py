@@ -1,4 +1,5 @@
-"""Measurements of the bake's sun-visibility transitions (issue 12; viewer/bake/transitions.py).
+"""Measurements of the bake's sun-visibility transitions (viewer/bake/transitions.py), run from the
+repository's root (it reuses the tests' direct tracer, tests/sunvis_rays.py):
 
     python docs/sunvis_stats.py counts [--resolution 1024] [--scenes ...] [--json FILE]
     python docs/sunvis_stats.py thin [--resolution 256] [--factor 8] [--every 1] [--scenes ...] [--json FILE]
@@ -28,6 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # the repository root: tests/
+
 SCENES = ["thesis-room", "five-cubes", "/work/shared/scenes/cornell-box/CornellBox.glb",
           "/work/shared/scenes/sauerbraten-zdm2/zdm2.glb"]
 BUDGETS = (2, 3, 4, 6, 8)
@@ -45,14 +48,14 @@ def _bake(scene_spec, resolution, samples, progress=False):
 
 
 def counts(args):
-    from viewer.bake import transitions as tr
+    from viewer.signal import transitions as svt
 
     out = {}
     for spec in args.scenes:
         scene, settings, result, seconds = _bake(spec, args.resolution, args.samples)
-        sv = tr.load(result.meta, result.arrays)
+        sv = svt.load(result.meta, result.arrays)
         per_texel = sv.count[result.arrays["mask"]]
-        d = tr.distribution(per_texel)
+        d = svt.distribution(per_texel)
         budgets = {}
         for k in BUDGETS:
             over = per_texel > k
@@ -65,7 +68,7 @@ def counts(args):
             "transitions": int(len(sv.start)), "distribution": d, "budgets": budgets,
             "flips": s.sunvis_flips, "search_rays": s.sunvis_rays, "sun_rays": s.sun_rays,
             "search_s": s.sunvis_s, "sun_s": s.sun_s, "bake_s": seconds,
-            "bytes": int(sum(result.arrays[k].nbytes for k in tr.KEYS)),
+            "bytes": int(sum(result.arrays[k].nbytes for k in svt.KEYS)),
             "ramp_changes": {str(v): int(c) for v, c in zip(*np.unique(np.abs(sv.delta), return_counts=True))},
             "ramp_width_samples": _quantiles((sv.end - sv.start).astype(np.float64) * args.samples),
         }
@@ -81,17 +84,17 @@ def _quantiles(x):
 
 def thin(args):
     from viewer.bake import BakeSettings
-    from viewer.bake import transitions as tr
+    from tests import sunvis_rays as sr
     from viewer.bake.parallel import TracePool
     from viewer.scene import load_scene
-    from viewer.sun import toward_sun
+    from viewer.light import toward_sun
 
     out = {}
     n, f = args.samples, args.factor
     for spec in args.scenes:
         scene = load_scene(spec)
         settings = BakeSettings(resolution=args.resolution, samples=n, bounces=0)
-        rays = tr.texel_rays(scene, settings)
+        rays = sr.texel_rays(scene, settings)
         t, m = rays.origins.shape[:2]
         totals = {"intervals": 0, "switching": 0, "single": 0, "missed_pairs": 0, "extra_odd": 0,
                   "missed_point_steps": 0, "facing_point_steps": 0}
@@ -147,8 +150,9 @@ def thin(args):
 
 def steps(args):
     from viewer import constants
-    from viewer.bake import transitions as tr
-    from viewer.sun import toward_sun
+    from tests import sunvis_rays as sr
+    from viewer.signal import transitions as svt
+    from viewer.light import toward_sun
 
     out = {}
     for spec in args.scenes:
@@ -156,16 +160,16 @@ def steps(args):
         for s in args.steps:
             constants.SUNVIS_BISECTION_STEPS = s
             scene, settings, result, seconds = _bake(spec, args.resolution, args.samples)
-            sv = tr.load(result.meta, result.arrays)
-            rays = tr.texel_rays(scene, settings)
+            sv = svt.load(result.meta, result.arrays)
+            rays = sr.texel_rays(scene, settings)
             n, m, yaw = settings.samples, settings.shadow_rays, settings.yaw_deg
             rng = np.random.default_rng(5)
             phases = (rng.choice(n - 1, 48, replace=False) + rng.uniform(0, 1, 48)) / n
-            traced, _ = tr.traced_visibility(rays, phases, yaw)
+            traced, _ = sr.traced_visibility(rays, phases, yaw)
             errs = []
             for k, p in enumerate(phases):
                 facing = rays.normals @ toward_sun(p, yaw).astype(np.float32) > 0
-                ref = tr.sun_visibility_at(sv, p).reshape(-1)[rays.texels]
+                ref = svt.sun_visibility_at(sv, p).reshape(-1)[rays.texels]
                 errs.append(np.abs(ref - traced[k])[facing] * m)
             e = np.concatenate(errs)
             rows[str(s)] = {"mean_abs_points": float(e.mean()), "rms_points": float(np.sqrt((e ** 2).mean())),

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from viewer.assets import read_bake
+from viewer.bake.bakefile import read_bake
 
 ROOT = Path(__file__).resolve().parent.parent
 

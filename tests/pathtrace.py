@@ -1,7 +1,7 @@
 """An independent reference renderer for the bake's lighting (issue 11): Monte Carlo path tracing.
 
 Shares nothing with ``viewer/bake`` beyond the scene's triangles, the per-face albedo and emission
-of its materials, and the sun and sky of ``viewer/sun.py`` and ``viewer/constants.py``. It estimates
+of its materials, and the sun and sky of ``viewer/light.py``. It estimates
 the irradiance E(x, p) at given surface points x with normals n (before the receiver's albedo):
 
     E(x, p) = sun_strength * SUN_RGB * max(n.s(p), 0) * V_sun(x)                         (direct sun)
@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from viewer import constants
-from viewer.sun import sky_scale, toward_sun
+from viewer.light import sky_scale, toward_sun
 
 
 def _frame(n: np.ndarray):

@@ -9,7 +9,7 @@ from scipy.spatial import ConvexHull
 from tests.conftest import SMALL_RESOLUTION, SMALL_SAMPLES, decode_green
 from viewer import constants
 from viewer.color import decode_u8, encode_u8
-from viewer.sun import sky_scale
+from viewer.light import sky_scale
 
 BOXES = {  # (lo, hi) of the thesis-room's occluders, from SPEC.md
     "cube": ((-1, -1, 0), (1, 1, 2)),

@@ -7,7 +7,7 @@ import pytest
 from PIL import Image
 
 from tests.conftest import run_cli
-from viewer.assets import read_bake
+from viewer.bake.bakefile import read_bake
 
 
 def test_bake_exports_pngs_and_stats(tmp_path):

@@ -7,12 +7,13 @@ import pytest
 import scipy.fft
 
 from tests.conftest import run_cli
-from viewer.assets import read_bake, write_npz
+from viewer.assets import write_npz
+from viewer.bake.bakefile import read_bake
 from viewer.codec import QUANTIZERS, THESIS_Q, forward, reconstruct, sigmoid, weights
 from viewer.codec.codecfile import decoded_coeffs, encode_bake, expand, read_coeffs
 from viewer.codec.prefilter import apply_prefilter, chart_box_blur
 from viewer.codec.sigmoid import contrast_a
-from viewer.sun import hour
+from viewer.light import hour
 
 RNG = np.random.default_rng(7)
 

@@ -9,7 +9,8 @@ import pytest
 
 from tests.conftest import run_cli
 from viewer import cli
-from viewer.assets import read_bake, write_npz
+from viewer.assets import write_npz
+from viewer.bake.bakefile import read_bake
 from viewer.codec.codecfile import decode, decoded_coeffs, encode, encode_bake, expand, read_coeffs, read_encoded
 from viewer.codec.codecs.lerp import LerpCodec
 from viewer.codec.registry import CODECS, DEFAULT_CODEC, get_codec

@@ -17,11 +17,12 @@ import pytest
 
 from tests.conftest import ROOT, run_cli
 from viewer import assets, constants
-from viewer.assets import read_bake, read_npz, write_npz
+from viewer.assets import read_npz, write_npz
+from viewer.bake.bakefile import read_bake
 from viewer.codec.codecfile import decoded_coeffs, encode_bake, expand, read_coeffs
 from viewer.codec.quantize import QUANTIZERS, thesis_max_samples
 from viewer.errors import UserError
-from viewer.sun import sample_phases, toward_sun
+from viewer.light import sample_phases, toward_sun
 
 
 def synthetic_bake(n: int = 4, h: int = 8, w: int = 8, value: int = 128):
@@ -77,7 +78,7 @@ def run_python(code: str, env=None, timeout=120):
 
 READ_AND_REPORT = """
 import sys
-from viewer.assets import read_bake
+from viewer.bake.bakefile import read_bake
 from viewer.errors import UserError
 try:
     read_bake(sys.argv[1] if len(sys.argv) > 1 else {path!r})

@@ -15,7 +15,7 @@ import pytest
 from tests.pathtrace import Reference, box_inward, quad_triangles, rectangle_form_factor
 from viewer import constants
 from viewer.color import decode_u8
-from viewer.sun import sky_scale, toward_sun
+from viewer.light import sky_scale, toward_sun
 
 SUN = np.asarray(constants.SUN_RGB)
 SKY = np.asarray(constants.SKY_RGB)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from viewer.assets import read_bake
+from viewer.bake.bakefile import read_bake
 from viewer.codec.codecfile import decoded_coeffs, encode_bake
 from viewer.render.keyframes import KeyframeSchedule
 from viewer.render.modes.cpu_idct import rebuild, rebuild_codes, to_texels

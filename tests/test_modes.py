@@ -125,7 +125,7 @@ def test_split_and_difference_views(renderer, ctx):
 def renderer_128(gl_context, tmp_path_factory):
     """The viewer's defaults in time (N = 128, K = 32) on a small atlas."""
     from tests.conftest import run_cli
-    from viewer.assets import read_bake
+    from viewer.bake.bakefile import read_bake
     from viewer.render.renderer import Renderer
 
     out = tmp_path_factory.mktemp("n128") / "b.npz"

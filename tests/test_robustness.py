@@ -15,7 +15,8 @@ import pytest
 
 from tests.conftest import run_cli
 from viewer import cli
-from viewer.assets import read_bake, read_npz, write_npz
+from viewer.assets import read_npz, write_npz
+from viewer.bake.bakefile import read_bake
 from viewer.bake import BakeSettings
 from viewer.cache import cached_bake_path, load_or_bake
 from viewer.errors import UserError

@@ -15,17 +15,20 @@ import pytest
 
 from tests.conftest import SMALL_RESOLUTION, SMALL_SAMPLES, run_cli
 from viewer import constants
-from viewer.assets import read_bake, write_npz
+from viewer.assets import write_npz
+from viewer.bake.bakefile import read_bake
 from viewer.bake import BakeSettings
+from tests import sunvis_rays as sr
 from viewer.bake import transitions as tr
+from viewer.signal import transitions as svt
 from viewer.errors import UserError
-from viewer.sun import toward_sun
+from viewer.light import toward_sun
 
 
 @pytest.fixture(scope="module")
 def sunvis(small_bake):
     meta, arrays = small_bake
-    return tr.load(meta, arrays)
+    return svt.load(meta, arrays)
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +39,7 @@ def rays(small_bake):
     meta, arrays = small_bake
     settings = BakeSettings(resolution=meta["resolution"], samples=meta["N"], shadow_rays=meta["shadow_rays"],
                             bounces=0)
-    r = tr.texel_rays(builtin_scene(meta["scene"]), settings)
+    r = sr.texel_rays(builtin_scene(meta["scene"]), settings)
     assert np.array_equal(r.mask, arrays["mask"])
     return r
 
@@ -48,7 +51,7 @@ def _facing(rays, phase, yaw):
 def _errors(sunvis, rays, phases, yaw, m):
     """Per phase: |reference - directly traced V| on the texels facing the sun, and whether each
     such texel is inside one of its ramps (start < p < end)."""
-    traced, _ = tr.traced_visibility(rays, phases, yaw)
+    traced, _ = sr.traced_visibility(rays, phases, yaw)
     counts = sunvis.count.reshape(-1)[rays.texels]
     offsets = sunvis.offset.reshape(-1)[rays.texels]
     owner = np.repeat(np.arange(len(rays.texels)), counts)
@@ -56,7 +59,7 @@ def _errors(sunvis, rays, phases, yaw, m):
     out = []
     for k, p in enumerate(phases):
         facing = _facing(rays, p, yaw)
-        ref = tr.sun_visibility_at(sunvis, p).reshape(-1)[rays.texels]
+        ref = svt.sun_visibility_at(sunvis, p).reshape(-1)[rays.texels]
         inside = np.zeros(len(ref), dtype=bool)
         inside[owner[(sunvis.start[ramp] < p) & (sunvis.end[ramp] > p)]] = True
         out.append((np.abs(ref - traced[k])[facing] * m, inside[facing]))
@@ -80,7 +83,7 @@ def test_reference_is_the_bakes_own_visibility_at_every_sample(small_bake, sunvi
     at that phase from the same points wherever the texel faces the sun."""
     from viewer.color import ENCODE_LUT_SIZE, encode_index_u8
     from viewer.dilate import nearest_covered
-    from viewer.sun import sky_scale
+    from viewer.light import sky_scale
 
     meta, arrays = small_bake
     n, m, yaw = meta["N"], meta["shadow_rays"], meta["yaw_deg"]
@@ -90,10 +93,10 @@ def test_reference_is_the_bakes_own_visibility_at_every_sample(small_bake, sunvi
     lut = np.float32(ENCODE_LUT_SIZE * (1.0 - 1e-6))
     sun_index = np.asarray(constants.SUN_RGB, dtype=np.float32) * lut
     sky_index = sky[:, None] * (np.asarray(constants.SKY_RGB, dtype=np.float32) * lut)
-    traced, _ = tr.traced_visibility(rays, np.arange(n) / n, yaw)
+    traced, _ = sr.traced_visibility(rays, np.arange(n) / n, yaw)
     for i in range(n):
         for phase in (i / n, float(arrays["phase"][i])):  # float64 i / N and the file's float32 phase
-            v = tr.sun_visibility_at(sunvis, phase).reshape(-1)
+            v = svt.sun_visibility_at(sunvis, phase).reshape(-1)
             assert np.array_equal(v * m, np.round(v * m)), "V is not a whole number of points at a sample"
             facing = _facing(rays, i / n, yaw)
             assert np.array_equal(v[rays.texels][facing], traced[i][facing]), f"sample {i}"
@@ -127,7 +130,7 @@ def test_reference_matches_shadow_rays_between_samples(small_bake, sunvis, rays)
     # outside ramps only the bisection's precision is left: far rarer than inside
     assert (err[~inside] > 0).mean() < 0.1 * (err[inside] > 0).mean()
     # the test has teeth: between samples V does change on many texels
-    changed = np.mean([np.mean(tr.sun_visibility_at(sunvis, p) != tr.sun_visibility_at(sunvis, np.floor(p * n) / n))
+    changed = np.mean([np.mean(svt.sun_visibility_at(sunvis, p) != svt.sun_visibility_at(sunvis, np.floor(p * n) / n))
                        for p in phases[:8]])
     assert changed > 0.001
 
@@ -145,12 +148,12 @@ def test_wrap_interval_continues_to_sunset(small_bake, sunvis, rays):
     inside = np.concatenate([i for _, i in errors])
     assert err.max() <= 2.0 and np.all(err[~inside] <= 1.0) and err.mean() < 0.01
     # at p = 1 (sunset) it is the traced V exactly, and far from sunrise's V on many texels
-    traced, _ = tr.traced_visibility(rays, [1.0], yaw)
-    end = tr.sun_visibility_at(sunvis, 1.0).reshape(-1)[rays.texels]
+    traced, _ = sr.traced_visibility(rays, [1.0], yaw)
+    end = svt.sun_visibility_at(sunvis, 1.0).reshape(-1)[rays.texels]
     facing = _facing(rays, 1.0, yaw)
     assert np.array_equal(end[facing], traced[0][facing])
-    sunrise = tr.sun_visibility_at(sunvis, 0.0).reshape(-1)[rays.texels]
-    near_end = tr.sun_visibility_at(sunvis, 1.0 - 1e-4 / n).reshape(-1)[rays.texels]
+    sunrise = svt.sun_visibility_at(sunvis, 0.0).reshape(-1)[rays.texels]
+    near_end = svt.sun_visibility_at(sunvis, 1.0 - 1e-4 / n).reshape(-1)[rays.texels]
     assert np.mean(np.abs(near_end - sunrise) > 0.5) > 0.05
     assert np.mean(np.abs(near_end - end)[facing] > 0) < 0.01
 
@@ -335,14 +338,14 @@ def _rewrite(src, dst, change):
 
 def test_a_bake_without_the_keys_is_a_one_line_error(small_bake_path, tmp_path):
     def strip(meta, arrays):
-        for k in tr.KEYS:
+        for k in svt.KEYS:
             arrays.pop(k)
         meta.pop("sunvis")
 
     path = _rewrite(small_bake_path, tmp_path / "plain.npz", strip)
     meta, arrays = read_bake(path)  # still a valid bake
     with pytest.raises(UserError) as exc:
-        tr.load(meta, arrays, f"bake file {path}")
+        svt.load(meta, arrays, f"bake file {path}")
     assert "\n" not in str(exc.value) and "sun-visibility transitions" in str(exc.value)
 
 
@@ -401,14 +404,14 @@ def test_exact_at_samples_when_i_over_n_is_not_a_float32():
     scene = builtin_scene("five-cubes")
     settings = BakeSettings(resolution=48, samples=12, shadow_rays=12, bounces=0)
     result = bake(scene, settings, progress=False)
-    sv = tr.load(result.meta, result.arrays)
+    sv = svt.load(result.meta, result.arrays)
     assert sv.points == 12 and len(sv.start) > 50
-    rays = tr.texel_rays(scene, settings)
-    traced, _ = tr.traced_visibility(rays, np.arange(12) / 12, settings.yaw_deg)
+    rays = sr.texel_rays(scene, settings)
+    traced, _ = sr.traced_visibility(rays, np.arange(12) / 12, settings.yaw_deg)
     for i in range(12):
         facing = _facing(rays, i / 12, settings.yaw_deg)
         for phase in (i / 12, float(np.float32(i / 12))):
-            v = tr.sun_visibility_at(sv, phase).reshape(-1)[rays.texels]
+            v = svt.sun_visibility_at(sv, phase).reshape(-1)[rays.texels]
             assert np.array_equal(np.round(v * 12)[facing], np.round(traced[i] * 12)[facing])
             whole = (np.round(v.astype(np.float64) * 12) / 12).astype(np.float32)
             assert np.array_equal(v, whole), f"phase {phase!r}: a ramp covers the sample"

@@ -67,7 +67,7 @@ def test_the_shadow_edges_are_where_the_truth_has_them(pair):
     """Between two samples the shadow edges move on: the texels sunvis calls lit (V_sun > 1/2) are the
     truth's lit texels but for a fraction of the truth's own edge texels (0 < V < 1); lerp of the two
     samples' V_sun misplaces the whole band the edges sweep between the samples."""
-    from viewer.bake import transitions
+    from viewer.signal import transitions
     from viewer.codec.codecs.lerp import sample_pair
 
     base, truth = pair

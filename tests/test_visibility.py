@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from viewer.bake import transitions
+from viewer.signal import transitions
 from viewer.render.visibility import VisibilityTrack, visibility_levels
 
 

@@ -26,7 +26,7 @@ from viewer.codec.sigmoid import DEFAULT_CURVE, contrast_a
 from viewer.render.camera import camera_for_scene
 from viewer.render.gl import PASS_NAMES, is_software_renderer
 from viewer.render.modes import MODES, SIGMOID_CURVES, FrameState, compare_candidates, mode_order
-from viewer.sun import hour
+from viewer.light import hour
 
 PASS_WALL_EVERY = 8  # frames between frames whose passes are timed with the wall clock
 

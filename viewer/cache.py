@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from viewer import constants
-from viewer.assets import read_bake
+from viewer.bake.bakefile import read_bake
 from viewer.budget import MemoryBudgetError
 from viewer.errors import UserError
 
@@ -156,8 +156,8 @@ def bake_key(scene, settings) -> str:
         "algorithm": constants.BAKE_ALGORITHM,
         "scene": scene.identity,
         "settings": settings.as_meta(),
-        "lighting": [constants.SUN_RGB, constants.SKY_RGB, constants.SKY_NIGHT_FRACTION,
-                     constants.RAY_OFFSET_REL, constants.ATLAS_PADDING, constants.JITTER_SEED,
+        "light": settings.light().identity(),
+        "lighting": [constants.RAY_OFFSET_REL, constants.ATLAS_PADDING, constants.JITTER_SEED,
                      constants.SAMPLE_ENCODING],
         "indirect": [constants.BOUNCE_COEFFS, constants.BOUNCE_BLUR, constants.BOUNCE_BLUR_PASSES,
                      constants.BACKFACE_INVALID, constants.EMISSION_LIGHT_SAMPLES, constants.EMISSION_NEAR_TEXELS,

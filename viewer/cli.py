@@ -476,7 +476,8 @@ _ENCODE_FLAGS = {"K": "--coeffs", "quantizer": "--quant", "prefilter": "--prefil
 
 
 def _cmd_encode(args) -> int:
-    from viewer.assets import npz_headers, read_bake, write_npz
+    from viewer.assets import npz_headers, write_npz
+    from viewer.bake.bakefile import read_bake
     from viewer.budget import check_memory
     from viewer.codec.codecfile import encode
     from viewer.codec.registry import DEFAULT_CODEC, get_codec

@@ -91,7 +91,7 @@ CONTACT_PHASES = (0.15, 0.35, 0.65, 0.85)
 
 def tile_label(renderer, mode: str, state: FrameState) -> str:
     """'lerp   phase 0.35 (10:12)': the label of a contact sheet's or a strip's tile."""
-    from viewer.sun import hour
+    from viewer.light import hour
 
     h = float(hour(state.phase))
     name = renderer.mode(parse_mode(mode)[0]).label(state)

@@ -251,7 +251,7 @@ def load_view_data(scene_spec: str = "thesis-room", settings=None, keep: int | N
 
     ``keep`` (K) defaults to min(COEFFS, N).
     """
-    from viewer.assets import read_bake
+    from viewer.bake.bakefile import read_bake
     from viewer.bake import BakeSettings
     from viewer.cache import load_or_bake
     from viewer.budget import check_memory

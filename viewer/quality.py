@@ -58,7 +58,7 @@ from viewer.codec.registry import CODECS
 from viewer.codec.sigmoid import sigmoid
 from viewer.constants import RINGING_CODES
 from viewer.errors import UserError
-from viewer.sun import hour
+from viewer.light import hour
 
 PHASE_CHUNK = 64  # truth phases reconstructed at once
 SSIM_PHASES = 32
@@ -138,7 +138,7 @@ def build_methods(truth_meta, truth_arrays, samples: int, factor: int, log=print
         # what the truth knows at its own N x factor phases and an N-sample bake would not: the sun's
         # visibility transitions, searched from the N-sample grid (the truth's are exact at every truth
         # phase, which would flatter a codec that reads them)
-        from viewer.bake.transitions import KEYS as SUNVIS_KEYS
+        from viewer.signal.transitions import KEYS as SUNVIS_KEYS
 
         s_meta, s_arrays = sample_bake
         for key in SUNVIS_KEYS:

@@ -9,6 +9,8 @@ work needs: a software rasterizer about to draw (measured: the next scene pass o
 
 from __future__ import annotations
 
+import os
+
 _CONTROLLER = None
 
 
@@ -22,17 +24,29 @@ def single_threaded_blas():
     return _CONTROLLER.limit(limits=1, user_api="blas")
 
 
+def cores() -> int:
+    """Cores this process may use: its CPU affinity, capped by a cgroup CPU quota (containers
+    started with --cpus see every core of the host but get a share of them)."""
+    n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    try:
+        with open("/sys/fs/cgroup/cpu.max") as fh:
+            quota, period = fh.read().split()[:2]
+        if quota != "max":
+            n = min(n, max(1, int(int(quota) / int(period))))
+    except (OSError, ValueError):
+        pass
+    return n
+
+
 class BandPool:
     """Runs fn(a, b, i) on ``parts`` shares [a, b) of a band of rows at once, share 0 on the calling
     thread and the others on helper threads (fn releases the GIL: a compiled loop, or a BLAS product
     under single_threaded_blas). The keyframe rebuilds of `cpu-idct` and `sunvis` use it on a
     software rasterizer, whose own threads wait for the scene meanwhile. ``parts`` defaults to the
-    cores (viewer.bake.parallel.cores), at most ``most``."""
+    cores (``cores()``), at most ``most``."""
 
     def __init__(self, most: int = 4):
         from concurrent.futures import ThreadPoolExecutor
-
-        from viewer.bake.parallel import cores
 
         self.parts = max(1, min(cores(), most))
         self._pool = ThreadPoolExecutor(self.parts - 1) if self.parts > 1 else None

@@ -30,7 +30,7 @@ def render_cases(bake_path: Path, ctx=None) -> dict:
     import moderngl
 
     from tests.conftest import make_view_data
-    from viewer.assets import read_bake
+    from viewer.bake.bakefile import read_bake
     from viewer.headless import render_image
     from viewer.render.modes import FrameState
     from viewer.render.renderer import Renderer

@@ -9,22 +9,22 @@ from __future__ import annotations
 import sys
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from viewer import __version__, constants
-from viewer.assets import BAKE_MAX_SAMPLES, BAKE_MAX_SIDE, write_npz
+from viewer.bake.bakefile import BAKE_MAX_SAMPLES, BAKE_MAX_SIDE, write_bake  # noqa: F401 (the package's face)
 from viewer.bake.atlas import LIGHTMAP_UV_MODES, build_atlas
 from viewer.dilate import nearest_covered
 from viewer.bake.gbuffer import rasterize
-from viewer.bake.parallel import POOL_MIN_RAYS, TracePool, cores
+from viewer.bake.parallel import POOL_MIN_RAYS, TracePool
+from viewer.threads import cores
 from viewer.bake.raytrace import sky_frames, sky_visibility
 from viewer.color import ENCODE_LUT_SIZE, encode_index_u8
 from viewer.errors import UserError
 from viewer.progress import progress_bar
 from viewer.scene import Scene
-from viewer.sun import sample_phases, sky_scale, toward_sun
+from viewer.light import SunLight, sample_phases
 
 
 @dataclass
@@ -97,6 +97,10 @@ class BakeSettings:
 
         check_memory(self.memory_bytes(), f"a bake at --resolution {self.resolution} --samples {self.samples}",
                      "lower --resolution or --samples")
+
+    def light(self) -> SunLight:
+        """The sun these settings bake (its colours are the lighting model's defaults)."""
+        return SunLight(yaw_deg=float(self.yaw_deg), sky_strength=float(self.sky_strength))
 
     def as_meta(self) -> dict:
         return {"resolution": self.resolution, "N": self.samples, "shadow_rays": self.shadow_rays,
@@ -272,9 +276,10 @@ def _trace(tracer, settings: BakeSettings, normal_sorted, frame, group_starts, o
     rank[order] = np.arange(len(order))
     source = rank[np.searchsorted(g.texels, nearest)]
 
+    light = settings.light()
     lut_size = np.float32(ENCODE_LUT_SIZE * (1.0 - 1e-6))
-    sun_index = np.asarray(constants.SUN_RGB, dtype=np.float32) * lut_size
-    sky_index = sky[source][:, None] * (np.asarray(constants.SKY_RGB, dtype=np.float32) * lut_size)
+    sun_index = light.sun_rgb_f32 * lut_size
+    sky_index = sky[source][:, None] * (light.sky_rgb_f32 * lut_size)
     if keep_direct:
         samples = np.empty((n, len(order)), dtype=np.float32)
     else:
@@ -305,7 +310,7 @@ def _trace(tracer, settings: BakeSettings, normal_sorted, frame, group_starts, o
                 continue
             # linear light, pre-scaled to the sRGB table's index
             np.multiply(direct[source][:, None], sun_index, out=index)
-            index += sky_index * np.float32(sky_scale(phases[i]))
+            index += sky_index * np.float32(light.sky_scale(phases[i]))
             encode_index_u8(index.astype(np.int32), out=samples[i])
             bar.update(1)
     sun_s = time.perf_counter() - t0
@@ -376,7 +381,8 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
     workers = cores() if expected_rays >= POOL_MIN_RAYS and cores() > 1 else 0
     nearest = nearest_covered(g.mask)  # (H*W,) flat index of each texel's nearest covered texel
     phases = sample_phases(n)
-    suns = toward_sun(phases, settings.yaw_deg)
+    light = settings.light()
+    suns = light.direction(phases)
     frame = sky_frames(normal_sorted)
     from viewer.bake import bounce
 
@@ -458,12 +464,8 @@ def bake(scene: Scene, settings: BakeSettings, progress: bool = True, calibrate:
         "H": res,
         "W": res,
         "lighting": {
-            "model": ("sun_rgb*max(N.s,0)*V_sun + sky_rgb*V_sky*sky_scale(p)" if plain else
-                      "E0 = sun_rgb*max(N.s,0)*V_sun + sky_strength*sky_rgb*V_sky*sky_scale(p) + G_emit; "
-                      "E = E0 + sum_{b=1..bounces} T^b (albedo*E0)"),
-            "sun_rgb": list(constants.SUN_RGB),
-            "sky_rgb": list(constants.SKY_RGB),
-            "sky_night_fraction": constants.SKY_NIGHT_FRACTION,
+            "model": light.model(plain),
+            **light.to_meta(),
             "ray_offset_m": float(offset),
         },
         "uv_convention": "texel (y, x) centre at ((x+0.5)/W, (y+0.5)/H); row 0 is v = 0",
@@ -524,14 +526,13 @@ def _light(settings, g, direct, sky, albedo, order, nearest, phases, texel_chart
     and dilated. direct (N, T) the sun scalar in group order; sky (T,) and albedo (T, 3) in
     g.texels order; operator: bounce.Gather in group order (None: no gather)."""
     from viewer.bake import bounce
-    from viewer.codec import dct
-    from viewer.sun import sky_scale
+    from viewer.signal import dct
 
+    light = settings.light()
     res, n = settings.resolution, settings.samples
     t = len(g.texels)
     rank = np.empty(len(order), dtype=np.int64)
     rank[order] = np.arange(len(order))
-    strength = float(settings.sky_strength)
     sky = sky[order]  # everything below in group order
     emission = np.zeros((t, 3), dtype=np.float32) if operator is None else operator.emission
     indirect = None
@@ -544,7 +545,7 @@ def _light(settings, g, direct, sky, albedo, order, nearest, phases, texel_chart
         if settings.bounces > 0:
             t0 = time.perf_counter()
             keep = min(constants.BOUNCE_COEFFS, n)
-            c0 = bounce.direct_coefficients(direct, sky, emission, phases, strength, keep)
+            c0 = bounce.direct_coefficients(direct, sky, emission, phases, light, keep)
             with progress_bar(settings.bounces, "bounces", progress, unit="bounce") as bar:
                 indirect, energy = bounce.bounce_coefficients(operator, c0, albedo[order], settings.bounces,
                                                               progress=bar.update)
@@ -566,10 +567,10 @@ def _light(settings, g, direct, sky, albedo, order, nearest, phases, texel_chart
     t0 = time.perf_counter()
     source = rank[np.searchsorted(g.texels, nearest)]  # atlas texel -> covered texel, in group order
     lut_size = np.float32(ENCODE_LUT_SIZE * (1.0 - 1e-6))
-    sun_index = np.asarray(constants.SUN_RGB, dtype=np.float32) * lut_size
+    sun_index = light.sun_rgb_f32 * lut_size
     # the rest of E0 and the indirect light are a few layers per texel and colour times weights per
     # sample: one matrix product per block of samples
-    layers = [(sky[:, None] * (np.float32(strength) * np.asarray(constants.SKY_RGB, dtype=np.float32)))[:, :, None]]
+    layers = [(sky[:, None] * (np.float32(light.sky_strength) * light.sky_rgb_f32))[:, :, None]]
     if np.any(emission > 0):
         layers.append(emission[:, :, None])
     if indirect is not None:
@@ -581,7 +582,7 @@ def _light(settings, g, direct, sky, albedo, order, nearest, phases, texel_chart
     with progress_bar(n, "encode", progress, unit="sample") as bar:
         for i0 in range(0, n, block):
             idx = np.arange(i0, min(i0 + block, n))
-            w = [sky_scale(phases[idx]).astype(np.float32)[:, None]]
+            w = [light.sky_scale(phases[idx]).astype(np.float32)[:, None]]
             if np.any(emission > 0):
                 w.append(np.ones((len(idx), 1), dtype=np.float32))
             if indirect is not None:
@@ -599,8 +600,3 @@ def _light(settings, g, direct, sky, albedo, order, nearest, phases, texel_chart
     if indirect is not None:
         mean = (indirect[:, :, 0] * np.float32(1.0 / np.sqrt(n)))[source].reshape(res, res, 3)
     return samples, info, mean
-
-
-def write_bake(path: Path, result: BakeResult) -> None:
-    """Write a bake file (SPEC.md), atomically."""
-    write_npz(Path(path), result.arrays, result.meta)

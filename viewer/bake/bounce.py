@@ -25,7 +25,7 @@ thesis-room at 1024^2, a separate in-process gather from the texel centres took 
 merged one 4.8 s (the sky term alone, occlusion rays: 2.5 s).
 
 E = E0 + sum_{b=1..B} T^b (rho E0). T is linear in space and the DCT along time is linear, so
-the bounces run on the first K_B coefficient layers of E0 (viewer/codec/dct.py basis) instead of
+the bounces run on the first K_B coefficient layers of E0 (viewer/signal/dct.py basis) instead of
 the N samples; the indirect light is then blurred within charts (it is smooth in space) and
 added back to each sample.
 """
@@ -174,7 +174,7 @@ def build_operator(result: dict, rays: int, texels: np.ndarray, chart: np.ndarra
     from concurrent.futures import ThreadPoolExecutor
 
     from viewer.bake import kernels
-    from viewer.bake.parallel import cores
+    from viewer.threads import cores
 
     t0 = time.perf_counter()
     hits, back = np.ascontiguousarray(result["hits"], dtype=np.int32), result["back"]
@@ -228,7 +228,7 @@ def bounce_coefficients(gather: Gather, c0: np.ndarray, albedo: np.ndarray, boun
     c0 (T, 3, K) float32 coefficient layers of E0; albedo (T, 3)."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from viewer.bake.parallel import cores
+    from viewer.threads import cores
 
     t, c, k = c0.shape
     rho = albedo.astype(np.float32)[:, :, None]
@@ -491,18 +491,18 @@ def denoise(indirect: np.ndarray, texels: np.ndarray, chart_image: np.ndarray, s
 
 
 def direct_coefficients(direct: np.ndarray, sky: np.ndarray, emission: np.ndarray, phases: np.ndarray,
-                        sky_strength: float, keep: int) -> np.ndarray:
-    """C0 (T, 3, K): the first ``keep`` DCT coefficients along time of E0 = SUN_RGB d + S SKY_RGB
-    V_sky sky_scale(p) + G_emit. direct (N, T) the sun scalar; sky (T,); emission (T, 3)."""
-    from viewer.codec import dct
-    from viewer.sun import sky_scale
+                        light, keep: int) -> np.ndarray:
+    """C0 (T, 3, K): the first ``keep`` DCT coefficients along time of E0 = sun_rgb d + S sky_rgb
+    V_sky sky_scale(p) + G_emit, with ``light`` a viewer.light.SunLight (S its sky strength).
+    direct (N, T) the sun scalar; sky (T,); emission (T, 3)."""
+    from viewer.signal import dct
 
     n = direct.shape[0]
     basis = dct.weights(np.arange(n), n, keep).astype(np.float32)  # (N, K)
     c_sun = (basis.T @ direct).T  # (T, K)
-    c_sky = basis.T @ sky_scale(phases).astype(np.float32)  # (K,)
-    sun = np.asarray(constants.SUN_RGB, dtype=np.float32)
-    skyc = np.float32(sky_strength) * np.asarray(constants.SKY_RGB, dtype=np.float32)
+    c_sky = basis.T @ light.sky_scale(phases).astype(np.float32)  # (K,)
+    sun = light.sun_rgb_f32
+    skyc = np.float32(light.sky_strength) * light.sky_rgb_f32
     c0 = sun[None, :, None] * c_sun[:, None, :] + (skyc[None, :, None] * sky[:, None, None]) * c_sky[None, None, :]
     c0[:, :, 0] += emission * np.float32(np.sqrt(n))
     return c0.astype(np.float32)

@@ -14,27 +14,15 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing as mp
-import os
 import signal
 from multiprocessing import shared_memory
 
 import numpy as np
 
+from viewer.threads import cores
+
 # Below this many rays per bake the pool's start (~1 s) costs more than it saves.
 POOL_MIN_RAYS = 50_000_000
-
-
-def cores() -> int:
-    """Cores this process may use: its CPU affinity, capped by a cgroup CPU quota (containers
-    started with --cpus see every core of the host but get a share of them)."""
-    n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    try:
-        quota, period = open("/sys/fs/cgroup/cpu.max").read().split()[:2]
-        if quota != "max":
-            n = min(n, max(1, int(int(quota) / int(period))))
-    except (OSError, ValueError):
-        pass
-    return n
 
 
 def shared_memory_free() -> int | None:

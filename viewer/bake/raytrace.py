@@ -11,7 +11,7 @@ Lighting model (linear light, documented in README.md):
   normal against self-shadowing), so shadow edges are anti-aliased.
 * ``V_sky`` is the texel's cosine-weighted sky visibility (ambient occlusion with rays of
   unlimited length), traced once per bake from ``SKY_RAYS`` directions.
-* ``sky_scale(p)`` dims the sky toward sunrise and sunset (viewer.sun).
+* ``sky_scale(p)`` dims the sky toward sunrise and sunset (viewer.light.SunLight).
 """
 
 from __future__ import annotations

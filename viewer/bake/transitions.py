@@ -50,24 +50,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from viewer import constants
-from viewer.errors import UserError
-from viewer.sun import toward_sun
+from viewer.light import SunLight
+from viewer.signal.transitions import delta_dtype, v0_dtype
 
-KEYS = ("sunvis_v0", "sunvis_offset", "sunvis_count", "sunvis_start", "sunvis_end", "sunvis_delta")
 _RAY_CHUNK = 1 << 20  # rays per Embree call in the search (bounds the gathered origins and directions)
 
 
 def bit_bytes(points: int) -> int:
     """Bytes of one texel's visibility bits: ceil(points / 8)."""
     return (int(points) + 7) // 8
-
-
-def v0_dtype(points: int):
-    return np.dtype(np.uint8) if points <= 255 else np.dtype(np.uint16)
-
-
-def delta_dtype(points: int):
-    return np.dtype(np.int8) if points <= 127 else np.dtype(np.int16)
 
 
 def grid_phases(samples: int) -> np.ndarray:
@@ -89,28 +80,14 @@ def sun_visibility_bits(tracer, origins: np.ndarray, direction: np.ndarray, bits
     return 1.0 - _count_per_row(blocked).astype(np.float32) * np.float32(1.0 / m)
 
 
-def sun_directions(phase: np.ndarray, yaw_deg: float) -> np.ndarray:
-    """(K, 3) float32 toward_sun(phase) (viewer/sun.py) for many phases at once, written as
-    Rz(yaw) (0, -cos(pi p), sin(pi p)) (theta = pi/2 - pi p) with float32 sines: within 2e-7 rad
-    of toward_sun (1e-5 of a sample interval at N = 128, far below the bisection's precision), and
-    a tenth of its time (float64 sines here cost more than the shadow rays)."""
-    angle = (np.pi * np.asarray(phase, dtype=np.float64)).astype(np.float32)
-    c = np.cos(angle)
-    yaw = np.deg2rad(yaw_deg)
-    d = np.empty((len(angle), 3), dtype=np.float32)
-    np.multiply(c, np.float32(np.sin(yaw)), out=d[:, 0])
-    np.multiply(c, np.float32(-np.cos(yaw)), out=d[:, 1])
-    np.sin(angle, out=d[:, 2])
-    return d
-
-
 def visible_at(tracer, origins_flat: np.ndarray, point: np.ndarray, phase: np.ndarray, yaw_deg: float,
                out: np.ndarray) -> None:
     """out[k] = whether jittered point ``point[k]`` (a row of origins_flat (T*M, 3)) sees
-    toward_sun(phase[k], yaw_deg)."""
+    SunLight(yaw_deg).direction(phase[k]) (float32, SunLight.directions_f32)."""
+    sun = SunLight(yaw_deg=yaw_deg)
     for a in range(0, len(point), _RAY_CHUNK):
         b = min(a + _RAY_CHUNK, len(point))
-        d = sun_directions(phase[a:b], yaw_deg)
+        d = sun.directions_f32(phase[a:b])
         o = np.ascontiguousarray(origins_flat[point[a:b]])
         out[a:b] = ~tracer.occluded(o, d)
 
@@ -372,7 +349,7 @@ def search(tracer, finder: FlipFinder, normal_sorted: np.ndarray, group_starts: 
     n = len(suns)
     t, m = tracer.origins.shape[:2]
     grid = grid_phases(n)
-    end_sun = toward_sun(1.0, yaw_deg).astype(np.float32)
+    end_sun = SunLight(yaw_deg=yaw_deg).direction(1.0).astype(np.float32)
     ends = np.append(group_starts[1:], t)
     # the cycle's end, p = 1, traced like a sample: the last interval is searched like the others
     ndotl = normal_sorted @ end_sun
@@ -412,7 +389,6 @@ def search(tracer, finder: FlipFinder, normal_sorted: np.ndarray, group_starts: 
             finish()
     while pending:
         finish()
-    t3 = time.perf_counter()
     if ramps:
         rkey, start, end, delta = (np.concatenate(x) for x in zip(*ramps))
     else:
@@ -442,172 +418,3 @@ def search(tracer, finder: FlipFinder, normal_sorted: np.ndarray, group_starts: 
     info.ramp_seconds = info.seconds - info.end_seconds - info.bisect_seconds
     info.find_seconds = finder.seconds
     return arrays, info
-
-
-# --- the representation and its reference --------------------------------------------------------
-
-@dataclass
-class SunVis:
-    """A bake's sun-visibility transitions (KEYS), with M = ``points`` jittered points per texel."""
-
-    points: int
-    v0: np.ndarray  # (H, W) visible points at p = 0
-    offset: np.ndarray  # (H, W) int32
-    count: np.ndarray  # (H, W) int32
-    start: np.ndarray  # (L,) float32
-    end: np.ndarray  # (L,) float32
-    delta: np.ndarray  # (L,) int8 / int16
-
-    @property
-    def shape(self):
-        return self.v0.shape
-
-
-def load(meta: dict, arrays: dict, source: str = "bake file") -> SunVis:
-    """The sun-visibility transitions of a bake ((meta, arrays) from read_bake); a one-line
-    UserError where the bake lacks them (a bake from elsewhere, or made without the search)."""
-    missing = [k for k in KEYS if k not in arrays]
-    if missing or not isinstance(meta.get("sunvis"), dict):
-        raise UserError(f"{source} has no sun-visibility transitions ({', '.join(missing) or 'meta.sunvis'} "
-                        f"missing): bake it again with dynlight bake (the transition search is on by default)")
-    return SunVis(points=int(meta["sunvis"]["points"]), v0=arrays["sunvis_v0"], offset=arrays["sunvis_offset"],
-                  count=arrays["sunvis_count"], start=arrays["sunvis_start"], end=arrays["sunvis_end"],
-                  delta=arrays["sunvis_delta"])
-
-
-def ramp_values(start: np.ndarray, end: np.ndarray, phase: float) -> np.ndarray:
-    """(L,) float64: each ramp's share done at ``phase``: 0 up to start, 1 from end on, linear
-    between (start == end: a step at start)."""
-    s, e = start.astype(np.float64), end.astype(np.float64)
-    p = float(phase)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inside = (p - s) / (e - s)
-    return np.where(p >= e, 1.0, np.where(p <= s, 0.0, inside))
-
-
-def sun_visibility_at(sunvis: SunVis, phase: float) -> np.ndarray:
-    """V_sun of every atlas texel at ``phase`` in [0, 1] (1: the cycle's end, sunset), (H, W)
-    float32: (v0 + sum of the texel's ramps' delta x their share done) / M, clamped to [0, 1].
-    Exactly the bake's V_sun (k / M) at each sample phase where the texel faces the sun."""
-    p = float(phase)
-    if not 0.0 <= p <= 1.0:
-        raise ValueError(f"phase must be in [0, 1], got {phase}")
-    contrib = sunvis.delta.astype(np.float64) * ramp_values(sunvis.start, sunvis.end, p)
-    c = np.concatenate([[0.0], np.cumsum(contrib)])
-    off = sunvis.offset.astype(np.int64)
-    total = c[off + sunvis.count] - c[off]
-    # clamped: overlapping ramps of opposite signs (each widened by half a step) can overshoot a
-    # little between samples; at the samples V is a whole number of points in [0, M] anyway
-    return np.clip((sunvis.v0.astype(np.float64) + total) / sunvis.points, 0.0, 1.0).astype(np.float32)
-
-
-def transitions_per_texel(sunvis: SunVis, mask: np.ndarray) -> np.ndarray:
-    """(covered texels,) the number of ramps of each covered texel."""
-    return sunvis.count[mask]
-
-
-def distribution(counts: np.ndarray) -> dict:
-    """Median, 99th percentile, 99.9th, max and mean of per-texel transition counts, and the share of
-    texels with more than k for k = 2, 4, 6, 8, 12, 16."""
-    counts = np.asarray(counts)
-    if counts.size == 0:
-        return {"texels": 0}
-    return {"texels": int(counts.size), "mean": float(counts.mean()), "median": float(np.median(counts)),
-            "p99": float(np.percentile(counts, 99)), "p999": float(np.percentile(counts, 99.9)),
-            "max": int(counts.max()),
-            "share_above": {str(k): float((counts > k).mean()) for k in (2, 4, 6, 8, 12, 16)}}
-
-
-# --- reading and checking the keys (viewer/assets.py) -------------------------------------------
-
-def expect(path, meta: dict, headers: dict, h: int, w: int) -> list[str]:
-    """The sunvis keys to read from a bake file, checked by their headers; [] where it has none."""
-    present = [k for k in KEYS if k in headers]
-    if not present:
-        return []
-    if len(present) != len(KEYS):
-        raise UserError(f"bake file {path} has {', '.join(present)} but lacks "
-                        f"{', '.join(k for k in KEYS if k not in headers)}: corrupt")
-    sv = meta.get("sunvis")
-    points = sv.get("points") if isinstance(sv, dict) else None
-    if not isinstance(points, int) or isinstance(points, bool) or not 1 <= points <= 256:
-        raise UserError(f"bake file {path} has sun-visibility transitions but no valid meta.sunvis.points")
-    lengths = {headers[k].shape for k in ("sunvis_start", "sunvis_end", "sunvis_delta")}
-    want = {"sunvis_v0": (v0_dtype(points), (h, w)), "sunvis_offset": (np.dtype(np.int32), (h, w)),
-            "sunvis_count": (np.dtype(np.int32), (h, w)), "sunvis_start": (np.dtype(np.float32), None),
-            "sunvis_end": (np.dtype(np.float32), None), "sunvis_delta": (delta_dtype(points), None)}
-    for key, (dtype, shape) in want.items():
-        header = headers[key]
-        bad_shape = header.shape != shape if shape is not None else len(header.shape) != 1
-        if header.dtype != dtype or bad_shape:
-            raise UserError(f"bake file {path}: {key!r} is {header.dtype}{list(header.shape)}, expected "
-                            f"{dtype}{list(shape) if shape else '[L]'}")
-    if len(lengths) != 1:
-        raise UserError(f"bake file {path}: sunvis_start, sunvis_end and sunvis_delta differ in length")
-    return list(KEYS)
-
-
-def check_values(path, meta: dict, arrays: dict) -> None:
-    """Values the headers cannot show: ranges inside the flat arrays, phases ordered in [0, 1],
-    V within [0, M] at the start and the end of every texel's ramps."""
-    if "sunvis_v0" not in arrays:
-        return
-    sv = load(meta, arrays, f"bake file {path}")
-    length = len(sv.start)
-    off, cnt = sv.offset.astype(np.int64), sv.count.astype(np.int64)
-    if (off < 0).any() or (cnt < 0).any() or (off + cnt > length).any():
-        raise UserError(f"bake file {path}: sunvis_offset/sunvis_count name ranges outside the {length} transitions")
-    s, e = sv.start, sv.end
-    if not (np.all(s >= 0) and np.all(e <= 1) and np.all(s <= e)):
-        raise UserError(f"bake file {path}: sunvis_start/sunvis_end must be phases with 0 <= start <= end <= 1")
-    if (sv.v0 > sv.points).any():
-        raise UserError(f"bake file {path}: sunvis_v0 exceeds the {sv.points} points of a texel")
-    c = np.concatenate([[0], np.cumsum(sv.delta.astype(np.int64))])
-    final = sv.v0.astype(np.int64) + c[off + cnt] - c[off]
-    if (final < 0).any() or (final > sv.points).any():
-        raise UserError(f"bake file {path}: a texel's sun-visibility transitions leave [0, {sv.points}] points")
-
-
-# --- direct tracing at any phase (tests and measurements) -----------------------------------------
-
-@dataclass
-class TexelRays:
-    """A bake's texels and their jittered shadow-ray origins, rebuilt from its scene and settings
-    (the bake's own atlas and G-buffer steps: the same points, bit for bit)."""
-
-    texels: np.ndarray  # (T,) flat atlas index, increasing
-    normals: np.ndarray  # (T, 3) float32 centre normals
-    origins: np.ndarray  # (T, M, 3) float32
-    mask: np.ndarray  # (H, W)
-    triangles: np.ndarray
-
-
-def texel_rays(scene, settings) -> TexelRays:
-    from viewer.bake.atlas import build_atlas
-    from viewer.bake.gbuffer import rasterize
-
-    res = settings.resolution
-    atlas = build_atlas(scene, res, lightmap_uv=settings.lightmap_uv, scale_patterns=settings.lightmap_scale)
-    offset = constants.RAY_OFFSET_REL * scene.diagonal
-    g = rasterize(atlas.uv, scene.triangles, scene.normals[scene.faces].astype(np.float64), scene.face_normals,
-                  atlas.chart, res, settings.shadow_rays, inset=offset)
-    origins = (g.points + g.point_normals * np.float32(offset)).transpose(1, 0, 2)
-    normals = np.ascontiguousarray(g.normal.reshape(-1, 3)[g.texels], dtype=np.float32)
-    return TexelRays(texels=g.texels, normals=normals, origins=np.ascontiguousarray(origins, dtype=np.float32),
-                     mask=g.mask, triangles=scene.triangles)
-
-
-def traced_visibility(rays: TexelRays, phases, yaw_deg: float, tracer=None) -> np.ndarray:
-    """(P, T) float32: V_sun of every covered texel traced directly at each phase (every point's
-    shadow ray, whichever way the texel faces), and (P, T, B) uint8 the bits."""
-    from viewer.bake.raytrace import OcclusionTracer
-
-    tracer = tracer or OcclusionTracer(rays.triangles)
-    phases = np.atleast_1d(np.asarray(phases, dtype=np.float64))
-    t, m = rays.origins.shape[:2]
-    out = np.empty((len(phases), t), dtype=np.float32)
-    bits = np.empty((len(phases), t, bit_bytes(m)), dtype=np.uint8)
-    for k, p in enumerate(phases):
-        sun = toward_sun(p, yaw_deg).astype(np.float32)
-        out[k] = sun_visibility_bits(tracer, rays.origins, sun, bits[k])
-    return out, bits

@@ -11,7 +11,7 @@ import numpy as np
 
 from viewer.assets import atomic_path, atomic_write_bytes
 from viewer.bench.memory import RESIDENT_BEFORE
-from viewer.bench.runner import BENCH_MODES, DYNAMIC_MODES, GEOMETRY, SLOW_MODES
+from viewer.bench.modes import BENCH_MODES, DYNAMIC_MODES, GEOMETRY, SLOW_MODES
 from viewer.bench.targets import TARGETS
 from viewer.render.gl import PASS_NAMES
 from viewer.render.keyframes import SAFETY

@@ -32,13 +32,8 @@ from viewer.codec.sigmoid import DEFAULT_CURVE as SIGMOID_DEFAULT
 from viewer.render.camera import OrbitCamera, top_down_camera
 from viewer.render.gl import PASS_NAMES, is_software_renderer
 from viewer.render.keyframes import KEYFRAMES_PER_SAMPLE
-from viewer.render.modes import FrameState, RenderMode, benchmarked_modes
-
-# the modes timed, in the order they run (the resident-memory column follows this order)
-BENCH_MODES = benchmarked_modes()  # the registry's modes that declare `benchmarked`, in key order
-DYNAMIC_MODES = ("cpu-idct", "gpu-idct/fast")
-SLOW_MODES = ("gpu-idct/thesis",)
-GEOMETRY = "geometry"  # polygon scaling's reference: the mesh drawn with its albedo alone (shaders/unlit.glsl)
+from viewer.render.modes import FrameState, RenderMode
+from viewer.bench.modes import BENCH_MODES, GEOMETRY, SLOW_MODES
 
 
 @dataclass

@@ -10,9 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable
 
-from viewer.bench.runner import BENCH_MODES, DYNAMIC_MODES, GEOMETRY
-
-SLOWEST_MODE, FAST_GPU_MODE = "gpu-idct/thesis", "gpu-idct/fast"
+from viewer.bench.modes import BENCH_MODES, DYNAMIC_MODES, FAST_GPU_MODE, GEOMETRY, SLOWEST_MODE  # noqa: F401
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """The contrast curve of the thesis's eq. 4.2, defined once (the GLSL copy is tested against it).
 
-On a value x in [0, 1] at hour t (``viewer.sun.hour``: 6 + 12 p):
+On a value x in [0, 1] at hour t (``viewer.light.hour``: 6 + 12 p):
 
     f(x, t) = x + a(t) x (x - 1/2)(x - 1)
     k(t)    = (1 + lambda) / 4 - lambda |t / 12 - 1|

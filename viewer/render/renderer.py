@@ -19,7 +19,7 @@ from viewer.render.camera import gl_bytes
 from viewer.render.gl import (PassTimer, ProgramCache, SceneMesh, SceneProgram, check_context, check_limits,
                               reset_frame_state, set_uniform, texture_array_rgb)
 from viewer.render.modes import MODES, FrameState
-from viewer.sun import hour
+from viewer.light import hour
 
 
 def wrap_phase(phase) -> float:

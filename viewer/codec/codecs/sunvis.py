@@ -2,7 +2,7 @@
 it is.
 
 * direct = SUN_RGB max(N . s(p), 0) V_sun(texel, p), evaluated at the exact phase: s(p) analytic
-  (viewer/sun.py), N the texel's baked normal, V_sun from the bake's sun-visibility transitions
+  (viewer/light.py), N the texel's baked normal, V_sun from the bake's sun-visibility transitions
   (viewer/bake/transitions.py: the value at p = 0 and ramps found by bisection between samples),
   so shadow edges are as sharp as the bake's and in the right place at any phase, and the sun sets
   and rises analytically (no blend across the wrap);
@@ -29,6 +29,7 @@ from viewer import constants
 from viewer.codec import pca
 from viewer.codec.base import VALUE_RANGE, PerPhaseDecoded, ReportRow, TemporalCodec
 from viewer.errors import UserError
+from viewer.light import SunLight
 
 DEFAULT_K = 4  # layers of the rest (bounce light); measured on thesis-room, docs/quality.md
 TRANSITION_KEYS = ("sunvis_v0", "sunvis_offset", "sunvis_count", "sunvis_start", "sunvis_end", "sunvis_delta")
@@ -37,40 +38,32 @@ GPU_BYTES_PER_TEXEL = 1 + 4 + 4 + 1  # v0, packed offset/count, octahedral norma
 GPU_BYTES_PER_RAMP = 5  # start, end (uint16 phases), delta (int8)
 
 
-def lighting(meta: dict) -> dict:
-    """The analytic terms' constants, from the bake's meta (so a bake made with other constants is
+def lighting(meta: dict) -> SunLight:
+    """The analytic terms' light, from the bake's meta (so a bake made with other constants is
     rebuilt with its own)."""
-    light = meta.get("lighting", {})
-    return {"sun_rgb": np.asarray(light.get("sun_rgb", constants.SUN_RGB), np.float32),
-            "sky_rgb": np.asarray(light.get("sky_rgb", constants.SKY_RGB), np.float32),
-            "night": float(light.get("sky_night_fraction", constants.SKY_NIGHT_FRACTION)),
-            "sky_strength": float(meta.get("sky_strength", 1.0)),
-            "yaw_deg": float(meta.get("yaw_deg", constants.SUN_YAW_DEG))}
+    return SunLight.from_meta(meta)
 
 
-def analytic(consts: dict, normal: np.ndarray, sky: np.ndarray, visibility: np.ndarray, phase: float) -> np.ndarray:
+def analytic(light: SunLight, normal: np.ndarray, sky: np.ndarray, visibility: np.ndarray, phase: float) -> np.ndarray:
     """(X, 3) float32 linear light of the direct sun and the sky at ``phase`` for texels with normals
     (X, 3), V_sky (X,) and V_sun (X,), as the bake computes them (float32, viewer/bake/__init__.py)."""
-    from viewer.sun import elevation_param, toward_sun
-
-    s = toward_sun(float(phase), consts["yaw_deg"]).astype(np.float32)
+    s = light.direction(float(phase)).astype(np.float32)
     ndotl = np.maximum(normal.astype(np.float32) @ s, np.float32(0.0))
-    theta = elevation_param(float(phase))
-    scale = np.float32(consts["night"] + (1.0 - consts["night"]) * max(float(np.cos(theta)), 0.0))
-    out = (ndotl * visibility)[:, None] * consts["sun_rgb"]
-    out += (np.float32(consts["sky_strength"]) * scale * sky)[:, None] * consts["sky_rgb"]
+    scale = np.float32(light.sky_scale(float(phase)))
+    out = (ndotl * visibility)[:, None] * light.sun_rgb_f32
+    out += (np.float32(light.sky_strength) * scale * sky)[:, None] * light.sky_rgb_f32
     return out
 
 
 def _transitions(meta, arrays):
-    from viewer.bake import transitions
+    from viewer.signal import transitions
 
     return transitions.load({"sunvis": {"points": meta["points"]}}, arrays, "the encoding")
 
 
 class SunvisDecoded(PerPhaseDecoded):
     def __init__(self, meta, arrays, texels=None):
-        from viewer.bake import transitions
+        from viewer.signal import transitions
 
         self.meta, self.arrays = meta, arrays
         h, w = int(meta["H"]), int(meta["W"])
@@ -146,7 +139,7 @@ class SunvisCodec(TemporalCodec):
         return 150 * 2**20 + texels * (3 * n + 45) + texels * 3 * n * 6 + texels * 3 * options["K"] * 5
 
     def encode(self, bake_meta, bake_arrays, options, progress=None):
-        from viewer.bake import transitions
+        from viewer.signal import transitions
         from viewer.color import decode_u8
 
         samples = bake_arrays["samples"]
@@ -182,10 +175,7 @@ class SunvisCodec(TemporalCodec):
                 "K": int(options["K"]), "H": int(h), "W": int(w), "tiles": int(options["tiles"]), "center": 0.0,
                 "value_range": [0, 255], "clipped": 0, "points": points,
                 "rest_lo": [float(x) for x in lo], "rest_hi": [float(x) for x in hi],
-                "lighting": {"sun_rgb": [float(x) for x in consts["sun_rgb"]],
-                             "sky_rgb": [float(x) for x in consts["sky_rgb"]],
-                             "sky_night_fraction": consts["night"]},
-                "sky_strength": consts["sky_strength"], "yaw_deg": consts["yaw_deg"]}
+                **consts.file_meta()}
         return meta, arrays
 
     def expect(self, path, meta, headers):
@@ -209,12 +199,12 @@ class SunvisCodec(TemporalCodec):
             a = headers.get(name)
             if a is None or a.dtype != dtype or tuple(a.shape) != shape:
                 raise UserError(f"encoded file {path}: the sunvis codec needs {name!r} {np.dtype(dtype)}{list(shape)}")
-        from viewer.bake import transitions
+        from viewer.signal import transitions
 
         return [*want, *transitions.expect(path, {"sunvis": {"points": meta["points"]}}, headers, h, w)]
 
     def check_values(self, path, meta, arrays):
-        from viewer.bake import transitions
+        from viewer.signal import transitions
 
         for name in ("rest_basis", "rest_mean", "rest_offset", "rest_step", "normal", "sky_visibility"):
             if not np.isfinite(arrays[name]).all():

@@ -18,7 +18,7 @@ from viewer import constants
 from viewer.render.camera import gl_bytes, sun_view_proj
 from viewer.render.gl import gl_limit, gl_pass, release_framebuffer, set_uniform, texture_2d
 from viewer.render.modes.base import RenderMode, register
-from viewer.sun import sky_scale, toward_sun
+from viewer.light import SunLight
 
 
 @register
@@ -37,10 +37,10 @@ class ShadowMapMode(RenderMode):
         self.prog = self.r.scene_program("shadowmap", {"PCF_RADIUS": constants.PCF_RADIUS})
         self.sky = texture_2d(self.ctx, self.r.data.bake["sky_visibility"], dtype="f4")
         self.light_view_proj = np.eye(4)
+        self.sun = SunLight.from_meta(self.r.data.bake_meta)  # the bake's own colours, as every mode
 
     def update(self, state):
-        yaw = self.r.data.bake_meta["yaw_deg"]
-        self.toward_sun = toward_sun(state.phase, yaw)
+        self.toward_sun = self.sun.direction(state.phase)
         self.light_view_proj, self.depth_range_m = sun_view_proj(self.toward_sun, self.r.data.scene.bounds)
         with self.r.timer.measure("shadow"):
             # front faces culled: the map holds the far sides of the objects (see the docstring)
@@ -57,10 +57,9 @@ class ShadowMapMode(RenderMode):
         set_uniform(p, "u_sky_visibility", 1)
         p["u_light_view_proj"].write(gl_bytes(self.light_view_proj))
         set_uniform(p, "u_toward_sun", tuple(float(v) for v in self.toward_sun))
-        set_uniform(p, "u_sun_rgb", tuple(constants.SUN_RGB))
-        # the bake's --sky-strength scales the sky of this baseline too (bakes before issue 11: 1)
-        scale = float(sky_scale(state.phase)) * float(self.r.data.bake_meta.get("sky_strength", 1.0))
-        set_uniform(p, "u_sky_rgb", tuple(c * scale for c in constants.SKY_RGB))
+        set_uniform(p, "u_sun_rgb", self.sun.sun_rgb)
+        # the bake's sky strength and colour scale the sky of this baseline too
+        set_uniform(p, "u_sky_rgb", tuple(float(c) for c in self.sun.sky_factor(state.phase)))
         set_uniform(p, "u_depth_bias", constants.SHADOW_DEPTH_BIAS_M / self.depth_range_m)
         self.r.draw_scene(p, view_proj, state)
 

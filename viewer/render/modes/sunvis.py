@@ -52,21 +52,14 @@ from viewer.threads import BandPool
 
 def sun_uniforms(meta: dict, phase: float) -> dict:
     """The direct sun's per-frame constants (as the Python reference computes them)."""
-    from viewer.sun import toward_sun
-
-    c = lighting(meta)
-    return {"u_sun_dir": tuple(float(x) for x in toward_sun(float(phase), c["yaw_deg"]).astype(np.float32)),
-            "u_sun_rgb": tuple(float(x) for x in c["sun_rgb"])}
+    light = lighting(meta)
+    return {"u_sun_dir": tuple(float(x) for x in light.direction(float(phase)).astype(np.float32)),
+            "u_sun_rgb": tuple(float(x) for x in light.sun_rgb_f32)}
 
 
 def sky_uniform(meta: dict, phase: float) -> tuple:
-    """sky_strength x SKY_RGB x sky_scale(phase), the sky's factor in front of V_sky."""
-    from viewer.sun import elevation_param
-
-    c = lighting(meta)
-    night = c["night"]
-    scale = night + (1.0 - night) * max(float(np.cos(elevation_param(phase))), 0.0)
-    return tuple(float(x) for x in np.float32(c["sky_strength"] * scale) * c["sky_rgb"])
+    """sky_strength x sky_rgb x sky_scale(phase), the sky's factor in front of V_sky."""
+    return tuple(float(x) for x in lighting(meta).sky_factor(phase))
 
 
 @register
@@ -80,7 +73,7 @@ class SunvisMode(KeyframedMode):
 
     def prepare(self):
         super().prepare()
-        from viewer.bake import transitions
+        from viewer.signal import transitions
 
         data = self.r.data
         self.meta, arrays = data.encoding("sunvis", self.codec_options)
@@ -228,7 +221,7 @@ class SunvisMode(KeyframedMode):
         """(H, W, 3) uint8: the light this mode shows, evaluated at texel centres with the bake's
         texel normals, as sRGB codes (what the codec's ``expand`` gives): at ``phase`` (updated as
         a jump there), or, with None, as the last frame left it."""
-        from viewer.render.modes import FrameState
+        from viewer.render.modes.base import FrameState
 
         if phase is not None:
             self._drawn_at = None

@@ -13,6 +13,7 @@ options that the second table's row ``NAME OPTIONS`` lists (rows may nest). Only
 from __future__ import annotations
 
 import argparse
+import itertools
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,6 +24,7 @@ ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / "README.md"
 TEST_COMMAND = 'python3 -m venv .venv && . .venv/bin/activate && pip install -e ".[test]" && python -m pytest -q'
 MAIN_JOB = "python3 -m venv .venv && . .venv/bin/activate && pip install . && dynlight"
+_BRACKETS = itertools.count(1)  # ids of brackets, unique over every synopsis parsed
 
 
 # --- markdown helpers ------------------------------------------------------------------------------
@@ -73,7 +75,7 @@ class Shown:
     name: str
     required: bool  # outside every bracket
     value: str | None  # its metavar or {choices}; None for a flag
-    groups: tuple[int, ...]  # ids of the brackets around it, outermost first
+    groups: tuple[int, ...]  # ids of the brackets around it, outermost first (-1: an options row's)
     repeatable: bool = False
     via: str = ""  # the options row it came from ("" for the command's own row)
 
@@ -97,13 +99,11 @@ def parse_synopsis(text: str, prefix: str | None) -> Synopsis:
         words = words[1:]
         syn.command = words.pop(0).strip("[]")
     stack: list[int] = []
-    groups = 0
     tokens: list[tuple[str, tuple[int, ...]]] = []
     repeat_groups: set[int] = set()
     for word in words:
         while word.startswith("["):
-            groups += 1
-            stack.append(groups)
+            stack.append(next(_BRACKETS))
             word = word[1:]
         depth, end = 0, len(word)
         for i, ch in enumerate(word):  # brackets inside a metavar (DIST[,X,Y,Z]) belong to it

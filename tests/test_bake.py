@@ -11,7 +11,7 @@ from viewer import constants
 from viewer.color import decode_u8, encode_u8
 from viewer.sun import sky_scale
 
-BOXES = {  # (lo, hi) of the thesis-room's occluders, from SPEC.md
+BOXES = {  # (lo, hi) of the thesis-room's occluders, from docs/formats.md
     "cube": ((-1, -1, 0), (1, 1, 2)),
     "west-wall": ((-5.2, -5, 0), (-5, 5, 3)),
     "north-wall": ((-5.2, 5, 0), (5, 5.2, 3)),

@@ -182,7 +182,7 @@ def test_the_mode_lists_derived_from_the_registry_are_todays():
                                                    "gpu-idct/thesis", "shadowmap", "split", "difference", "sunvis", "pca")
     assert contact_modes() == headless.CONTACT_MODES == ("nearest", "lerp", "cpu-idct", "gpu-idct/fast",
                                                          "gpu-idct/thesis", "shadowmap", "difference", "sunvis", "pca")
-    # SPEC.md's MODE keys of `dynlight bench --json` (viewer/bench/runner.py's BENCH_MODES), extended
+    # docs/formats.md's MODE keys of `dynlight bench --json` (viewer/bench/runner.py's BENCH_MODES), extended
     assert benchmarked_modes() == ("nearest", "lerp", "cpu-idct", "gpu-idct/fast", "gpu-idct/thesis", "shadowmap",
                                    "sunvis", "pca")
     from viewer.bench import BENCH_MODES

@@ -1,4 +1,4 @@
-"""A small quality run: report shape (SPEC.md) and orderings that only hold if the methods are right."""
+"""A small quality run: report shape (docs/formats.md) and orderings that only hold if the methods are right."""
 
 import json
 

@@ -265,17 +265,17 @@ def read_npz(path: Path, kind: str = "file", expect=None) -> tuple[dict, dict[st
     return meta, arrays
 
 
-# --- bake files (SPEC.md) ---------------------------------------------------------------
+# --- bake files (docs/formats.md) -------------------------------------------------------
 
 BAKE_KEYS = {
-    # key: (dtype, shape as a function of (N, H, W)); meanings in SPEC.md and README.md
+    # key: (dtype, shape as a function of (N, H, W)); meanings in docs/formats.md
     "samples": (np.uint8, lambda n, h, w: (n, h, w, 3)),
     "phase": (np.float32, lambda n, h, w: (n,)),
     "toward_sun": (np.float32, lambda n, h, w: (n, 3)),
     "position": (np.float32, lambda n, h, w: (h, w, 3)),
     "normal": (np.float32, lambda n, h, w: (h, w, 3)),
     "mask": (np.bool_, lambda n, h, w: (h, w)),
-    # extensions (SPEC.md allows them): sky visibility per texel, lightmap UVs per corner
+    # extensions (docs/formats.md allows them): sky visibility per texel, lightmap UVs per corner
     "sky_visibility": (np.float32, lambda n, h, w: (h, w)),
 }
 BAKE_OPTIONAL_KEYS = {
@@ -339,7 +339,7 @@ def _check_unit(path: Path, key: str, vectors: np.ndarray, where=None) -> None:
 
 
 def _check_bake_values(path: Path, arrays: dict) -> None:
-    """Values a bake's shapes cannot show: finite, unit where unit, phase[i] == i / N (SPEC.md)."""
+    """Values a bake's shapes cannot show: finite, unit where unit, phase[i] == i / N (docs/formats.md)."""
     for key, arr in arrays.items():
         if arr.dtype.kind == "f" and not np.isfinite(arr).all():
             bad = np.argwhere(~np.isfinite(arr))[0]
@@ -349,7 +349,7 @@ def _check_bake_values(path: Path, arrays: dict) -> None:
     wrong = np.abs(phase - np.arange(n) / n) > PHASE_TOLERANCE
     if wrong.any():
         i = int(np.argmax(wrong))
-        raise UserError(f"bake file {path}: sample i of N must be at phase i / N (SPEC.md); phase[{i}] is "
+        raise UserError(f"bake file {path}: sample i of N must be at phase i / N (docs/formats.md); phase[{i}] is "
                         f"{phase[i]:.9g}, not {i}/{n}")
     _check_unit(path, "toward_sun", arrays["toward_sun"])
     _check_unit(path, "normal", arrays["normal"], where=arrays["mask"])

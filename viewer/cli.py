@@ -1,7 +1,7 @@
 """Command line: ``dynlight [view]``, ``bake``, ``encode``, ``expand``, ``shot``, ``quality``, ``bench``,
 ``export-scenes``, ``cache``, ``bench-bake``, ``bench-scene``.
 
-Exit status (SPEC.md): 0 success, 2 bad input (one line on stderr), 1 other failure.
+Exit status (docs/formats.md): 0 success, 2 bad input (one line on stderr), 1 other failure.
 """
 
 from __future__ import annotations
@@ -228,7 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="OUT.png (rounded to 8 bits) or OUT.npy ((H, W, 3) float32, values 0..255)")
 
     p = sub.add_parser("quality", help="PSNR/SSIM of every method against an 8x denser ground-truth bake")
-    p.add_argument("--json", type=Path, help="write the report as JSON (SPEC.md)")
+    p.add_argument("--json", type=Path, help="write the report as JSON (docs/formats.md)")
     p.add_argument("--report", type=Path, help="write a markdown table")
     p.add_argument("--plot", type=Path, help="write a rate-distortion PNG (PSNR against bytes)")
     _add_scene_options(p)
@@ -243,7 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_bake_options(p)
     p.add_argument("--coeffs", type=_positive_int, default=None, help="K (default: 32, or N if fewer samples)")
     p.add_argument("--quant", default=constants.QUANTIZER, help=f"quantizer (default: {constants.QUANTIZER})")
-    p.add_argument("--json", type=Path, help="write the report as JSON (SPEC.md)")
+    p.add_argument("--json", type=Path, help="write the report as JSON (docs/formats.md)")
     p.add_argument("--csv", type=Path, help="write every measured frame as CSV")
     p.add_argument("--plots", type=Path, help="folder for the PNG plots")
     p.add_argument("--report", type=Path, help="write a markdown report (docs/benchmarks.md)")

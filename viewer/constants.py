@@ -3,7 +3,7 @@
 One fact, one place: other modules import from here instead of repeating numbers.
 """
 
-# --- Sun path (SPEC.md) -------------------------------------------------------------
+# --- Sun path (docs/formats.md) -----------------------------------------------------
 SUN_YAW_DEG = 30.0  # degrees; rotation of the sun's arc about +z. The `thesis` preset uses 0.
 SAMPLES = 128  # sun positions baked over one cycle (the thesis: 128)
 CYCLE_S = 64.0  # seconds for one cycle in the viewer (500 ms per sample, as in the thesis)

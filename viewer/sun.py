@@ -1,4 +1,4 @@
-"""The sun's path over one looping cycle (SPEC.md, "The sun path").
+"""The sun's path over one looping cycle (docs/formats.md, "The sun path").
 
 A phase ``p`` in [0, 1) names a moment of the cycle. The sun rises at p = 0 (on the
 horizon, toward -y before the yaw), is at the zenith at p = 0.5 and sets toward +y as

@@ -602,5 +602,5 @@ def _light(settings, g, direct, sky, albedo, order, nearest, phases, texel_chart
 
 
 def write_bake(path: Path, result: BakeResult) -> None:
-    """Write a bake file (SPEC.md), atomically."""
+    """Write a bake file (docs/formats.md), atomically."""
     write_npz(Path(path), result.arrays, result.meta)

@@ -5,7 +5,7 @@ Lighting model (linear light, documented in README.md):
     L(texel, p) = SUN_RGB * max(N . s(p), 0) * V_sun(texel, p)
                 + SKY_RGB * V_sky(texel) * sky_scale(p)
 
-* ``s(p)`` is ``toward_sun(p)``, a directional light (SPEC.md).
+* ``s(p)`` is ``toward_sun(p)``, a directional light (docs/formats.md).
 * ``V_sun`` is the fraction of the texel's jittered points that see the sun: shadow rays
   from ``SHADOW_RAYS`` points spread over the texel's square (offset along the geometric
   normal against self-shadowing), so shadow edges are anti-aliased.

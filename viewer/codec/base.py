@@ -1,7 +1,7 @@
 """The one interface of temporal codecs; viewer/codec/registry.py holds them by name.
 
 A temporal codec turns the N samples of a bake ((N, H, W, 3) uint8 codes, one lightmap per sun
-sample, SPEC.md) and whatever other bake keys it reads into the stored arrays (layers plus
+sample, docs/formats.md) and whatever other bake keys it reads into the stored arrays (layers plus
 parameters) of an encoded file, and rebuilds the light at any fractional phase from them. A codec
 is an instance of a :class:`TemporalCodec` subclass in a module of its own (viewer/codec/codecs/)
 and declares:
@@ -47,7 +47,7 @@ import numpy as np
 
 from viewer.errors import UserError
 
-VALUE_RANGE = (0.0, 255.0)  # every codec rebuilds stored sample codes (SPEC.md), clipped to this
+VALUE_RANGE = (0.0, 255.0)  # every codec rebuilds stored sample codes (docs/formats.md), clipped to this
 
 
 @dataclass(frozen=True)
@@ -107,7 +107,7 @@ class TemporalCodec(abc.ABC):
 
     name: str = ""
     version: int = 0
-    transform: str = ""  # meta.transform (SPEC.md): what runs along time
+    transform: str = ""  # meta.transform (docs/formats.md): what runs along time
     rule: str = "linear"  # "linear" (weights over layers) or "per-texel"
     needs: tuple[str, ...] = ("samples", "mask", "uv")  # bake keys encode() reads
 

@@ -1,4 +1,4 @@
-"""Encoded files (SPEC.md "dynlight-coeffs"): encode a bake with a codec, read and validate, expand.
+"""Encoded files (docs/formats.md "dynlight-coeffs"): encode a bake with a codec, read and validate, expand.
 
 The container, the same for every codec (viewer/codec/registry.py): ``meta`` holds ``format``,
 ``version``, ``codec`` and ``codec_version`` (which codec made the file, in which version of its

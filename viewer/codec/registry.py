@@ -13,7 +13,7 @@ from viewer.codec.base import TemporalCodec
 from viewer.errors import UserError
 
 CODEC_MODULES = ("nearest", "lerp", "dct", "pca", "sunvis")  # viewer/codec/codecs/<module>.py
-DEFAULT_CODEC = "dct"  # `dynlight encode`'s and the viewer's (SPEC.md: until a better one wins)
+DEFAULT_CODEC = "dct"  # `dynlight encode`'s and the viewer's (docs/formats.md: until a better one wins)
 
 CODECS: dict[str, TemporalCodec] = {}
 

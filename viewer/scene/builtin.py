@@ -1,4 +1,4 @@
-"""The built-in scenes, made in code exactly as SPEC.md lists them.
+"""The built-in scenes, made in code exactly as docs/formats.md lists them.
 
 Units: metres, z up, right-handed. Triangles wind counter-clockwise seen from outside. Faces
 that rest on the floor (the bottoms of boxes at z = 0) can never be seen or lit and are left
@@ -69,7 +69,7 @@ def floor_object(albedo=(0.70, 0.70, 0.68)) -> SceneObject:
 
 
 def thesis_room_objects() -> list[SceneObject]:
-    """The thesis's Fig. 4.1: a floor, two walls and a cube (SPEC.md table)."""
+    """The thesis's Fig. 4.1: a floor, two walls and a cube (docs/formats.md table)."""
     return [
         floor_object(),
         box_object("cube", (-1, -1, 0), (1, 1, 2), (0.80, 0.32, 0.25)),

@@ -46,7 +46,7 @@ def contact_modes() -> tuple[str, ...]:
 
 
 def benchmarked_modes() -> tuple[str, ...]:
-    """The modes `dynlight bench` times (SPEC.md's MODE keys of its JSON report)."""
+    """The modes `dynlight bench` times (docs/formats.md's MODE keys of its JSON report)."""
     return _expanded(cls for cls in _ordered() if cls.benchmarked)
 
 

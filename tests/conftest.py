@@ -96,19 +96,16 @@ def decode_green(samples: np.ndarray) -> np.ndarray:
 
 
 def make_view_data(bake_meta, bake_arrays, keep, quantizer="affine8", scene=None):
-    """ViewData built in memory (no cache): the bake plus its plain and blur5 encodings.
+    """ViewData built in memory (no cache): the bake plus its plain and blur5 DCT encodings.
     ``scene``: the scene it was baked from (default: the built-in scene the meta names)."""
-    from viewer.codec.codecfile import encode_bake
     from viewer.pipeline import ViewData
     from viewer.scene import builtin_scene
 
-    coeffs, meta = {}, None
-    for prefilter in ("none", "blur5"):
-        m, arrays = encode_bake(bake_meta, bake_arrays, keep, quantizer, prefilter)
-        coeffs[prefilter] = arrays
-        meta = meta or m
-    return ViewData(scene=scene or builtin_scene(bake_meta["scene"]), bake_meta=bake_meta, bake=bake_arrays,
-                    coeff_meta=meta, coeffs=coeffs)
+    data = ViewData(scene=scene or builtin_scene(bake_meta["scene"]), bake_meta=bake_meta, bake=bake_arrays,
+                    dct_options={"K": keep, "quantizer": quantizer})
+    for prefilter in ("none", "blur5"):  # encoded up front, as the tests' renderers share them
+        data.dct(prefilter)
+    return data
 
 
 @pytest.fixture(scope="session")

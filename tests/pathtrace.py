@@ -1,4 +1,4 @@
-"""An independent reference renderer for the bake's lighting (issue 11): Monte Carlo path tracing.
+"""An independent reference renderer for the bake's lighting: Monte Carlo path tracing.
 
 Shares nothing with ``viewer/bake`` beyond the scene's triangles, the per-face albedo and emission
 of its materials, and the sun and sky of ``viewer/light.py``. It estimates

@@ -1,4 +1,4 @@
-"""Bounce light (issue 11): furnace, a closed-form form factor, energy, noise, bad input."""
+"""Bounce light: furnace, a closed-form form factor, energy, noise, bad input."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The bake cache (issue 10 item 11): XDG_CACHE_HOME, stale temporary files, the size cap with
+"""The bake cache: XDG_CACHE_HOME, stale temporary files, the size cap with
 least-recently-used eviction, `dynlight cache list|clear`; and where export-scenes writes (item 12)."""
 
 from __future__ import annotations

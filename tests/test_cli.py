@@ -85,7 +85,9 @@ def test_bench_bake_reports_throughput(tmp_path):
     assert proc.returncode == 0, proc.stderr
     report = json.loads(out.read_text())
     assert report["rays"]["total"] == report["rays"]["sun"] + report["rays"]["sky"] > 0
-    assert 0 < report["throughput_ratio"] <= 1.0
+    # the bake's rays/s against a separate calibration run's: near 1 on a quiet machine, but two timings
+    # (the goal is the benchmark's to judge, not a test's); here only that it is measured and finite
+    assert 0 < report["throughput_ratio"] < 10
     assert "embreex raw rays/s" in proc.stdout
     gather = report["gather"]  # the default bake has bounce light: its gather's own ratio
     assert gather["rays"] > 0 and 0 < gather["throughput_ratio"] <= 1.0 and gather["warm_s"] >= 0

@@ -1,4 +1,4 @@
-"""The temporal-codec interface (issue 12 item 1): every codec against the truth between samples,
+"""The temporal-codec interface: every codec against the truth between samples,
 its versions in files and the cache, the bad inputs; the quality report's ringing and worst-phase
 columns (item 4) on made-up signals."""
 

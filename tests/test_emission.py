@@ -1,4 +1,4 @@
-"""Emissive materials (issue 11): the per-texel exitance map (emissiveFactor x strength x
+"""Emissive materials: the per-texel exitance map (emissiveFactor x strength x
 emissiveTexture), next-event estimation toward the emitters with MIS, --emission-scale, bad input."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Files against hostile or broken input (issue 10 items 4, 5, 8, 9, 10): npz headers checked
+"""Files against hostile or broken input: npz headers checked
 before any data is read, bake values validated, the umask read without changing it, the thesis
 quantizer's int8 limit, and the memory budget checked up front."""
 
@@ -309,9 +309,9 @@ def test_the_thesis_quantizer_refuses_n_where_a_white_texel_would_clip():
 
 
 def test_clipping_is_counted_and_reported_where_it_happens(monkeypatch, capsys):
-    from viewer.codec import codecfile
+    from viewer.codec import quantize
 
-    monkeypatch.setattr(codecfile, "thesis_max_samples", lambda k: 1 << 20)  # let N = 4096 through
+    monkeypatch.setattr(quantize, "thesis_max_samples", lambda k: 1 << 20)  # let N = 4096 through
     meta, arrays = synthetic_bake(4096, 1, 2, value=255)
     cmeta, carrays = encode_bake(meta, arrays, 8, "thesis")
     assert cmeta["clipped"] == 6  # the DC term of 2 texels x 3 channels

@@ -1,4 +1,4 @@
-"""Bounce light (issue 11) against an independent path tracer (tests/pathtrace.py).
+"""Bounce light against an independent path tracer (tests/pathtrace.py).
 
 a. the reference tracer itself on closed forms (furnace, form factors, one sun bounce);
 b. the bake's bounce light (bakes with bounces B minus bounces 0) against the reference's

@@ -1,4 +1,4 @@
-"""The render core hardened (issue 10): one phase wrap for every mode, GL limits checked up front
+"""The render core hardened: one phase wrap for every mode, GL limits checked up front
 and no uniform arrays that grow with K, every GL object released, a known GL state per frame,
 CPU copies freed after upload."""
 
@@ -217,7 +217,7 @@ def test_renderers_made_and_released_leave_no_gl_objects(view_data, ctx, monkeyp
 
 def test_renderers_made_and_released_leave_no_memory(view_data, ctx, monkeypatch):
     from viewer import constants
-    from viewer.render.memory import resident_bytes
+    from viewer.budget import process_resident_bytes as resident_bytes
 
     if resident_bytes() is None:
         pytest.skip("no /proc/self/statm here")
@@ -295,7 +295,7 @@ def test_a_pass_that_fails_puts_the_framebuffer_back(ctx):
 # --- item 23: CPU copies freed after upload ------------------------------------------------------
 
 def test_resident_bytes_sees_an_allocation():
-    from viewer.render.memory import peak_resident_bytes, resident_bytes
+    from viewer.budget import peak_resident_bytes, process_resident_bytes as resident_bytes
 
     before = resident_bytes()
     if before is None:
@@ -319,13 +319,14 @@ def test_cpu_copies_are_freed_after_upload_and_read_again(small_bake_path, view_
     monkeypatch.setenv("DYNLIGHT_CACHE_DIR", str(tmp_path))
     data = load_view_data("thesis-room", keep=view_data.keep, bake_file=small_bake_path, progress=False,
                           log=lambda *_: None)
-    assert not data.bake.resident("samples"), "encoded: the samples are not needed in memory"
-    assert not data.bake.resident("position") and not data.bake.resident("normal"), "no mode reads them"
-    assert data.bake.resident("uv")
+    assert data._encodings == {}, "nothing is encoded before a mode asks for it"
     assert (data.samples, data.lightmap_size) == (view_data.samples, view_data.lightmap_size)
     r = Renderer(ctx, data)
     try:
         fast = shot(r, "gpu-idct/fast", ctx, phase=0.3)
+        assert not data.bake.resident("samples"), "encoded: the samples are not needed in memory"
+        assert not data.bake.resident("position") and not data.bake.resident("normal"), "no mode reads them"
+        assert data.bake.resident("uv")
         assert not data.coeffs["blur5"].resident("coeffs"), "uploaded: the texture holds them"
         assert data.coeffs["none"].resident("coeffs"), "not uploaded yet"
         assert np.array_equal(fast, shot(renderer, "gpu-idct/fast", ctx, phase=0.3))

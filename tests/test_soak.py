@@ -17,7 +17,7 @@ from moderngl_window.context.glfw.keys import Keys
 
 from viewer.app import DynlightApp, ViewOptions
 from viewer.render.modes import compare_candidates
-from viewer.render.memory import resident_bytes
+from viewer.budget import process_resident_bytes as resident_bytes
 
 pytestmark = pytest.mark.soak
 

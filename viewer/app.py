@@ -183,6 +183,7 @@ class DynlightApp(mglw.WindowConfig):
         self.state = FrameState(phase=o.phase % 1.0, blur=o.blur, sigmoid=o.sigmoid, implementation=o.implementation,
                                 light_only=o.light_only)
         self.mode_name = o.mode
+        self.preparing = None  # the thread making the other modes' encodings (after the first frame)
         self.paused = o.paused
         self.speed = o.speed
         self.keys = key_table()
@@ -274,6 +275,11 @@ class DynlightApp(mglw.WindowConfig):
                                   f"{self.last_wall_ms:.1f} ms")
             except Exception:  # noqa: BLE001 - headless windows have no title
                 pass
+        if self.frame == 0:  # the first frame is up: the other modes' encodings, in the background
+            from viewer.render.modes import encodings_of, mode_order
+
+            others = [m for m in mode_order() if m != self.mode_name.split("/", 1)[0]]
+            self.preparing = self.renderer.data.prepare(encodings_of(others, self.renderer.data), log=print)
         self.frame += 1
         if self.options.frames and self.frame >= self.options.frames:
             self.wnd.close()

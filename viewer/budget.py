@@ -59,3 +59,28 @@ def check_memory(need: int, what: str, advice: str) -> None:
         source = f"set by {MEMORY_ENV}" if os.environ.get(MEMORY_ENV) else f"available ({MEMORY_ENV} overrides)"
         raise MemoryBudgetError(f"{what} needs about {format_bytes(need)} of memory, more than the "
                         f"{format_bytes(budget)} {source}: {advice}")
+
+
+# --- the process's memory now (the benchmark's table, the memory probe, the soak test) ---------------
+
+def process_resident_bytes() -> int | None:
+    """The resident set size of this process now, in bytes (Linux: /proc/self/statm); None where
+    the platform does not tell (the peak of resource.getrusage is not the current size)."""
+    try:
+        with open("/proc/self/statm") as fh:
+            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def peak_resident_bytes() -> int | None:
+    """The highest resident set size of this process so far, in bytes (Linux: VmHWM); None where
+    unknown."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None

@@ -174,7 +174,7 @@ def cached_bake_path(scene, settings) -> Path:
 
 def load_or_bake(scene, settings, progress: bool = True, log=print):
     """(path, meta, arrays) of the bake of ``scene``: from the cache if a valid file is there."""
-    from viewer.bake import bake, write_bake
+    from viewer.bake import bake
 
     path = cached_bake_path(scene, settings)
     sweep_stale_temps(path.parent)
@@ -194,8 +194,7 @@ def load_or_bake(scene, settings, progress: bool = True, log=print):
             path.unlink(missing_ok=True)
     log(f"bake: {scene.name} at {settings.resolution}x{settings.resolution}, {settings.samples} samples "
         f"(first use; cached in {path.parent})")
-    result = bake(scene, settings, progress=progress)
-    write_bake(path, result)
+    result = bake(scene, settings, progress=progress, out=path)
     touch(path)
     enforce_cap(just_written=path, log=log)
     return path, result.meta, result.arrays

@@ -83,7 +83,7 @@ NPZ_COMPRESSLEVEL = 1  # zlib level for npz entries: 1 is ~5x faster than 6, fil
 
 # --- Quality report (viewer/quality.py) ----------------------------------------------------
 RINGING_CODES = 4  # 8-bit sRGB codes: a rebuilt value further than this outside the range of the two
-#                    truth samples around its phase counts as ringing (issue 12's threshold). Well
+#                    truth samples around its phase counts as ringing (the quality report's threshold). Well
 #                    above 8-bit rounding (half a code); a truncated cosine series overshoots a step
 #                    by ~9 % of it (Gibbs), 9+ codes for a sun-to-shadow step of 100 codes or more
 

@@ -6,3 +6,8 @@ class UserError(Exception):
 
     The CLI prints ``dynlight: error: <message>`` on stderr and exits with status 2.
     """
+
+
+def first_line(exc: BaseException) -> str:
+    """The first non-empty line of an exception's message, or its type's name where it has none."""
+    return (str(exc).strip().splitlines() or [type(exc).__name__])[0]

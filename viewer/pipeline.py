@@ -7,6 +7,7 @@ encoded once, validated in full on every later load.
 from __future__ import annotations
 
 import sys
+import threading
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -14,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from viewer import constants
-from viewer.errors import UserError
+from viewer.errors import UserError, first_line
 
 
 class Arrays(Mapping):
@@ -26,21 +27,23 @@ class Arrays(Mapping):
         self._arrays = dict(arrays)
         self._reload = reload  # () -> the file's arrays, validated; None: nothing to read again from
         self._dropped: dict[str, tuple] = {}  # name -> (shape, dtype) of an array not in memory
+        self._lock = threading.RLock()  # a background encoding (ViewData.prepare) drops what a mode reads
 
     def __getitem__(self, key):
-        if key in self._arrays:
+        with self._lock:
+            if key in self._arrays:
+                return self._arrays[key]
+            if key not in self._dropped:
+                raise KeyError(key)
+            # one read of the file brings back every dropped array (dict(arrays) reads them all in a
+            # row); whoever needs less drops the rest again
+            fresh = self._reload()
+            for name, (shape, dtype) in self._dropped.items():
+                if name not in fresh or (fresh[name].shape, fresh[name].dtype) != (shape, dtype):
+                    raise UserError(f"the file of {name!r} changed since dynlight read it: restart")
+                self._arrays[name] = fresh[name]
+            self._dropped.clear()
             return self._arrays[key]
-        if key not in self._dropped:
-            raise KeyError(key)
-        # one read of the file brings back every dropped array (dict(arrays) reads them all in a
-        # row); whoever needs less drops the rest again
-        fresh = self._reload()
-        for name, (shape, dtype) in self._dropped.items():
-            if name not in fresh or (fresh[name].shape, fresh[name].dtype) != (shape, dtype):
-                raise UserError(f"the file of {name!r} changed since dynlight read it: restart")
-            self._arrays[name] = fresh[name]
-        self._dropped.clear()
-        return self._arrays[key]
 
     def __iter__(self):
         yield from self._arrays
@@ -59,11 +62,12 @@ class Arrays(Mapping):
 
     def drop(self, key) -> bool:
         """Free the in-memory copy of ``key`` if it can be read again; returns whether it did."""
-        if self._reload is None or key not in self._arrays:
-            return False
-        array = self._arrays.pop(key)
-        self._dropped[key] = (array.shape, array.dtype)
-        return True
+        with self._lock:
+            if self._reload is None or key not in self._arrays:
+                return False
+            array = self._arrays.pop(key)
+            self._dropped[key] = (array.shape, array.dtype)
+            return True
 
     def replaced(self, **arrays) -> "Arrays":
         """A copy with some arrays replaced (say the UVs of a subdivided mesh), reading nothing."""
@@ -97,25 +101,50 @@ def _rereader(path: Path, read, meta: dict):
     return reload
 
 
+class _DctLayers(Mapping):
+    """``ViewData.coeffs``: prefilter name -> the stored arrays of the DCT encoding with that
+    prefilter, each encoded (or read from the cache) on first use."""
+
+    PREFILTERS = ("none", "blur5")
+
+    def __init__(self, data):
+        self._data = data
+
+    def __getitem__(self, prefilter):
+        if prefilter not in self.PREFILTERS:
+            raise KeyError(prefilter)
+        return self._data.dct(prefilter)[1]
+
+    def __iter__(self):
+        return iter(self.PREFILTERS)
+
+    def __len__(self) -> int:
+        return len(self.PREFILTERS)
+
+
 @dataclass
 class ViewData:
-    """What the viewer shows: the scene, its bake and its encodings (prefilters none and blur5).
+    """What the viewer shows: the scene, its bake, and the bake's encodings by any codec, each made
+    (or read from the cache) the first time a mode asks for it (``encoding``), so a command does only
+    the work of the modes it draws. ``dct_options`` (K, quantizer) are the DCT modes' encoding;
+    ``coeff_meta`` and ``coeffs`` are its meta and its arrays by prefilter (none, blur5).
 
-    ``bake`` and each ``coeffs[prefilter]`` map names to arrays; loaded from files (load_view_data)
-    they are Arrays, whose big entries (the samples, the coefficient layers) the renderer drops
-    once a texture holds them (``drop_samples``, ``drop_layers``), so memory holds what the modes
-    still need: the samples are dropped as soon as the encodings exist, read again if lerp or
-    nearest is used."""
+    ``bake`` and each encoding's arrays map names to arrays; loaded from files they are Arrays,
+    whose big entries (the samples, the coefficient layers) the renderer drops once a texture holds
+    them (``drop_samples``, ``drop_layers``), so memory holds what the modes still need: the samples
+    are dropped as soon as a texture or an encoding holds them, read again if lerp or nearest is used.
+    ``prepare(needs)`` makes encodings ahead of their first use, on a background thread (the viewer,
+    after its first frame, so that the hotkeys stay instant)."""
 
     scene: object
     bake_meta: dict
     bake: Mapping  # arrays of the bake file
-    coeff_meta: dict  # meta of the plain (no prefilter) encoding
-    coeffs: dict  # prefilter name -> stored arrays of that encoding
-    _decoded: dict = field(default_factory=dict)
+    dct_options: dict  # {"K": int, "quantizer": str} of the DCT modes' encodings
     encoding_key: Path | None = None  # the bake's path for the cache's encodings (None: encode in memory)
-    _encodings: dict = field(default_factory=dict)
     log: object = print
+    _encodings: dict = field(default_factory=dict)  # (codec, options) -> (meta, arrays)
+    _decoded: dict = field(default_factory=dict)
+    _lock: object = field(default_factory=threading.RLock, repr=False)
 
     @property
     def samples(self) -> int:
@@ -123,16 +152,29 @@ class ViewData:
 
     @property
     def keep(self) -> int:
-        return int(self.coeff_meta["K"])
+        return int(self.dct_options["K"])
 
     @property
     def quantizer(self) -> str:
-        return self.coeff_meta["quantizer"]
+        return self.dct_options["quantizer"]
 
     @property
     def lightmap_size(self) -> tuple[int, int]:
         h, w = _shape(self.bake, "samples")[1:3]
         return w, h
+
+    def dct(self, prefilter: str):
+        """(meta, arrays) of the DCT encoding with ``prefilter`` (none or blur5)."""
+        return self.encoding("dct", {**self.dct_options, "prefilter": prefilter})
+
+    @property
+    def coeff_meta(self) -> dict:
+        """Meta of the plain (no prefilter) DCT encoding."""
+        return self.dct("none")[0]
+
+    @property
+    def coeffs(self) -> Mapping:
+        return _DctLayers(self)
 
     def drop_samples(self) -> bool:
         """Free the CPU copy of the samples if they can be read again (encoded, or a texture holds
@@ -143,7 +185,7 @@ class ViewData:
         return _drop(self.bake, "samples")
 
     def drop_layers(self, prefilter: str) -> bool:
-        """Free the CPU copy of an encoding's layers if they can be read again."""
+        """Free the CPU copy of a DCT encoding's layers if they can be read again."""
         return _drop(self.coeffs[prefilter], "coeffs")
 
     def with_mesh(self, scene, uv) -> "ViewData":
@@ -152,24 +194,42 @@ class ViewData:
         return replace(self, scene=scene, bake=bake)
 
     def encoding(self, codec_name: str, options: dict | None = None, progress: bool = True):
-        """(meta, arrays) of the bake encoded by another codec than the DCT (the modes of other codecs
-        ask for theirs on first use): from the cache beside the bake, else encoded (and cached)."""
+        """(meta, arrays) of the bake encoded by ``codec_name`` with ``options``: made once, from the
+        cache beside the bake where it is there, else encoded (and cached)."""
         from viewer.codec.codecfile import encode, read_encoded
         from viewer.codec.registry import get_codec
 
         key = (codec_name, tuple(sorted((options or {}).items())))
-        if key not in self._encodings:
-            codec = get_codec(codec_name)
-            codec.check_needs(self.bake.keys(), "the bake")
-            if self.encoding_key is None:
-                meta, arrays = encode(codec_name, self.bake_meta, self.bake, options or {})
-                self._encodings[key] = (meta, arrays)
-            else:
-                path, meta, arrays = cached_encoding(self.encoding_key, self.bake_meta, self.bake, codec_name,
-                                                     dict(options or {}), progress=progress, log=self.log)
-                self._encodings[key] = (meta, Arrays(arrays, _rereader(path, lambda p: read_encoded(p, codec=codec_name),
-                                                                       meta)))
-        return self._encodings[key]
+        with self._lock:  # a background prepare() and a mode asking at once: one encoding
+            if key not in self._encodings:
+                codec = get_codec(codec_name)
+                codec.check_needs(self.bake.keys(), "the bake")
+                if self.encoding_key is None:
+                    meta, arrays = encode(codec_name, self.bake_meta, self.bake, options or {})
+                    self._encodings[key] = (meta, arrays)
+                else:
+                    path, meta, arrays = cached_encoding(self.encoding_key, self.bake_meta, self.bake, codec_name,
+                                                         dict(options or {}), progress=progress, log=self.log)
+                    reread = _rereader(path, lambda p: read_encoded(p, codec=codec_name), meta)
+                    self._encodings[key] = (meta, Arrays(arrays, reread))
+                self.drop_samples()  # encoded: only lerp and nearest need them now (read again if used)
+            return self._encodings[key]
+
+    def prepare(self, needs, log=None):
+        """Start making the encodings ``needs`` ((codec, options) pairs) on a background thread, one
+        after the other, quietly; returns the thread. An encoding that fails is left for its mode to
+        make (and report) when it is asked for."""
+        def run():
+            for codec_name, options in needs:
+                try:
+                    self.encoding(codec_name, options, progress=False)
+                except Exception as exc:  # the mode that needs it reports it in the foreground
+                    if log is not None:
+                        log(f"view: {codec_name} not prepared ahead: {first_line(exc)}")
+
+        thread = threading.Thread(target=run, name="dynlight-prepare", daemon=True)
+        thread.start()
+        return thread
 
     def decoded(self, prefilter: str) -> np.ndarray:
         """(K, H*W*3) float32 dequantized coefficients (CPU reconstruction), cached."""
@@ -226,12 +286,6 @@ def cached_encoding(bake_path: Path, bake_meta, bake_arrays, codec_name: str, op
     return path, meta, arrays
 
 
-def _cached_encoding(bake_path: Path, bake_meta, bake_arrays, keep, quantizer, prefilter, progress, log):
-    """The viewer's DCT encodings (cached_encoding with the dct codec)."""
-    return cached_encoding(bake_path, bake_meta, bake_arrays, "dct",
-                           {"K": keep, "quantizer": quantizer, "prefilter": prefilter}, progress, log)
-
-
 def check_bake_matches(bake_meta: dict, scene, bake_file) -> None:
     """A one-line error unless ``bake_meta`` was baked from exactly this scene (its identity)."""
     identity = bake_meta.get("scene_identity")
@@ -247,15 +301,16 @@ def check_bake_matches(bake_meta: dict, scene, bake_file) -> None:
 def load_view_data(scene_spec: str = "thesis-room", settings=None, keep: int | None = None,
                    quantizer: str = constants.QUANTIZER, bake_file: Path | None = None,
                    progress: bool = True, log=print, up: str = "auto") -> ViewData:
-    """Scene + bake (cached, or ``bake_file``) + plain and blur5-prefiltered encodings (cached).
+    """Scene + bake (cached, or ``bake_file``), ready for the encodings the modes ask for.
 
-    ``keep`` (K) defaults to min(COEFFS, N).
+    ``keep`` (K) defaults to min(COEFFS, N). Nothing is encoded here: each encoding is made when a
+    mode first asks for it (ViewData.encoding).
     """
     from viewer.bake.bakefile import read_bake
     from viewer.bake import BakeSettings
     from viewer.cache import load_or_bake
     from viewer.budget import check_memory
-    from viewer.codec.codecfile import check_encode_options, read_coeffs
+    from viewer.codec.codecfile import check_encode_options
     from viewer.codec.registry import get_codec
     from viewer.scene import load_scene
 
@@ -277,19 +332,9 @@ def load_view_data(scene_spec: str = "thesis-room", settings=None, keep: int | N
     if keep is None:
         keep = min(constants.COEFFS, bake["samples"].shape[0])
     check_encode_options(bake["samples"].shape[0], keep, quantizer, "none")
-    get_codec("dct").check_needs(bake.keys(), f"bake file {path}")
-    coeffs = {}
-    meta = None
-    for prefilter in ("none", "blur5"):
-        enc_path, m, arrays = _cached_encoding(path if bake_file is None else _user_bake_key_path(path), bake_meta,
-                                               bake, keep, quantizer, prefilter, progress, log)
-        coeffs[prefilter] = Arrays(arrays, _rereader(enc_path, read_coeffs, m))
-        meta = meta or m
-    data = ViewData(scene=scene, bake_meta=bake_meta, bake=Arrays(bake, _rereader(path, read_bake, bake_meta)),
-                    coeff_meta=meta, coeffs=coeffs,
+    return ViewData(scene=scene, bake_meta=bake_meta, bake=Arrays(bake, _rereader(path, read_bake, bake_meta)),
+                    dct_options={"K": int(keep), "quantizer": quantizer},
                     encoding_key=path if bake_file is None else _user_bake_key_path(path), log=log)
-    data.drop_samples()  # encoded: only lerp and nearest need them now (read again if they are used)
-    return data
 
 
 def _user_bake_key_path(bake_file: Path) -> Path:

@@ -139,6 +139,43 @@ def _warm_gather() -> float:
     return time.perf_counter() - start
 
 
+def _task_sun(tracer, shared, rows, direction, slot):
+    bits = shared["sunbits"].array[slot] if "sunbits" in shared else None
+    _sun_rows(tracer, shared["origins"].array, rows, direction, shared["out"].array[slot], bits)
+
+
+def _task_bisect(tracer, shared, specs_k, a, b, yaw_deg):
+    _bisect_rows(tracer, shared["origins"].array, specs_k, a, b, yaw_deg)
+
+
+def _task_segments(tracer, shared, block_spec, out_spec, a, b):
+    # arrays of this task only, in shared memory of their own
+    block, seg_out = _Shared(*block_spec[1:], name=block_spec[0]), _Shared(*out_spec[1:], name=out_spec[0])
+    try:
+        _segment_rows(tracer, block.array, a, b, seg_out.array)
+    finally:
+        block.close()
+        seg_out.close()
+
+
+def _task_gather(tracer, shared, a, b, local, first, slot):
+    gather = {key[7:]: s.array for key, s in shared.items() if key.startswith("gather_")}
+    gather["resolution"] = int(round(len(gather["row_of_texel"]) ** 0.5))
+    gather.setdefault("face_emit", None)
+    _gather_rows(tracer, shared["origins"].array, shared["frame"].array, a, b, local, first,
+                 shared["out"].array[slot], gather)
+
+
+def _task_sky(tracer, shared, a, b, local, first, slot):
+    _sky_rows(tracer, shared["origins"].array, shared["frame"].array, a, b, local, first, shared["out"].array[slot])
+
+
+# The tracing processes' task kinds: (kind, *arguments) -> handler(tracer, shared arrays, *arguments).
+# A kind not in the table is an error (the process answers ("error", message) and the pool raises).
+TASKS = {"sun": _task_sun, "bisect": _task_bisect, "segments": _task_segments, "gather": _task_gather,
+         "sky": _task_sky}
+
+
 def _worker(conn, specs):
     from viewer.bake.raytrace import OcclusionTracer
     from viewer.threads import single_threaded_blas
@@ -147,7 +184,6 @@ def _worker(conn, specs):
     single_threaded_blas().__enter__()  # this process only traces: no spinning BLAS threads
     shared = {key: _Shared(shape, dtype, name=name) for key, (name, shape, dtype) in specs.items()}
     tracer = OcclusionTracer(shared["triangles"].array.reshape(-1, 3, 3))
-    origins, out = shared["origins"].array, shared["out"].array
     warm_s = _warm_gather() if "gather_hits" in shared else 0.0
     conn.send(("ready", warm_s))
     try:
@@ -156,30 +192,11 @@ def _worker(conn, specs):
             if task is None:
                 break
             tracer.rays, tracer.embree_s = 0, 0.0
-            if task[0] == "sun":
-                _, rows, direction, slot = task
-                bits = shared["sunbits"].array[slot] if "sunbits" in shared else None
-                _sun_rows(tracer, origins, rows, direction, out[slot], bits)
-            elif task[0] == "bisect":
-                _, specs_k, a, b, yaw_deg = task
-                _bisect_rows(tracer, origins, specs_k, a, b, yaw_deg)
-            elif task[0] == "segments":  # arrays of this task only, in shared memory of their own
-                _, block_spec, out_spec, a, b = task
-                block, seg_out = _Shared(*block_spec[1:], name=block_spec[0]), _Shared(*out_spec[1:], name=out_spec[0])
-                try:
-                    _segment_rows(tracer, block.array, a, b, seg_out.array)
-                finally:
-                    block.close()
-                    seg_out.close()
-            elif task[0] == "gather":
-                _, a, b, local, first, slot = task
-                gather = {key[7:]: s.array for key, s in shared.items() if key.startswith("gather_")}
-                gather["resolution"] = int(round(len(gather["row_of_texel"]) ** 0.5))
-                gather.setdefault("face_emit", None)
-                _gather_rows(tracer, origins, shared["frame"].array, a, b, local, first, out[slot], gather)
-            else:
-                _, a, b, local, first, slot = task
-                _sky_rows(tracer, origins, shared["frame"].array, a, b, local, first, out[slot])
+            handler = TASKS.get(task[0]) if isinstance(task, tuple) and task else None
+            if handler is None:
+                conn.send(("error", f"unknown task kind {task[0] if isinstance(task, tuple) and task else task!r}"))
+                continue
+            handler(tracer, shared, *task[1:])
             conn.send((tracer.rays, tracer.embree_s))
     finally:
         for s in shared.values():
@@ -323,7 +340,10 @@ class TracePool:
         """Wait for one reply from every helper (the oldest task each has) and count it."""
         rays = embree_s = 0.0
         for conn in self._conns:
-            worker_rays, worker_s = conn.recv()
+            reply = conn.recv()
+            if reply[0] == "error":
+                raise RuntimeError(f"a tracing process refused a task: {reply[1]}")
+            worker_rays, worker_s = reply
             rays += worker_rays
             embree_s += worker_s
         self._count(int(rays), embree_s, len(self._conns))

@@ -4,7 +4,7 @@ The bake traces V_sun(texel, p_i), the share of a texel's M jittered points whos
 toward toward_sun(p_i) is free, at the N sample phases p_i = i / N. Between two samples a
 point's shadow ray switches from blocked to free (or back) where it grazes an occluder's edge;
 this module finds those phases by ray tests, so that V_sun is known at every phase, not only at
-the samples (issue 12, the `sunvis` codec's bake side):
+the samples (the `sunvis` codec's bake side):
 
 1. During the sun stage each helper process keeps, next to the fraction, each point's visibility
    bit (``sun_visibility_bits``: one uint8 per texel and sample for M = 8, ceil(M / 8) bytes in

@@ -1,5 +1,6 @@
 """The benchmark's memory table: bytes each mode keeps on the GPU (as uploaded), the process's
-resident memory after each mode's first use (measured), and the bytes on disk."""
+resident memory after each mode's first use (measured), and the bytes on disk. The memory probe,
+mode by mode, is probe.py."""
 
 from __future__ import annotations
 
@@ -16,10 +17,10 @@ RESIDENT_BEFORE = "before any mode"  # the key of the resident size before the f
 
 
 def resident_bytes() -> dict:
-    """{"rss": resident bytes now, "peak": the highest so far} of this process (viewer.render.memory);
+    """{"rss": resident bytes now, "peak": the highest so far} of this process (viewer.budget);
     a key is missing where the platform does not tell."""
-    from viewer.render.memory import peak_resident_bytes
-    from viewer.render.memory import resident_bytes as now
+    from viewer.budget import peak_resident_bytes
+    from viewer.budget import process_resident_bytes as now
 
     return {k: v for k, v in (("rss", now()), ("peak", peak_resident_bytes())) if v is not None}
 
@@ -69,5 +70,3 @@ def memory_report(data, renderer, resident: dict, bake_path=None) -> dict:
                               "full-screen run, the modes run in this order, so each includes what the modes "
                               "before it still hold; on a software rasterizer textures live in this memory too"),
             "note": "GPU bytes as uploaded (RGB); drivers may pad RGB textures to RGBA"}
-
-

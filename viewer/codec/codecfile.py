@@ -14,9 +14,9 @@ DCT, run over the stored sample values 0..255 minus 128 as the thesis did), ``va
 [0, 255] and ``clipped`` (how many values the quantizer clipped to its type's range; 0 for every
 combination encoding accepts) in the meta.
 
-``encode_bake``, ``check_encode_options``, ``encode_memory_bytes``, ``decoded_coeffs`` and
+``encode_bake``, ``check_encode_options``, ``decoded_coeffs`` and
 ``expand(meta, coeffs, phase)`` are the DCT's own entry points (the viewer's cpu-idct and gpu-idct
-modes), kept as they were.
+modes).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import numpy as np
 
 from viewer.assets import read_npz
 from viewer.codec.dct import reconstruct
-from viewer.codec.quantize import QUANTIZERS, thesis_max_samples  # noqa: F401 (the dct codec reads it here)
+from viewer.codec.quantize import QUANTIZERS
 from viewer.codec.registry import CODECS, get_codec
 from viewer.errors import UserError
 
@@ -120,15 +120,6 @@ def decode(meta: dict, arrays: dict):
 
 def check_encode_options(n: int, keep: int, quantizer: str, prefilter: str) -> None:
     get_codec("dct").options(n, K=keep, quantizer=quantizer, prefilter=prefilter)
-
-
-def encode_memory_bytes(n: int, h: int, w: int, keep: int, prefilter: str = "none") -> int:
-    """Peak memory of DCT-encoding an (N, H, W, 3) bake: the bake file read in full (samples and ~45
-    bytes per texel of other arrays), the float32 coefficients with two same-sized temporaries
-    (quantizing) and one more for a prefilter, the DCT's band of rows. Measured (peak RSS) at
-    N = 256, 512x512: 0.56 GB with K = 32, affine8; 1.45 GB with K = 128, affine8, blur5 (this
-    estimate: 0.77 and 2.1 GB)."""
-    return get_codec("dct").memory_bytes(n, h, w, {"K": keep, "quantizer": "affine8", "prefilter": prefilter})
 
 
 def encode_bake(bake_meta: dict, bake_arrays: dict, keep: int, quantizer: str = "affine8",

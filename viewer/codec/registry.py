@@ -34,10 +34,6 @@ for _module in CODEC_MODULES:
     register(importlib.import_module(f"viewer.codec.codecs.{_module}").CODEC)
 
 
-def codec_names() -> tuple[str, ...]:
-    return tuple(CODECS)
-
-
 def get_codec(name: str) -> TemporalCodec:
     """The codec named ``name``; a one-line error for an unknown name."""
     codec = CODECS.get(name)

@@ -9,7 +9,7 @@ one definition the shaders mirror); past the last sample it continues into the m
 
 from __future__ import annotations
 
-from viewer.codec import dct
+from viewer.codec import dct, quantize
 from viewer.codec.base import LayeredCodec, ReportRow
 from viewer.errors import UserError
 
@@ -30,12 +30,10 @@ class DctCodec(LayeredCodec):
         return DEFAULT_K
 
     def check_quantizer_limits(self, n: int, k: int, quantizer: str) -> None:
-        from viewer.codec import codecfile  # its thesis_max_samples (tests replace it there)
-
         if quantizer == "thesis" and k > THESIS_TABLE_ENTRIES:
             raise UserError(f"the thesis quantizer has {THESIS_TABLE_ENTRIES} table entries; --coeffs {k} is too many")
-        if quantizer == "thesis" and n > codecfile.thesis_max_samples(k):
-            limit = codecfile.thesis_max_samples(k)
+        if quantizer == "thesis" and n > quantize.thesis_max_samples(k):
+            limit = quantize.thesis_max_samples(k)
             raise UserError(f"the thesis quantizer supports N <= {limit} samples (its int8 DC term "
                             f"clips above: a white texel would decode darker), got N = {n}: use --quant affine8 or "
                             "float16, or fewer --samples")

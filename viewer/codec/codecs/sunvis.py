@@ -1,4 +1,4 @@
-"""Codec ``sunvis``: the light split the way the bake makes it (issue 12), each part coded by what
+"""Codec ``sunvis``: the light split the way the bake makes it, each part coded by what
 it is.
 
 * direct = SUN_RGB max(N . s(p), 0) V_sun(texel, p), evaluated at the exact phase: s(p) analytic

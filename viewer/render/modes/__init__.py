@@ -9,7 +9,8 @@ registered later (a plug-in, a test) appears in all of them:
 * ``contact_modes()`` / ``benchmarked_modes()``: the rows of the contact sheet / of `dynlight
   bench`, a mode with implementations as one row per implementation;
 * ``compare_candidates()``: the modes a split or difference view may show on either side;
-* ``default_mode(bake_keys)``: the mode `view` and `shot` start in without ``--mode``.
+* ``default_mode(bake_keys)``: the mode `view` and `shot` start in without ``--mode``;
+* ``encodings_of(names, data)``: the encodings those modes ask for (what `view` prepares ahead).
 """
 
 from viewer.render.modes import compare, cpu_idct, gpu_idct, lerp, pca, shadowmap, sunvis  # noqa: F401 (registration)
@@ -74,4 +75,17 @@ def __getattr__(name):
 
 
 __all__ = ["MODES", "MODE_ORDER", "SIGMOID_CURVES", "FrameState", "RenderMode", "mode_order", "shot_modes",
-           "contact_modes", "benchmarked_modes", "compare_candidates", "DEFAULT_MODE", "FALLBACK_MODE", "default_mode"]
+           "contact_modes", "benchmarked_modes", "compare_candidates", "DEFAULT_MODE", "FALLBACK_MODE", "default_mode",
+           "encodings_of"]
+
+
+def encodings_of(names, data) -> list:
+    """The distinct encodings ((codec, options) pairs) the modes ``names`` ask ``data`` for, in order.
+    A name may be "mode/impl"; a composite mode asks for nothing of its own."""
+    out = []
+    for name in names:
+        cls = MODES.get(name.split("/", 1)[0])
+        for need in (cls.encodings(data) if cls is not None else ()):
+            if need not in out:
+                out.append(need)
+    return out

@@ -67,6 +67,12 @@ class RenderMode(abc.ABC):
         self.r = renderer
         self.ctx = renderer.ctx
 
+    @classmethod
+    def encodings(cls, data) -> tuple:
+        """The encodings, (codec name, options) pairs, this mode asks ``data`` (a pipeline.ViewData)
+        for: `view` has them made in the background after its first frame (ViewData.prepare)."""
+        return ()
+
     def label(self, state: FrameState) -> str:
         return self.name
 

@@ -125,6 +125,10 @@ class CpuIdctMode(KeyframedMode):
     name = "cpu-idct"
     hotkey = 3
 
+    @classmethod
+    def encodings(cls, data) -> tuple:
+        return tuple(("dct", {**data.dct_options, "prefilter": p}) for p in ("none", "blur5"))
+
     def prepare(self):
         super().prepare()
         self._pool = BandPool(most=2)  # a band in two halves

@@ -37,6 +37,10 @@ def sample_index(phase: float, n: int) -> float:
 class GpuIdctMode(KeyframedMode):
     name = "gpu-idct"
     hotkey = 4
+
+    @classmethod
+    def encodings(cls, data) -> tuple:
+        return tuple(("dct", {**data.dct_options, "prefilter": p}) for p in ("none", "blur5"))
     implementations = IMPLEMENTATIONS
 
     def label(self, state):

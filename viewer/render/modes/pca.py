@@ -19,6 +19,10 @@ class PcaMode(KeyframedMode):
     name = "pca"
     hotkey = 9
 
+    @classmethod
+    def encodings(cls, data) -> tuple:
+        return (("pca", {}),)
+
     def prepare(self):
         super().prepare()
         data = self.r.data

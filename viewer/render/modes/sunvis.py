@@ -71,6 +71,10 @@ class SunvisMode(KeyframedMode):
     # None: on the CPU where the GL is a software rasterizer (tests set it to run both)
     cpu_keyframes: bool | None = None
 
+    @classmethod
+    def encodings(cls, data) -> tuple:
+        return (("sunvis", dict(cls.codec_options)),)
+
     def prepare(self):
         super().prepare()
         from viewer.signal import transitions

@@ -1,46 +1,18 @@
-"""The process's resident memory, for the benchmark's memory table and the memory probe.
+"""The viewer's memory, mode by mode.
 
 On a software rasterizer (llvmpipe) textures live in system memory, so the resident set is what
 the viewer costs in RAM *and* in "GPU" memory; on a real GPU it is the CPU side alone.
 
-    python -m viewer.render.memory [--scene thesis-room] [--size 1280x720]
+    python -m viewer.bench.probe [--scene thesis-room] [--size 1280x720]
 
 renders the default mode, then every other mode, headless, and prints the resident set after each
 (it reads the scene's bake and encodings from the cache, baking them on first use as `view` does).
-Measured on thesis-room (1024x1024 texels, N = 128, K = 32) at 1280x720 with llvmpipe, which
-stores RGB8 textures as RGBX8: the default mode alone 397 MiB, every mode (and the blur off)
-1,408 MiB: the samples texture 512 MiB, cpu-idct's float32 layers 384 MiB, two coefficient
-textures 128 MiB each, the context 60 MiB. Before the CPU copies were freed after upload: 915 MiB
-and 2,409 MiB. (The GLFW window under Xvfb, the same keys: 409 and 1,423 MiB, was 929 and 2,430.)
+docs/performance.md has the figures measured.
 """
 
 from __future__ import annotations
 
-import os
 import sys
-
-
-def resident_bytes() -> int | None:
-    """The resident set size of this process now, in bytes (Linux: /proc/self/statm); None where
-    the platform does not tell (the peak of resource.getrusage is not the current size)."""
-    try:
-        with open("/proc/self/statm") as fh:
-            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
-    except (OSError, ValueError, IndexError):
-        return None
-
-
-def peak_resident_bytes() -> int | None:
-    """The highest resident set size of this process so far, in bytes (Linux: VmHWM); None where
-    unknown."""
-    try:
-        with open("/proc/self/status") as fh:
-            for line in fh:
-                if line.startswith("VmHWM:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    return None
 
 
 def _mb(n: int | None) -> str:
@@ -53,6 +25,7 @@ def probe(scene: str = "thesis-room", size=(1280, 720), frames: int = 3, log=pri
     {stage: (resident, peak)}."""
     import gc
 
+    from viewer.budget import peak_resident_bytes, process_resident_bytes
     from viewer.headless import Offscreen, create_context
     from viewer.pipeline import load_view_data
     from viewer.render.camera import camera_for_scene
@@ -63,7 +36,7 @@ def probe(scene: str = "thesis-room", size=(1280, 720), frames: int = 3, log=pri
 
     def stage(name):
         gc.collect()
-        out[name] = (resident_bytes(), peak_resident_bytes())
+        out[name] = (process_resident_bytes(), peak_resident_bytes())
         log(f"{name:<24} resident {_mb(out[name][0]):>12}   peak {_mb(out[name][1]):>12}")
 
     stage("start")
@@ -103,7 +76,7 @@ def main(argv=None) -> int:
 
     from viewer.headless import parse_size
 
-    parser = argparse.ArgumentParser(prog="python -m viewer.render.memory", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m viewer.bench.probe", description=__doc__.split("\n\n")[0])
     parser.add_argument("--scene", default="thesis-room")
     parser.add_argument("--size", default="1280x720")
     args = parser.parse_args(argv)

@@ -35,6 +35,7 @@ from urllib.parse import unquote, unquote_to_bytes
 import numpy as np
 
 from viewer.errors import UserError
+from viewer.scene.format import SceneFormat
 from viewer.scene.model import Material, ObjectInfo, SceneBuilder, SceneImage, TextureRef, LIGHTMAP_SCALE_RANGE
 
 GLB_MAGIC = b"glTF"
@@ -545,6 +546,10 @@ def _load(path: Path, up: str) -> SceneBuilder:
     # and, for images, through their digests); record their names for the report
     builder.options["files"] = sorted(doc.files)
     return builder
+
+
+# the registration: viewer/scene/__init__.py gathers every loader module's SCENE_FORMATS
+SCENE_FORMATS = (SceneFormat("gltf", "glTF 2.0", (".gltf", ".glb"), up="y", load=load_gltf, up_note="as its spec says"),)
 
 
 # --- writing ----------------------------------------------------------------------------------------

@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from viewer.color import decode_u8
-from viewer.errors import UserError
+from viewer.errors import UserError, first_line
+from viewer.scene.format import SceneFormat
 from viewer.scene.gltf import Y_UP_TO_Z_UP
 from viewer.scene.model import Material, ObjectInfo, SceneBuilder, SceneImage, TextureRef
 
@@ -58,8 +59,7 @@ def load_mesh_file(path: Path, up: str = "z") -> SceneBuilder:
     try:
         loaded = trimesh.load(str(path), force="scene", process=False)
     except Exception as exc:  # noqa: BLE001 - any parser failure is bad input
-        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-        raise UserError(f"cannot read scene file {path}: {first}") from None
+        raise UserError(f"cannot read scene file {path}: {first_line(exc)}") from None
     builder = SceneBuilder(path.stem, f"file:{path.resolve()}", up=up,
                            options={"format": path.suffix.lower().lstrip("."), "up": up}, missing_normals="smooth")
     rotate = Y_UP_TO_Z_UP if up == "y" else np.eye(3)
@@ -107,3 +107,9 @@ def load_mesh_file(path: Path, up: str = "z") -> SceneBuilder:
         obj = builder.add_object(ObjectInfo(name=str(node), mesh=str(geom_name)))
         builder.add_triangles(obj, material, positions, faces, normals, uv0, None, colour)
     return builder
+
+
+# the registration: viewer/scene/__init__.py gathers every loader module's SCENE_FORMATS (trimesh reads
+# both; neither format says which axis is up, so z, dynlight's own)
+SCENE_FORMATS = (SceneFormat("obj", "OBJ", (".obj",), up="z", load=load_mesh_file),
+                 SceneFormat("ply", "PLY", (".ply",), up="z", load=load_mesh_file))

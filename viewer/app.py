@@ -9,9 +9,7 @@ scripted runs can follow.
 
 from __future__ import annotations
 
-import csv
 import logging
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,8 +18,8 @@ import glfw
 import moderngl_window as mglw
 
 from viewer import constants
-from viewer.assets import commit_temp, temp_beside
 from viewer.errors import UserError
+from viewer.framelog import FrameLog  # noqa: F401 (viewer.app.FrameLog, as before)
 from viewer.codec.sigmoid import DEFAULT_CURVE, contrast_a
 from viewer.render.camera import camera_for_scene
 from viewer.render.gl import PASS_NAMES, is_software_renderer
@@ -106,41 +104,6 @@ class ViewOptions:
     hud: bool = True
     screenshot_dir: Path = Path(".")
     cycle_s: float = constants.CYCLE_S
-
-
-class FrameLog:
-    """CSV, one row per frame; written to a temporary file and renamed into place at close."""
-
-    COLUMNS = (["frame", "mode", "phase"] + [f"gpu_{p}_ms" for p in PASS_NAMES]
-               + [f"wall_{p}_ms" for p in PASS_NAMES] + ["gpu_ms", "wall_ms", "pass_wall", "sigmoid"])
-
-    def __init__(self, path: Path):
-        self.path = Path(path)
-        self.tmp = temp_beside(self.path)
-        self.fh = open(self.tmp, "w", newline="")
-        self.writer = csv.writer(self.fh)
-        self.writer.writerow(self.COLUMNS)
-
-    def row(self, frame, mode, phase, times, wall_ms, pass_wall: bool, sigmoid: str):
-        gpu = [times.gpu_ms.get(p, "") for p in PASS_NAMES]
-        wall = [times.wall_ms.get(p, "") for p in PASS_NAMES]
-        fmt = lambda v: f"{v:.3f}" if isinstance(v, float) else v  # noqa: E731
-        self.writer.writerow([frame, mode, f"{phase:.6f}", *map(fmt, gpu), *map(fmt, wall),
-                              f"{sum(times.gpu_ms.values()):.3f}", f"{wall_ms:.3f}", int(pass_wall), sigmoid])
-
-    def close(self):
-        """Commit the log (fsync, usual permissions, rename into place)."""
-        if self.fh.closed:
-            return
-        self.fh.close()
-        commit_temp(self.tmp, self.path)
-
-    def abort(self):
-        """Drop the log of a run that failed or was interrupted: nothing under the target name."""
-        if not self.fh.closed:
-            self.fh.close()
-        if os.path.exists(self.tmp):
-            os.unlink(self.tmp)
 
 
 def _next(choices, current):

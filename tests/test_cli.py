@@ -247,3 +247,124 @@ def test_shot_and_view_start_in_sunvis_or_say_why_not(small_bake_path, tmp_path)
                    "--quiet", env=env)
     assert proc.returncode == 0, proc.stderr
     assert "starting in gpu-idct" in proc.stdout and "mode: gpu-idct/fast" in proc.stdout, proc.stdout
+
+
+# --- defects of the command line: each test fails on the code before its fix -------------------------
+
+def _parse(*argv):
+    from viewer.cli import build_parser
+
+    return vars(build_parser().parse_args([str(a) for a in argv]))
+
+
+def test_a_negative_value_after_a_space_is_the_option_s_value():
+    """``--camera -120,40,12`` is the same as ``--camera=-120,40,12`` (argparse alone takes a value
+    that starts with '-' for an option unless it is a plain negative number)."""
+    for flag, value in (("--camera", "-120,40,12"), ("--camera", "-1.5,-30,4,-2,0,1"), ("--yaw-deg", "-1e-3"),
+                        ("--phase", "-.25e-1")):
+        spaced = ["shot", "--out", "s.png", flag, value]
+        if flag == "--phase":  # a bad phase: the same one-line error either way (not "expected one argument")
+            with pytest.raises(SystemExit) as exc:
+                _parse(*spaced)
+            assert exc.value.code == 2
+            continue
+        assert _parse(*spaced) == _parse("shot", "--out", "s.png", f"{flag}={value}"), (flag, value)
+    args = _parse("shot", "--out", "s.png", "--camera", "-120,40,12")
+    assert [float(v) for v in args["camera"]] == [-120.0, 40.0, 12.0]
+
+
+def test_shot_with_a_camera_after_a_space(small_bake_path, tmp_path):
+    env = {"DYNLIGHT_CACHE_DIR": str(tmp_path / "cache")}
+    common = ["shot", "--bake-file", small_bake_path, "--mode", "lerp", "--size", "64x36", "--quiet"]
+    spaced, joined = tmp_path / "spaced.png", tmp_path / "joined.png"
+    proc = run_cli(*common, "--camera", "-120,40,12", "--out", spaced, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert run_cli(*common, "--camera=-120,40,12", "--out", joined, env=env).returncode == 0
+    assert np.array_equal(np.asarray(Image.open(spaced)), np.asarray(Image.open(joined)))
+    other = tmp_path / "other.png"
+    assert run_cli(*common, "--camera", "60,40,12", "--out", other, env=env).returncode == 0
+    assert not np.array_equal(np.asarray(Image.open(spaced)), np.asarray(Image.open(other)))  # the camera applies
+
+
+@pytest.mark.parametrize("args, flag", [(["--phase", "1.5"], "--phase"), (["--bounces", "99"], "--bounces"),
+                                        (["--size", "big"], "--size"), (["--mode", "raytrace"], "unknown mode"),
+                                        (["--quant", "jpeg"], "quantizer")])
+def test_view_checks_its_arguments_before_anything_else(tmp_path, args, flag):
+    """Without a display the main job falls back to headless rendering and says so; a bad argument
+    is refused first, alone: one line on stderr, nothing on stdout, nothing baked."""
+    proc = run_cli("view", *args, "--quiet", env={"DISPLAY": "", "WAYLAND_DISPLAY": "",
+                                                  "DYNLIGHT_CACHE_DIR": str(tmp_path / "cache")})
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1 and flag in lines[0], proc.stderr
+    assert proc.stdout == "" and not (tmp_path / "cache").exists(), proc.stdout
+
+
+def test_shot_releases_the_renderer_when_drawing_fails(small_bake_path, tmp_path, monkeypatch):
+    import viewer.headless
+    from viewer.cli import main
+    from viewer.render.renderer import Renderer
+
+    monkeypatch.setenv("DYNLIGHT_CACHE_DIR", str(tmp_path / "cache"))
+    released = []
+    real_release = Renderer.release
+    monkeypatch.setattr(Renderer, "release", lambda self: (released.append(self), real_release(self)))
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("the driver gave up")
+
+    common = ["shot", "--bake-file", str(small_bake_path), "--mode", "lerp", "--size", "32x18", "--quiet"]
+    for name, extra in (("render_image", []), ("phase_strip", ["--phases", "0.2,0.4"])):
+        monkeypatch.setattr(viewer.headless, name, broken)
+        released.clear()
+        with pytest.raises(RuntimeError, match="gave up"):
+            main([*common, *extra, "--out", str(tmp_path / "s.png")])
+        assert len(released) == 1, name
+        assert not (tmp_path / "s.png").exists()
+        monkeypatch.undo()
+        monkeypatch.setenv("DYNLIGHT_CACHE_DIR", str(tmp_path / "cache"))
+        monkeypatch.setattr(Renderer, "release", lambda self: (released.append(self), real_release(self)))
+    released.clear()
+    assert main([*common, "--out", str(tmp_path / "s.png")]) == 0 and len(released) == 1  # and on success
+
+
+def test_encode_reports_the_size_of_the_file_it_wrote(small_bake_path, tmp_path):
+    from viewer.budget import format_bytes
+
+    out = tmp_path / "coded.npz"
+    proc = run_cli("encode", small_bake_path, "--coeffs", "8", "--quiet", "--out", out)
+    assert proc.returncode == 0, proc.stderr
+    on_disk = out.stat().st_size
+    line = proc.stdout.strip().splitlines()[-1]
+    assert f"{format_bytes(on_disk)} on disk" in line, line
+    # the in-memory figure, where given, is named as such (and is not the file's size)
+    assert "MiB stored" not in line and "stored vs" not in line, line
+
+
+def test_bake_options_with_a_bake_file_are_named_as_ignored(small_bake_path, tmp_path, monkeypatch, capsys):
+    """With --bake-file the file's bake applies: a bake option given with it changes nothing, and
+    one line on stderr says which were ignored; none given, no line."""
+    import viewer.app
+    from viewer.cli import build_parser, main
+
+    got = []
+    monkeypatch.setattr(viewer.app, "run", lambda options, window_args: got.append(options))
+    monkeypatch.setenv("DYNLIGHT_CACHE_DIR", str(tmp_path / "cache"))
+    common = ["view", "--window", "headless", "--bake-file", str(small_bake_path), "--quiet"]
+    assert main(common) == 0
+    assert "ignor" not in capsys.readouterr().err
+    assert main([*common, "--emission-scale", "3", "--resolution", "64", "--no-sun-transitions",
+                 "--lightmap-scale", "floor*=2"]) == 0
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "--bake-file" in lines[0], lines
+    for flag in ("--emission-scale", "--resolution", "--no-sun-transitions", "--lightmap-scale"):
+        assert flag in lines[0], (flag, lines[0])
+    assert "--samples" not in lines[0]  # not given: not named
+    assert got[0].data.bake_meta == got[1].data.bake_meta  # the same bake either way
+    # a bad value of an ignored option is not an error (it is ignored), a malformed one still is
+    assert main([*common, "--bounces", "99"]) == 0
+    assert "--bounces" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main([*common, "--bounces", "many"])
+    shot = next(a for a in build_parser()._subparsers._group_actions[0].choices["shot"]._actions
+                if "--bake-file" in a.option_strings)
+    assert "ignored" in shot.help  # the help says so too

@@ -25,7 +25,7 @@ def wheel(tmp_path_factory) -> Path:
 
 def test_wheel_contains_package_data(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
-    assert "viewer/cli.py" in names
+    assert "viewer/cli/__init__.py" in names and "viewer/cli/shot.py" in names  # the command line, a package
     assert "viewer/shaders/include/srgb.glsl" in names
     assert "viewer/assets/scenes/thesis-room.glb" in names
     assert "viewer/assets/scenes/five-cubes.glb" in names

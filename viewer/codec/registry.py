@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import importlib
 
+from viewer import constants
 from viewer.codec.base import TemporalCodec
 from viewer.errors import UserError
 
@@ -36,6 +37,36 @@ for _module in CODEC_MODULES:
 
 def codec_names() -> tuple[str, ...]:
     return tuple(CODECS)
+
+
+def _accepted(codec: TemporalCodec, key: str, names, n: int) -> tuple[str, ...]:
+    default = codec.options(n).get(key)
+    if default is None:
+        return ()
+    taken = [default]
+    for name in names:
+        if name != default:
+            try:
+                codec.options(n, **{key: name})
+            except UserError:
+                continue
+            taken.append(name)
+    return tuple(taken)
+
+
+def accepted_quantizers(codec: TemporalCodec, n: int = constants.SAMPLES) -> tuple[str, ...]:
+    """The quantizers (viewer/codec/quantize.py) ``codec`` takes for a bake of ``n`` samples, its
+    default first: asked of the codec's own ``options``, so that help and messages follow it."""
+    from viewer.codec.quantize import QUANTIZERS
+
+    return _accepted(codec, "quantizer", QUANTIZERS, n)
+
+
+def accepted_prefilters(codec: TemporalCodec, n: int = constants.SAMPLES) -> tuple[str, ...]:
+    """The prefilters (viewer/codec/prefilter.py) ``codec`` takes, its default first (as above)."""
+    from viewer.codec.prefilter import PREFILTERS
+
+    return _accepted(codec, "prefilter", PREFILTERS, n)
 
 
 def get_codec(name: str) -> TemporalCodec:

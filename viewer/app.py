@@ -18,7 +18,7 @@ import glfw
 import moderngl_window as mglw
 
 from viewer import constants
-from viewer.errors import UserError
+from viewer.errors import UserError, first_line
 from viewer.framelog import FrameLog  # noqa: F401 (viewer.app.FrameLog, as before)
 from viewer.codec.sigmoid import DEFAULT_CURVE, contrast_a
 from viewer.render.camera import camera_for_scene
@@ -131,7 +131,7 @@ class DynlightApp(mglw.WindowConfig):
         except BaseException as exc:
             self._release_started()  # nothing left behind: no GL objects, no frame-log temp file
             if isinstance(exc, Exception) and not isinstance(exc, UserError):
-                first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+                first = first_line(exc)
                 raise UserError(f"cannot start the viewer in mode {self.options.mode} "
                                 f"({type(exc).__name__}: {first})") from None
             raise
@@ -357,7 +357,7 @@ def run(options: ViewOptions, window_args: list[str]) -> None:
     except UserError:
         raise
     except Exception as exc:  # noqa: BLE001 - no display, no GL 3.3, no EGL: one line, exit 2
-        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        first = first_line(exc)
         raise UserError(f"cannot open an OpenGL {DynlightApp.gl_version[0]}.{DynlightApp.gl_version[1]} core "
                         f"window ({type(exc).__name__}: {first})") from None
     try:

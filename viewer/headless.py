@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from viewer.errors import UserError
+from viewer.errors import UserError, first_line
 from viewer.render.camera import OrbitCamera, camera_for_scene
 from viewer.render.gl import release_framebuffer
 from viewer.render.modes import MODES, FrameState, contact_modes, shot_modes
@@ -45,7 +45,7 @@ def create_context():
     try:
         return moderngl.create_standalone_context(require=330, backend="egl")
     except Exception as exc:  # noqa: BLE001 - any driver failure is reported in one line
-        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        first = first_line(exc)
         raise UserError(f"cannot create a headless OpenGL 3.3 context through EGL ({first}); "
                         "install Mesa's EGL and GL drivers (libegl1, libgl1-mesa-dri)") from None
 

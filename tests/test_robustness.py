@@ -271,3 +271,40 @@ def test_not_a_zip_file(tmp_path):
     with pytest.raises(UserError, match="corrupt"):
         read_npz(bad)
     assert not zipfile.is_zipfile(bad)
+
+
+def _typed_options():
+    """(command, flag, a value its type refuses) for every option of every command whose type is one
+    of viewer/cli/types.py's."""
+    from viewer.cli import types
+
+    bad = {types.positive_int: "0", types.integer: "many", types.number: "many", types.phase: "1.5",
+           types.phases: "0.5,2", types.size: "big", types.mode: "raytrace", types.camera: "1,2",
+           types.view_quantizer: "jpeg"}
+    parser = cli.build_parser()
+    for name, sub in parser._subparsers._group_actions[0].choices.items():
+        for action in sub._actions:
+            if action.option_strings and action.type in bad:
+                yield name, action.option_strings[0], bad[action.type]
+
+
+def test_every_typed_option_refuses_a_bad_value_in_one_line(capsys):
+    seen = set()
+    for command, flag, value in _typed_options():
+        positional = {"encode": ["b.npz"], "expand": ["c.npz"], "cache": ["list"]}.get(command, [])
+        with pytest.raises(SystemExit) as exc:
+            cli.main([command, *positional, flag, value])
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert exc.value.code == 2 and len(lines) == 1, (command, flag, lines)
+        assert lines[0].startswith(f"dynlight: error: argument {flag}: "), (command, flag, lines)
+        seen.add(flag)
+    assert {"--resolution", "--phase", "--phases", "--size", "--mode", "--camera", "--quant", "--bounces",
+            "--speed", "--seconds", "--factor"} <= seen
+
+
+def test_every_command_s_help_is_written(capsys):
+    parser = cli.build_parser()
+    for name, sub in parser._subparsers._group_actions[0].choices.items():
+        text = sub.format_help()  # a stray '%' in a help string would raise here
+        assert text.startswith(f"usage: dynlight {name}"), name
+    assert all(name in parser.format_help() for name in cli.COMMANDS)

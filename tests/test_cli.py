@@ -288,7 +288,8 @@ def test_shot_with_a_camera_after_a_space(small_bake_path, tmp_path):
 
 @pytest.mark.parametrize("args, flag", [(["--phase", "1.5"], "--phase"), (["--bounces", "99"], "--bounces"),
                                         (["--size", "big"], "--size"), (["--mode", "raytrace"], "unknown mode"),
-                                        (["--quant", "jpeg"], "quantizer")])
+                                        (["--quant", "jpeg"], "quantizer"),
+                                        (["--samples", "16", "--coeffs", "17"], "--coeffs")])
 def test_view_checks_its_arguments_before_anything_else(tmp_path, args, flag):
     """Without a display the main job falls back to headless rendering and says so; a bad argument
     is refused first, alone: one line on stderr, nothing on stdout, nothing baked."""

@@ -14,8 +14,10 @@ HELP = "rebuild the lightmap at a phase from an encoded file"
 def add_arguments(p) -> None:
     p.add_argument("codedfile", type=Path)
     p.add_argument("--phase", type=types.phase, required=True, help="phase in [0, 1)")
+    from viewer.codec.registry import CODECS
+
     p.add_argument("--codec", default=None,
-                   help="refuse the file unless this codec made it (default: any codec this dynlight has)")
+                   help=f"refuse the file unless this codec made it: {', '.join(CODECS)} (default: any of them)")
     p.add_argument("--out", type=Path, required=True,
                    help="OUT.png (rounded to 8 bits) or OUT.npy ((H, W, 3) float32, values 0..255)")
 

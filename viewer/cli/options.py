@@ -201,7 +201,13 @@ def view_settings(args):
     with --bake-file, None (the file's bake applies) after one line naming the bake options given
     with it, which it ignores. Call it before the command prints or loads anything."""
     if args.bake_file is None:
-        return settings(args)
+        from viewer.codec.registry import get_codec
+
+        s = settings(args)
+        # the viewer's DCT layers of that bake (its --coeffs, --quant), refused now rather than after the bake
+        get_codec("dct").options(s.samples, K=min(constants.COEFFS, s.samples) if args.coeffs is None else args.coeffs,
+                                 quantizer=args.quant, prefilter="blur5")
+        return s
     if not Path(args.bake_file).exists():
         raise UserError(f"bake file not found: {args.bake_file}")
     ignored = given_bake_options(args)

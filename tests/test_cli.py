@@ -271,6 +271,8 @@ def test_a_negative_value_after_a_space_is_the_option_s_value():
         assert _parse(*spaced) == _parse("shot", "--out", "s.png", f"{flag}={value}"), (flag, value)
     args = _parse("shot", "--out", "s.png", "--camera", "-120,40,12")
     assert [float(v) for v in args["camera"]] == [-120.0, 40.0, 12.0]
+    assert _parse("shot", "--out", "s.png", "--cam", "-120,40,12") == args  # an abbreviation, as argparse allows
+    assert _parse("view", "--yaw", "-1e-3")["yaw_deg"] == -0.001
 
 
 def test_shot_with_a_camera_after_a_space(small_bake_path, tmp_path):

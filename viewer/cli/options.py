@@ -39,13 +39,21 @@ class Parser(argparse.ArgumentParser):
     def _join_negative_values(self, args: list[str]) -> list[str]:
         """``[--opt, -1,2]`` -> ``[--opt=-1,2]`` for the options of this parser that take one value."""
         takes_one = {s for a in self._actions if a.option_strings and a.nargs is None for s in a.option_strings}
+        every = [s for a in self._actions for s in a.option_strings]
+
+        def one_value(arg: str) -> bool:  # the option itself, or an abbreviation argparse resolves to it alone
+            if arg in every:
+                return arg in takes_one
+            matches = [s for s in every if s.startswith(arg)] if self.allow_abbrev and arg.startswith("--") else []
+            return len(matches) == 1 and matches[0] in takes_one
+
         out, i = [], 0
         while i < len(args):
             arg = args[i]
             if arg == "--":
                 out.extend(args[i:])
                 break
-            if arg in takes_one and i + 1 < len(args) and _NEGATIVE_VALUE.match(args[i + 1]):
+            if i + 1 < len(args) and _NEGATIVE_VALUE.match(args[i + 1]) and one_value(arg):
                 out.append(f"{arg}={args[i + 1]}")
                 i += 2
                 continue

@@ -28,6 +28,18 @@ def test_the_contracts_are_kept():
     assert "2 kept, 0 broken" in proc.stdout
 
 
+def test_every_module_of_the_package_is_in_a_layer():
+    import tomllib
+
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]
+    (layers,) = [c["layers"] for c in config["contracts"] if c["type"] == "layers"]
+    named = {m.strip() for layer in layers for m in layer.replace("|", ":").split(":")}
+    package = ROOT / "viewer"
+    modules = {f"viewer.{p.stem}" for p in package.glob("*.py") if p.stem != "__init__"}
+    modules |= {f"viewer.{p.parent.name}" for p in package.glob("*/__init__.py")}
+    assert modules - named == set(), "not in any layer: say where they sit (pyproject.toml, viewer/__init__.py)"
+
+
 def _copy(tmp_path: Path) -> Path:
     shutil.copytree(ROOT / "viewer", tmp_path / "viewer", ignore=shutil.ignore_patterns("__pycache__"))
     shutil.copy(ROOT / "pyproject.toml", tmp_path / "pyproject.toml")

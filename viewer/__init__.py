@@ -20,7 +20,8 @@ Layers, from the bottom; a module imports only from layers below its own (enforc
 8. ``cache``: bakes and encodings cached by content;
 9. ``pipeline``, ``quality``: load or bake, encode, what the viewer shows; the quality report;
 10. ``render``: GL only: the renderer, one module per render mode in a registry;
-11. ``contact``, then ``headless`` and ``hud``: offscreen frames, contact sheets, the HUD;
+11. ``contact`` and ``framelog``, then ``headless`` and ``hud``: contact sheets, the frame log, offscreen
+    frames, the HUD;
 12. ``app`` and ``bench``: the window's loop; the benchmarks;
 13. ``cli``: the command line, then ``__main__``.
 """

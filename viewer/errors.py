@@ -9,5 +9,7 @@ class UserError(Exception):
 
 
 def first_line(exc: BaseException) -> str:
-    """The first non-empty line of an exception's message, or its type's name where it has none."""
-    return (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+    """The first non-empty line of ``exc``'s message, stripped, or its type's name where it has
+    none: how a library's multi-line error (a parser's, a driver's) fits into one line of ours."""
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    return lines[0] if lines else type(exc).__name__

@@ -9,6 +9,7 @@ with one progress line for the whole bake that names the stage at work and estim
 from __future__ import annotations
 
 import sys
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -143,5 +144,7 @@ def bake(scene, settings: BakeSettings, progress: bool = True, calibrate: bool =
         result = BakeResult(meta=meta, arrays=arrays, stats=stats, indirect_mean=indirect_mean, emission=emission_image)
         if out is not None:
             with line.stage("write"):
+                t0 = time.perf_counter()
                 write_bake(out, result)
+                stats.write_s = time.perf_counter() - t0
     return result

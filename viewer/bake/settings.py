@@ -142,6 +142,7 @@ class BakeStats:
     light_rays: int = 0  # the emission's light samples (occlusion rays toward emitter points)
     light_s: float = 0.0  # of emission_s, the light samples (set up, traced, added)
     light_embree_s: float = 0.0  # of light_s, inside Embree's occlusion queries
+    write_s: float = 0.0  # the bake file written (bake(..., out=PATH)); 0: not written by bake()
 
     def as_dict(self) -> dict:
         d = dict(self.__dict__)

@@ -47,9 +47,15 @@ def rebuild(codec_name, base_meta, base, options, phases):
     return decode(meta, arrays).expand(phases), meta, arrays
 
 
-def test_the_registry_holds_the_three_codecs_with_names_and_versions():
-    assert list(CODECS)[:3] == ["nearest", "lerp", "dct"] and DEFAULT_CODEC == "dct"
-    for codec in CODECS.values():
+def test_the_registry_holds_every_codec_with_names_and_versions():
+    from viewer.codec.registry import CODEC_MODULES
+
+    assert list(CODECS) == ["nearest", "lerp", "dct", "pca", "sunvis"] == list(CODEC_MODULES)
+    assert DEFAULT_CODEC == "dct"
+    assert {name: codec.rule for name, codec in CODECS.items()} == {
+        "nearest": "linear", "lerp": "linear", "dct": "linear", "pca": "per-texel", "sunvis": "per-texel"}
+    for name, codec in CODECS.items():
+        assert codec.name == name and get_codec(name) is codec
         assert codec.name and isinstance(codec.version, int) and codec.version >= 1
         assert codec.rule in ("linear", "per-texel") and "samples" in codec.needs
     with pytest.raises(UserError, match="unknown codec 'jpeg'"):

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from viewer import constants
+from viewer.errors import UserError
 
 
 def sample_phases(count: int = constants.SAMPLES) -> np.ndarray:
@@ -126,8 +127,11 @@ class SunLight:
     def to_meta(self) -> dict:
         """The entries of the bake meta's ``lighting`` object this light owns (the yaw and the sky
         strength are bake settings at the meta's top level)."""
-        return {"sun_rgb": list(self.sun_rgb), "sky_rgb": list(self.sky_rgb),
+        meta = {"sun_rgb": list(self.sun_rgb), "sky_rgb": list(self.sky_rgb),
                 "sky_night_fraction": self.sky_night_fraction}
+        if self.kind != SunLight.kind:  # files without a kind are the sun's (every bake so far)
+            meta["kind"] = self.kind
+        return meta
 
     def file_meta(self) -> dict:
         """The whole of what ``from_meta`` reads, for a file that carries the light on (an encoding)."""
@@ -151,6 +155,17 @@ class SunLight:
 
 
 LIGHT_KINDS = {SunLight.kind: SunLight}  # kind name -> class
+
+
+def light_from_meta(meta: dict):
+    """The light of a bake file's meta, of the kind its ``lighting.kind`` names (none: the sun); a
+    one-line error for a kind this dynlight does not know."""
+    kind = meta.get("lighting", {}).get("kind", SunLight.kind)
+    cls = LIGHT_KINDS.get(kind)
+    if cls is None:
+        raise UserError(f"the bake's light is of kind {kind!r}, which this dynlight does not know "
+                        f"(it knows {', '.join(LIGHT_KINDS)}): update dynlight or bake it again")
+    return cls.from_meta(meta)
 
 DEFAULT_SUN = SunLight()
 

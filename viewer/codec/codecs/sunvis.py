@@ -29,7 +29,7 @@ from viewer import constants
 from viewer.codec import pca
 from viewer.codec.base import VALUE_RANGE, PerPhaseDecoded, ReportRow, TemporalCodec
 from viewer.errors import UserError
-from viewer.light import SunLight
+from viewer.light import SunLight, light_from_meta
 
 DEFAULT_K = 4  # layers of the rest (bounce light); measured on thesis-room, docs/quality.md
 TRANSITION_KEYS = ("sunvis_v0", "sunvis_offset", "sunvis_count", "sunvis_start", "sunvis_end", "sunvis_delta")
@@ -41,7 +41,7 @@ GPU_BYTES_PER_RAMP = 5  # start, end (uint16 phases), delta (int8)
 def lighting(meta: dict) -> SunLight:
     """The analytic terms' light, from the bake's meta (so a bake made with other constants is
     rebuilt with its own)."""
-    return SunLight.from_meta(meta)
+    return light_from_meta(meta)
 
 
 def analytic(light: SunLight, normal: np.ndarray, sky: np.ndarray, visibility: np.ndarray, phase: float) -> np.ndarray:

@@ -18,7 +18,7 @@ from viewer import constants
 from viewer.render.camera import gl_bytes, sun_view_proj
 from viewer.render.gl import gl_limit, gl_pass, release_framebuffer, set_uniform, texture_2d
 from viewer.render.modes.base import RenderMode, register
-from viewer.light import SunLight
+from viewer.light import light_from_meta
 
 
 @register
@@ -37,7 +37,7 @@ class ShadowMapMode(RenderMode):
         self.prog = self.r.scene_program("shadowmap", {"PCF_RADIUS": constants.PCF_RADIUS})
         self.sky = texture_2d(self.ctx, self.r.data.bake["sky_visibility"], dtype="f4")
         self.light_view_proj = np.eye(4)
-        self.sun = SunLight.from_meta(self.r.data.bake_meta)  # the bake's own colours, as every mode
+        self.sun = light_from_meta(self.r.data.bake_meta)  # the bake's own colours, as every mode
 
     def update(self, state):
         self.toward_sun = self.sun.direction(state.phase)

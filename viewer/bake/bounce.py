@@ -225,26 +225,28 @@ def build_operator(result: dict, rays: int, texels: np.ndarray, chart: np.ndarra
 def bounce_coefficients(gather: Gather, c0: np.ndarray, albedo: np.ndarray, bounces: int, progress=None):
     """X_1 = T (rho C0), X_{b+1} = T (rho X_b); returns (sum_b X_b, [X_b DC energy per bounce]).
 
-    c0 (T, 3, K) float32 coefficient layers of E0; albedo (T, 3)."""
+    c0 (T, 3, K) float32 coefficient layers of E0, *consumed*: its buffer holds rho X_b as the bounces
+    go (no temporary of that size per bounce); albedo (T, 3)."""
     from concurrent.futures import ThreadPoolExecutor
 
     from viewer.threads import cores
 
     t, c, k = c0.shape
     rho = albedo.astype(np.float32)[:, :, None]
-    x = c0
+    scaled = c0  # rho X_b, in c0's buffer
+    x = None  # X_b, written by the product (its buffer reused from the second bounce on)
     total = np.zeros_like(c0)
     energy = []
     # scipy's sparse product releases the GIL: row blocks of T on threads (measured 1.65x on 2 cores)
     parts = max(1, min(cores(), t // 4096))
     bounds = np.linspace(0, t, parts + 1).astype(int)
-    blocks = [gather.operator[a:b] for a, b in zip(bounds[:-1], bounds[1:])] if parts > 1 else [gather.operator]
+    blocks = [gather.operator[a:b] for a, b in zip(bounds[:-1], bounds[1:])] if parts > 1 else []
     pool = ThreadPoolExecutor(parts) if parts > 1 else None
 
-    def apply(source):
+    def apply(source, out):
         if pool is None:
-            return gather.operator @ source
-        out = np.empty((t, source.shape[1]), dtype=np.float32)
+            out[...] = gather.operator @ source
+            return out
 
         def one(i):
             out[bounds[i]:bounds[i + 1]] = blocks[i] @ source
@@ -253,8 +255,11 @@ def bounce_coefficients(gather: Gather, c0: np.ndarray, albedo: np.ndarray, boun
         return out
 
     try:
-        for _ in range(bounces):
-            x = apply((rho * x).reshape(t, c * k)).reshape(t, c, k).astype(np.float32, copy=False)
+        for b in range(bounces):
+            np.multiply(rho, scaled if b == 0 else x, out=scaled)
+            if x is None:
+                x = np.empty_like(c0)
+            apply(scaled.reshape(t, c * k), x.reshape(t, c * k))
             if gather.invalid.any():  # texels inside geometry take the light of a valid texel of their chart
                 bad = np.flatnonzero(gather.invalid)
                 x[bad] = x[gather.fill[bad]]

@@ -383,10 +383,10 @@ def bounces_stage(settings: BakeSettings, light: SunLight, surface: Surface, ord
     t0 = time.perf_counter()
     keep = min(constants.BOUNCE_COEFFS, n)
     c0 = bounce.direct_coefficients(direct, sky_rows, emission, phases, light, keep)
+    direct_energy = float(c0[:, :, 0].sum(dtype=np.float64))
     bar.total = settings.bounces
     indirect, energy = bounce.bounce_coefficients(operator, c0, surface.albedo[order.order], settings.bounces,
-                                                  progress=bar.update)
-    direct_energy = float(c0[:, :, 0].sum(dtype=np.float64))
+                                                  progress=bar.update)  # consumes c0
     total = direct_energy + sum(energy)
     info = {"bounce_coeffs": keep, "denoise_box": constants.BOUNCE_BLUR, "straddling_texels": guide.straddling,
             "closed_links": guide.closed_links,

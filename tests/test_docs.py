@@ -306,7 +306,7 @@ def _broken(old: str, new: str) -> list[str]:
 @pytest.mark.parametrize("old, new, expected", [
     ("--out FILE.npz [--export-dir DIR]", "[--out FILE.npz] [--export-dir DIR]", "bake: --out is shown optional"),
     ("dynlight quality [--json FILE]", "dynlight quality --json FILE", "quality: --json is shown required"),
-    (" [--camera=YAW,PITCH,DIST[,X,Y,Z]]", "", "shot: --camera is an option of the parser"),
+    (" [--camera YAW,PITCH,DIST[,X,Y,Z]]", "", "shot: --camera is an option of the parser"),
     ("[--quick]", "[--quick] [--fast]", "bench: --fast is shown but is not an option"),
     ("[--paused]", "[--paused X]", "view: --paused is shown with a value"),
     ("[--up {auto,y,z}]", "[--up {auto,y}]", "--up (from SCENE OPTIONS) shows the choices"),

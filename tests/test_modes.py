@@ -90,6 +90,18 @@ def test_toggles_change_the_picture(renderer, ctx):
     assert np.abs(light - shaded).max() > 20  # the red cube loses its colour
 
 
+@pytest.mark.parametrize("phase", [0.4, 0.55])
+def test_pca_has_no_sigmoid_and_the_dct_modes_do(renderer, ctx, phase):
+    # the curve counters the DCT's ringing; the principal components have none (pca.py's docstring)
+    for curve in ("monotone", "thesis"):
+        off, _ = shot(renderer, "pca", ctx, phase=phase, sigmoid="off")
+        on, _ = shot(renderer, "pca", ctx, phase=phase, sigmoid=curve)
+        assert np.array_equal(on, off), curve
+        idct_off, _ = shot(renderer, "cpu-idct", ctx, phase=phase, sigmoid="off")
+        idct_on, _ = shot(renderer, "cpu-idct", ctx, phase=phase, sigmoid=curve)
+        assert np.abs(idct_on - idct_off).max() > 5, curve
+
+
 def floor_shadow_mask(renderer, ctx, mode, phase):
     """Top-down, light only: which floor pixels are in shadow (darker than halfway to lit)."""
     camera = top_down_camera(centre=(0.0, 0.0, 0.0), height=13.0, fov_deg=45.0)

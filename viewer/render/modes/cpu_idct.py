@@ -70,7 +70,11 @@ def to_texels(codes: np.ndarray) -> np.ndarray:
 
 
 class KeyframedMode(RenderMode):
-    """Shared by `cpu-idct` and `gpu-idct/fast`: keyframe textures, the schedule, the mix pass."""
+    """Shared by `cpu-idct`, `gpu-idct/fast` and `pca`: keyframe textures, the schedule, the mix pass."""
+
+    # whether the scene pass applies the contrast curve of eq. 4.2 (FrameState.sigmoid): the curve
+    # counters the DCT's ringing, so the DCT modes have it and a codec without ringing does not
+    sigmoid = True
 
     def prepare(self):
         data = self.r.data
@@ -78,7 +82,8 @@ class KeyframedMode(RenderMode):
         self.size = (w, h)
         self.slots = [self.make_slot(w, h) for _ in range(SLOTS)]
         self.schedule = KeyframeSchedule(data.samples, h, slots=len(self.slots))
-        self.scene_progs = {on: self.r.scene_program("lightmap", {"SIGMOID": int(on)}) for on in (False, True)}
+        self.scene_progs = {on: self.r.scene_program("lightmap", {"SIGMOID": int(on)})
+                            for on in ((False, True) if self.sigmoid else (False,))}
         self._blur = None
         self.plan = None
         self._drawn_at = None  # the renderer's frame index of this mode's last update
@@ -107,13 +112,14 @@ class KeyframedMode(RenderMode):
                     self.rebuild_rows(slot, phase, row0, row1, state)
 
     def render(self, view_proj, state):
-        p = self.scene_progs[state.sigmoid != "off"]  # the curve's a(t) is a uniform (set_sigmoid)
+        curved = self.sigmoid and state.sigmoid != "off"
+        p = self.scene_progs[curved]  # the curve's a(t) is a uniform (set_sigmoid)
         self.slot_texture(self.plan.slot0).use(0)
         self.slot_texture(self.plan.slot1).use(1)
         set_uniform(p, "u_lightmap0", 0)
         set_uniform(p, "u_lightmap1", 1)
         set_uniform(p, "u_mix", float(self.plan.mix))
-        self.r.draw_scene(p, view_proj, state, sigmoid=True)
+        self.r.draw_scene(p, view_proj, state, sigmoid=curved)
 
     def release(self):
         for tex in self.slots:

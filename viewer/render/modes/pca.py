@@ -3,7 +3,8 @@
 K layers of a keyframe's phase into a lightmap-sized RGBA8 texture, a band of rows per frame, with
 each tile's K weights and bias from a small float texture (viewer.codec.pca.weights, on the CPU
 per keyframe); the scene pass mixes the two keyframes around the phase. The encoding is made (and
-cached) on first use of the mode. No prefilter: the blur switch does not apply.
+cached) on first use of the mode. No prefilter: the blur switch does not apply; no sigmoid: the
+contrast curve of eq. 4.2 counters the DCT's ringing, which principal components do not have.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from viewer.render.tile_weights import TileWeights
 class PcaMode(KeyframedMode):
     name = "pca"
     hotkey = 9
+    sigmoid = False  # see the module docstring
 
     def prepare(self):
         super().prepare()

@@ -101,8 +101,6 @@ NEAR_M, FAR_M = 0.05, 200.0  # clip planes, metres
 BACKGROUND_RGB = (0.55, 0.63, 0.74)  # clear colour (sRGB), a hazy sky
 EXPOSURE = 1.0  # linear multiplier before the sRGB encoding of the frame
 SHADOW_TEX_SZ = 2048  # texels per side of the shadow map
-SHADOW_DEPTH_BIAS_M = 0.01  # metres along the sun's rays (section 4.7.2's constant bias; the thesis
-#                             used 0.005 depth units, 10 cm over our ~20 m fitted range: light leaks)
 PCF_RADIUS = 2  # PCF taps = (2 r + 1)^2 = 25, each a hardware 2x2 comparison: as wide as the 5x5 blur
 BLUR_RADIUS = 2  # the thesis's 5x5 box
 SPEED_STEPS = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0)  # cycle-speed multipliers for +/-

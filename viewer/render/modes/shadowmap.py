@@ -1,17 +1,25 @@
 """Mode `shadowmap`: the real-time baseline (thesis section 4.7).
 
-Pass 1 renders depth from the sun: orthographic, fitted to the scene's bounds, with *front*
-faces culled so the map holds the far sides of the (closed) objects, which lets a small bias
-remove acne without peter-panning (section 4.7.3). Pass 2 shades with the constant depth bias of
-section 4.7.2 (the thesis's 0.005 of its depth range; here a fixed SHADOW_DEPTH_BIAS_M metres
-turned into depth units of the fitted range, since 0.005 of a 20 m range leaks 10 cm of light
-under walls) and 5x5 PCF of hardware 2x2 comparisons (at least as wide as the 5x5 blur), plus
-the bake's own sky term (the per-texel sky visibility of the bake file), so it differs from the
-baked modes only in how the sun's visibility is found.
+Pass 1 renders depth from the sun: orthographic, fitted to the scene's bounds, with no face
+culled, so every triangle occludes as it does for the bake's shadow rays (Embree's are two-sided).
+(The thesis culls front faces so the map holds the far sides of closed objects, section 4.7.3; a
+scene's objects are not closed: thesis-room's walls and cube have no bottom and its floor is one
+quad, so the map held nothing where a wall stands and the floor beside it, in the wall's shadow,
+showed a dotted line of light.)
+
+Pass 2 filters like 5x5 PCF of hardware 2x2 comparisons (at least as wide as the 5x5 blur), written
+out per texel so that each texel is compared with the receiver's plane at that texel's centre
+(receiver-plane depth, shaders/shadowmap.glsl): a lit plane does not shadow itself whatever its
+slope and the kernel's width, which a constant bias (section 4.7.2) only does by pushing the test
+far enough to leak light under walls and at contacts. What is left is an epsilon sized to the
+map's texel (EPSILON_TEXELS, SLOPE_EPSILON_TEXELS). The sky term is the bake's own (the per-texel
+sky visibility of the bake file), so the mode differs from the baked modes only in how the sun's
+visibility is found.
 """
 
 from __future__ import annotations
 
+import moderngl
 import numpy as np
 
 from viewer import constants
@@ -19,6 +27,25 @@ from viewer.render.camera import gl_bytes, sun_view_proj
 from viewer.render.gl import gl_limit, gl_pass, release_framebuffer, set_uniform, texture_2d
 from viewer.render.modes.base import RenderMode, register
 from viewer.sun import sky_scale, toward_sun
+
+# The epsilon of the depth test, in shadow-map texels (the map's texel is ~7 mm on thesis-room): a
+# depth of EPSILON_TEXELS texel widths, plus the depth the receiver's plane spans over
+# SLOPE_EPSILON_TEXELS texels (slope-scaled). Against the rounding of the depth map's rasterization
+# and of the normal's derivatives, not the kernel's width: an occluder this close to the receiver
+# (about 3 mm on a floor under a sun 30 degrees up) leaks light.
+EPSILON_TEXELS = 0.05
+SLOPE_EPSILON_TEXELS = 0.25
+
+
+def map_frame(light_view_proj: np.ndarray, size: int) -> tuple[np.ndarray, float]:
+    """The shadow map's geometry from its (4, 4) orthographic light view-projection and its texels per
+    side: (the (3, 3) float64 matrix taking a world normal to the receiver plane's normal in (map uv,
+    depth) space, the [0, 1] depth spanned by one texel's width)."""
+    to_map = 0.5 * np.asarray(light_view_proj, np.float64)[:3, :3]  # d(uv, depth) / d(world)
+    # an orthographic row is (2 / extent) times a unit axis: the extents across and along the rays
+    across_m = 2.0 / np.linalg.norm(light_view_proj[:2, :3], axis=1)
+    depth_m = 2.0 / np.linalg.norm(light_view_proj[2, :3])
+    return np.linalg.inv(to_map).T, float(across_m.max() / size / depth_m)
 
 
 @register
@@ -29,8 +56,8 @@ class ShadowMapMode(RenderMode):
     def prepare(self):
         size = min(constants.SHADOW_TEX_SZ, gl_limit(self.ctx, "GL_MAX_TEXTURE_SIZE", 1024))
         self.depth = self.ctx.depth_texture((size, size))
-        self.depth.compare_func = "<="
-        self.depth.filter = (self.ctx.LINEAR, self.ctx.LINEAR)  # hardware 2x2 PCF
+        self.depth.compare_func = ""  # fetched per texel and compared in the shader (the docstring)
+        self.depth.filter = (self.ctx.NEAREST, self.ctx.NEAREST)
         self.depth.repeat_x = self.depth.repeat_y = False
         self.depth_fbo = self.ctx.framebuffer(depth_attachment=self.depth)
         self.depth_prog = self.r.program("shadow_depth")
@@ -43,8 +70,8 @@ class ShadowMapMode(RenderMode):
         self.toward_sun = toward_sun(state.phase, yaw)
         self.light_view_proj, self.depth_range_m = sun_view_proj(self.toward_sun, self.r.data.scene.bounds)
         with self.r.timer.measure("shadow"):
-            # front faces culled: the map holds the far sides of the objects (see the docstring)
-            with gl_pass(self.ctx, self.depth_fbo, cull_face="front"):
+            # no culling: every triangle occludes (see the docstring)
+            with gl_pass(self.ctx, self.depth_fbo, flags=moderngl.DEPTH_TEST):
                 self.depth_fbo.clear(depth=1.0)
                 self.depth_prog["u_light_view_proj"].write(gl_bytes(self.light_view_proj))
                 self.r.mesh.render(self.depth_prog)
@@ -61,7 +88,11 @@ class ShadowMapMode(RenderMode):
         # the bake's --sky-strength scales the sky of this baseline too (bakes before issue 11: 1)
         scale = float(sky_scale(state.phase)) * float(self.r.data.bake_meta.get("sky_strength", 1.0))
         set_uniform(p, "u_sky_rgb", tuple(c * scale for c in constants.SKY_RGB))
-        set_uniform(p, "u_depth_bias", constants.SHADOW_DEPTH_BIAS_M / self.depth_range_m)
+        normal_to_map, texel_depth = map_frame(self.light_view_proj, self.depth.width)
+        p["u_normal_to_map"].write(gl_bytes(normal_to_map))
+        set_uniform(p, "u_texel_depth", texel_depth)
+        set_uniform(p, "u_epsilon", EPSILON_TEXELS)
+        set_uniform(p, "u_slope_epsilon", SLOPE_EPSILON_TEXELS)
         self.r.draw_scene(p, view_proj, state)
 
     def release(self):

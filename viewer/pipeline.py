@@ -202,7 +202,8 @@ def cached_encoding(bake_path: Path, bake_meta, bake_arrays, codec_name: str, op
     from viewer.progress import progress_bar
 
     codec = get_codec(codec_name)
-    options = codec.options(bake_arrays["samples"].shape[0], **options)
+    # the shape, not the array: reading the dropped samples back would bring the whole bake into memory
+    options = codec.options(_shape(bake_arrays, "samples")[0], **options)
     path = encoding_path(bake_path, codec, options)
     if path.exists():
         try:

@@ -24,14 +24,19 @@ def resident_bytes() -> dict:
     return {k: v for k, v in (("rss", now()), ("peak", peak_resident_bytes())) if v is not None}
 
 
-def memory_report(data, renderer, resident: dict, bake_path=None) -> dict:
-    """``resident``: {RESIDENT_BEFORE or mode: resident_bytes()} in the order the modes first ran."""
-    w, h = data.lightmap_size
-    n, k = data.samples, data.keep
-    texel = w * h
+def _coeff_bytes(data) -> int:
     stored = data.coeffs["none"]  # shapes only: the layers may be on the GPU alone by now
     shape = stored.shape("coeffs") if hasattr(stored, "shape") else stored["coeffs"].shape
-    coeff_bytes = int(np.prod(shape)) * np.dtype(QUANTIZERS[data.quantizer].dtype).itemsize
+    return int(np.prod(shape)) * np.dtype(QUANTIZERS[data.quantizer].dtype).itemsize
+
+
+def gpu_table(data, renderer) -> dict:
+    """{mode: {part: bytes, ..., "mesh": bytes, "total": bytes}}: what each mode keeps on the GPU while it
+    is drawn, as uploaded (a mode that is left frees its big parts: Renderer.leave)."""
+    w, h = data.lightmap_size
+    n = data.samples
+    texel = w * h
+    coeff_bytes = _coeff_bytes(data)
     slot_count = SLOTS
     gpu = {
         "nearest": {"samples": n * texel * 3},
@@ -48,6 +53,24 @@ def memory_report(data, renderer, resident: dict, bake_path=None) -> dict:
     for mode in gpu:
         gpu[mode]["mesh"] = renderer.mesh.buffer.size
         gpu[mode]["total"] = sum(v for key, v in gpu[mode].items() if key != "total")
+    return gpu
+
+
+def mode_gpu_bytes(data, renderer, mode: str) -> int | None:
+    """The GPU bytes of ``mode`` ('name' or 'name/impl') while drawn (gpu_table), None where it does not
+    say."""
+    table = gpu_table(data, renderer)
+    entry = table.get(mode) or table.get(mode.partition("/")[0])
+    return None if entry is None else entry["total"]
+
+
+def memory_report(data, renderer, resident: dict, bake_path=None) -> dict:
+    """``resident``: {RESIDENT_BEFORE or mode: resident_bytes()} in the order the modes first ran."""
+    w, h = data.lightmap_size
+    n, k = data.samples, data.keep
+    texel = w * h
+    coeff_bytes = _coeff_bytes(data)
+    gpu = gpu_table(data, renderer)
     # cpu-idct keeps the float32 layers of the prefilter in use, K x H x W x 3 (render/modes/cpu_idct.py)
     cpu = {"cpu-idct": {"dequantized coefficients (float32, RAM)": k * texel * 3 * 4}}
     disk = {"raw samples (N x H x W x 3 uint8)": n * texel * 3,
@@ -66,8 +89,10 @@ def memory_report(data, renderer, resident: dict, bake_path=None) -> dict:
             "resident_bytes": {k: v.get("rss") for k, v in resident.items()},
             "resident_peak_bytes": resident_bytes().get("peak"),
             "resident_note": ("resident memory (VmRSS) of the whole process right after the mode's first "
-                              "full-screen run, the modes run in this order, so each includes what the modes "
-                              "before it still hold; on a software rasterizer textures live in this memory too"),
+                              "full-screen run, the modes run in this order, each leaving the one before (its "
+                              "big textures and CPU copies freed, Renderer.leave), so each includes what the "
+                              "modes before it still hold once left; on a software rasterizer textures live "
+                              "in this memory too"),
             "note": "GPU bytes as uploaded (RGB); drivers may pad RGB textures to RGBA"}
 
 

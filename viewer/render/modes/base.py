@@ -80,6 +80,16 @@ class RenderMode(abc.ABC):
     def render(self, view_proj, state: FrameState) -> None:
         """Draw the scene into the bound framebuffer."""
 
+    def held_bytes(self) -> int:
+        """Bytes that ``leave`` would free now (as uploaded, or the CPU arrays' nbytes); 0 if none."""
+        return 0
+
+    def leave(self) -> None:
+        """The renderer's frames stopped drawing this mode (the user switched to another): free what
+        can be made again when it is next drawn (big textures, CPU copies), so that modes visited and
+        left do not add up; the next ``update`` makes it again. The renderer releases the shared
+        textures the mode took itself (Renderer.leave). Must be safe to call twice."""
+
     def release(self) -> None:
         """Free what ``prepare`` created."""
 

@@ -152,6 +152,15 @@ class CpuIdctMode(KeyframedMode):
             data.drop_layers(prefilter)  # the stored bytes can be read again if a texture needs them
         return self._dequantized[1]
 
+    def held_bytes(self):
+        held = getattr(self, "_dequantized", None)
+        return 0 if held is None else int(held[1].nbytes)
+
+    def leave(self):
+        # the float32 layers are 4 bytes per coefficient (384 MiB at 1024^2, K = 32): decoded again on
+        # return, as a switch of the blur does (under a second); the keyframes stay
+        self._dequantized = None
+
     def release(self):
         self._dequantized = None
         if getattr(self, "_pool", None) is not None:

@@ -66,7 +66,7 @@ class GpuIdctMode(KeyframedMode):
 
     def rebuild_rows(self, slot, phase, row0, row1, state):
         data = self.r.data
-        tex, scale, offset = self.r.coeff_texture("blur5" if state.blur else "none")
+        tex, scale, offset = self.r.coeff_texture("blur5" if state.blur else "none", self.name)
         wts = weights(phase * data.samples, data.samples, data.keep)[:, None]  # (K, 1)
         weight = (wts * scale).astype("f4")  # (K, 3): weight and dequantization scale folded
         bias = (wts * offset).sum(axis=0) + data.coeff_meta["center"]
@@ -83,7 +83,7 @@ class GpuIdctMode(KeyframedMode):
     def dequant_blocks(self, prefilter):
         """(scale, offset) uniform buffers of the thesis path's dequantization, made on first use."""
         if prefilter not in self._dequant_blocks:
-            _, scale, offset = self.r.coeff_texture(prefilter)
+            _, scale, offset = self.r.coeff_texture(prefilter, self.name)
             self._dequant_blocks[prefilter] = (layer_block(self.ctx, scale), layer_block(self.ctx, offset))
         return self._dequant_blocks[prefilter]
 
@@ -92,7 +92,7 @@ class GpuIdctMode(KeyframedMode):
             super().render(view_proj, state)
             return
         data = self.r.data
-        tex, _, _ = self.r.coeff_texture("none")  # the thesis blurs at run time
+        tex, _, _ = self.r.coeff_texture("none", self.name)  # the thesis blurs at run time
         scale, offset = self.dequant_blocks("none")
         p = self.thesis_progs[state.blur]
         tex.use(0)

@@ -16,7 +16,6 @@ class LerpMode(RenderMode):
     nearest = False
 
     def prepare(self):
-        self.samples = self.r.samples_texture()
         self.prog = self.r.scene_program("lerp")
 
     def render(self, view_proj, state):
@@ -25,7 +24,8 @@ class LerpMode(RenderMode):
         if self.nearest:
             i0 = i1 = nearest_sample(state.phase, n)
             t = 0.0
-        self.samples.use(0)
+        # the renderer's, held while this mode is drawn (released when it and nearest are left)
+        self.r.samples_texture(self.name).use(0)
         p = self.prog
         set_uniform(p, "u_samples", 0)
         set_uniform(p, "u_layer0", i0)

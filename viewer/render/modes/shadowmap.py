@@ -54,18 +54,24 @@ class ShadowMapMode(RenderMode):
     hotkey = 5
 
     def prepare(self):
+        self.depth_prog = self.r.program("shadow_depth")
+        self.prog = self.r.scene_program("shadowmap", {"PCF_RADIUS": constants.PCF_RADIUS})
+        self.light_view_proj = np.eye(4)
+        self.depth = None
+
+    def _make_textures(self):
+        """The depth map and the sky visibility: made on the first frame and after a leave."""
         size = min(constants.SHADOW_TEX_SZ, gl_limit(self.ctx, "GL_MAX_TEXTURE_SIZE", 1024))
         self.depth = self.ctx.depth_texture((size, size))
         self.depth.compare_func = ""  # fetched per texel and compared in the shader (the docstring)
         self.depth.filter = (self.ctx.NEAREST, self.ctx.NEAREST)
         self.depth.repeat_x = self.depth.repeat_y = False
         self.depth_fbo = self.ctx.framebuffer(depth_attachment=self.depth)
-        self.depth_prog = self.r.program("shadow_depth")
-        self.prog = self.r.scene_program("shadowmap", {"PCF_RADIUS": constants.PCF_RADIUS})
         self.sky = texture_2d(self.ctx, self.r.data.bake["sky_visibility"], dtype="f4")
-        self.light_view_proj = np.eye(4)
 
     def update(self, state):
+        if self.depth is None:
+            self._make_textures()
         yaw = self.r.data.bake_meta["yaw_deg"]
         self.toward_sun = toward_sun(state.phase, yaw)
         self.light_view_proj, self.depth_range_m = sun_view_proj(self.toward_sun, self.r.data.scene.bounds)
@@ -95,7 +101,19 @@ class ShadowMapMode(RenderMode):
         set_uniform(p, "u_slope_epsilon", SLOPE_EPSILON_TEXELS)
         self.r.draw_scene(p, view_proj, state)
 
+    def held_bytes(self):
+        from viewer.render.modes.base import texture_bytes
+
+        # a depth texture's dtype is not a colour one: 4 bytes a texel (DEPTH_COMPONENT24 in 32 bits)
+        return 0 if self.depth is None else self.depth.width * self.depth.height * 4 + texture_bytes(self.sky)
+
+    def leave(self):
+        # 16 MiB of depth map and 4 MiB of sky at 1024^2, made again in a few milliseconds
+        if self.depth is not None:
+            release_framebuffer(self.depth_fbo)
+            for obj in (self.depth, self.sky):
+                obj.release()
+            self.depth = None
+
     def release(self):
-        release_framebuffer(self.depth_fbo)
-        for obj in (self.depth, self.sky):
-            obj.release()
+        self.leave()

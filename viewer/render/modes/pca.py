@@ -25,6 +25,7 @@ class PcaMode(KeyframedMode):
         super().prepare()
         data = self.r.data
         self.meta, self.arrays = data.encoding("pca")
+        data.drop_samples()  # a first encoding read them back: only lerp and nearest need them, as a texture
         self.k, self.tiles = int(self.meta["K"]), int(self.meta["tiles"])
         self._layers = None
         self.weights = TileWeights(self.ctx, self.k, self.tiles, self.arrays, int(self.meta["N"]))

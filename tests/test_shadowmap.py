@@ -135,3 +135,67 @@ def test_the_floor_away_from_shadow_edges_is_the_bakes(renderer, ctx, sample, ce
         if mask.sum() > 1000:
             diff = np.abs(lum - baked)[mask]
             assert diff.max() <= 2 and diff.mean() <= 0.5, (name, diff.max(), diff.mean())  # measured 1.3, 0.22
+
+
+# --- thin objects: a plate 5 mm thick and a single-sided sheet cast their whole shadows -------------------
+
+PLATE_BOX = (np.array([-0.5, -0.5, 0.3]), np.array([0.5, 0.5, 0.305]))  # 5 mm thick, 30 cm up
+SHEET = (np.array([0.8, -0.4, 0.25]), np.array([1.4, 0.4, 0.25]))  # one quad facing up (no thickness)
+
+
+def _thin_scene_obj(path) -> None:
+    """An OBJ (z up) of a 6 x 6 m floor, a closed thin box and a single-sided sheet above it."""
+    lo, hi = PLATE_BOX
+    x0, y0, z0 = lo
+    x1, y1, z1 = hi
+    v = [(-3, -3, 0), (3, -3, 0), (3, 3, 0), (-3, 3, 0)]
+    v += [(x, y, z) for z in (z0, z1) for (x, y) in ((x0, y0), (x1, y0), (x1, y1), (x0, y1))]
+    s0, s1 = SHEET
+    v += [(s0[0], s0[1], s0[2]), (s1[0], s0[1], s0[2]), (s1[0], s1[1], s0[2]), (s0[0], s1[1], s0[2])]
+    f = [(1, 2, 3), (1, 3, 4)]
+    box = [(5, 8, 7), (5, 7, 6), (9, 10, 11), (9, 11, 12), (5, 6, 10), (5, 10, 9), (6, 7, 11), (6, 11, 10),
+           (7, 8, 12), (7, 12, 11), (8, 5, 9), (8, 9, 12)]
+    f += box + [(13, 14, 15), (13, 15, 16)]
+    path.write_text("".join(f"v {x} {y} {z}\n" for x, y, z in v) + "".join(f"f {a} {b} {c}\n" for a, b, c in f))
+
+
+@pytest.fixture(scope="module")
+def thin_renderer(gl_context, tmp_path_factory):
+    from tests.conftest import make_current, make_view_data, run_cli
+    from viewer.assets import read_bake
+    from viewer.render.renderer import Renderer
+    from viewer.scene import load_scene
+
+    folder = tmp_path_factory.mktemp("thin")
+    obj, bake = folder / "thin.obj", folder / "thin.npz"
+    _thin_scene_obj(obj)
+    proc = run_cli("bake", "--scene", obj, "--resolution", "64", "--samples", "8", "--bounces", "0",
+                   "--sky-rays", "8", "--quiet", "--out", bake)
+    assert proc.returncode == 0, proc.stderr
+    meta, arrays = read_bake(bake)
+    make_current(gl_context)
+    r = Renderer(gl_context, make_view_data(meta, arrays, keep=8, scene=load_scene(str(obj))))
+    yield r
+    r.release()
+
+
+@pytest.mark.parametrize("phase", [0.3, 0.5, 0.65, 0.8417])
+def test_no_light_under_thin_objects(thin_renderer, ctx, phase):
+    toward = toward_sun(phase, thin_renderer.data.bake_meta["yaw_deg"])
+    camera = top_down_camera((0.4, 0.0, 0.0), height=0.2, fov_deg=120.0)  # under both: the whole shadows
+    image, _ = shot(thin_renderer, "shadowmap", ctx, size=SIZE, camera=camera, phase=phase, light_only=True)
+    lum = image.mean(axis=2)
+    points, ahead = _floor_points(camera, SIZE)
+    flat = points.reshape(-1, 3)
+    boxes = [PLATE_BOX, (SHEET[0] - [0, 0, 1e-4], SHEET[1] + [0, 0, 1e-4])]  # a slab test needs a thickness
+    lit = np.stack([_sunlit(flat + off, toward, boxes) for off in [np.zeros(3), *_ring(0.05)]])
+    x, y = flat[:, 0], flat[:, 1]
+    seen = ahead.reshape(-1) & (np.abs(x) < 3) & (np.abs(y) < 3)  # the camera is under both objects
+    shadow = (seen & ~lit.any(axis=0)).reshape(lum.shape)
+    sunny = (seen & lit.all(axis=0)).reshape(lum.shape)
+    assert shadow.sum() > 2000 and sunny.sum() > 2000  # both objects' shadows show beside them
+    dark, bright = np.median(lum[shadow]), np.median(lum[sunny])
+    assert bright - dark > 40
+    threshold = dark + 0.25 * (bright - dark)
+    assert int((lum[shadow] > threshold).sum()) == 0, "light under a thin object"
+    assert int((lum[sunny] <= threshold).sum()) == 0, "shadow on lit floor"

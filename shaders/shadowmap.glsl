@@ -10,6 +10,12 @@
 // then never shadows itself however wide the kernel, with no bias that grows with the kernel, so light
 // does not leak at contacts or under thin objects. What remains is a slope-scaled epsilon of a fraction
 // of a texel (the depth map's rasterization and the derivatives' rounding).
+// The block is read with textureGather where the driver has it (GL_ARB_texture_gather: 2x2 texels a
+// fetch, 9 instead of 36), else texel by texel; the sum is the same (NO_SHADOW_GATHER forces the latter).
+#extension GL_ARB_texture_gather : enable
+#if defined GL_ARB_texture_gather && !defined NO_SHADOW_GATHER
+#define SHADOW_GATHER 1
+#endif
 #if defined VERTEX_SHADER
 #include "scene_vertex.glsl"
 #elif defined FRAGMENT_SHADER
@@ -46,6 +52,22 @@ float sun_visibility(vec3 s, vec3 plane) {
     }
     float ref0 = s.z - u_texel_depth * (u_epsilon + u_slope_epsilon * tan_theta);
     float lit = 0.0;
+#if SHADOW_GATHER
+    // texels (i, j) and (i + 1, j + 1) of the block, 2 x 2 at a time: the gather at their shared corner
+    // returns (i, j + 1), (i + 1, j + 1), (i + 1, j), (i, j) in x, y, z, w
+    for (int j = -PCF_RADIUS; j <= PCF_RADIUS + 1; j += 2) {
+        vec2 wy = vec2(j == -PCF_RADIUS ? 1.0 - f.y : 1.0, j + 1 == PCF_RADIUS + 1 ? f.y : 1.0);
+        for (int i = -PCF_RADIUS; i <= PCF_RADIUS + 1; i += 2) {
+            vec2 wx = vec2(i == -PCF_RADIUS ? 1.0 - f.x : 1.0, i + 1 == PCF_RADIUS + 1 ? f.x : 1.0);
+            vec2 t = base + vec2(i, j);
+            vec4 depth = textureGather(u_shadow_map, (t + 1.0) / vec2(size));
+            float ref = ref0 + dot(g, t - st);
+            vec4 refs = ref + vec4(g.y, g.x + g.y, g.x, 0.0);
+            vec4 weight = vec4(wx.x * wy.y, wx.y * wy.y, wx.y * wy.x, wx.x * wy.x);
+            lit += dot(weight, vec4(lessThanEqual(refs, depth)));
+        }
+    }
+#else
     for (int j = -PCF_RADIUS; j <= PCF_RADIUS + 1; ++j) {
         float wy = j == -PCF_RADIUS ? 1.0 - f.y : (j == PCF_RADIUS + 1 ? f.y : 1.0);
         for (int i = -PCF_RADIUS; i <= PCF_RADIUS + 1; ++i) {
@@ -56,6 +78,7 @@ float sun_visibility(vec3 s, vec3 plane) {
             lit += wx * wy * float(ref <= texelFetch(u_shadow_map, texel, 0).r);
         }
     }
+#endif
     return lit / float((2 * PCF_RADIUS + 1) * (2 * PCF_RADIUS + 1));
 }
 

@@ -199,3 +199,20 @@ def test_no_light_under_thin_objects(thin_renderer, ctx, phase):
     threshold = dark + 0.25 * (bright - dark)
     assert int((lum[shadow] > threshold).sum()) == 0, "light under a thin object"
     assert int((lum[sunny] <= threshold).sum()) == 0, "shadow on lit floor"
+
+
+@pytest.mark.parametrize("phase", [0.1, 0.65])
+def test_the_gathered_and_the_fetched_filter_agree(renderer, ctx, phase):
+    from viewer import constants
+
+    if "GL_ARB_texture_gather" not in ctx.extensions:
+        pytest.skip("no textureGather here: the fetched filter is the only one")
+    mode = renderer.mode("shadowmap")
+    gathered, _ = shot(renderer, "shadowmap", ctx, phase=phase, light_only=True)
+    own = mode.prog
+    mode.prog = renderer.scene_program("shadowmap", {"PCF_RADIUS": constants.PCF_RADIUS, "NO_SHADOW_GATHER": 1})
+    try:
+        fetched, _ = shot(renderer, "shadowmap", ctx, phase=phase, light_only=True)
+    finally:
+        mode.prog = own
+    assert np.abs(gathered - fetched).max() <= 1 and (gathered != fetched).mean() < 1e-3

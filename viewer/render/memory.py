@@ -3,15 +3,20 @@
 On a software rasterizer (llvmpipe) textures live in system memory, so the resident set is what
 the viewer costs in RAM *and* in "GPU" memory; on a real GPU it is the CPU side alone.
 
-    python -m viewer.render.memory [--scene thesis-room] [--size 1280x720]
+    python -m viewer.render.memory [--scene thesis-room] [--size 1280x720] [--per-mode]
 
-renders the default mode, then every other mode, headless, and prints the resident set after each
-(it reads the scene's bake and encodings from the cache, baking them on first use as `view` does).
+renders the default mode, then every other mode, headless, each leaving the one before as the
+hotkeys do, and prints the resident set after each and each step's first frame (it reads the
+scene's bake and encodings from the cache, baking them on first use as `view` does); --per-mode
+prints what each mode holds drawn and once evicted, one mode at a time (per_mode).
+
 Measured on thesis-room (1024x1024 texels, N = 128, K = 32) at 1280x720 with llvmpipe, which
-stores RGB8 textures as RGBX8: the default mode alone 397 MiB, every mode (and the blur off)
-1,408 MiB: the samples texture 512 MiB, cpu-idct's float32 layers 384 MiB, two coefficient
-textures 128 MiB each, the context 60 MiB. Before the CPU copies were freed after upload: 915 MiB
-and 2,409 MiB. (The GLFW window under Xvfb, the same keys: 409 and 1,423 MiB, was 929 and 2,430.)
+stores RGB8 textures as RGBX8, the modes left kept up to Renderer's LEFT_BUDGET_BYTES: every mode
+visited 1,158 MiB resident (peak 1,688 MiB); with every mode kept once visited it was 2,204 MiB
+(peak 2,683 MiB). Drawn, a mode adds: nearest / lerp the samples texture (512 MiB), cpu-idct its
+float32 layers (384 MiB), gpu-idct a coefficient texture per prefilter (128 MiB each), sunvis
+about 230 MiB, pca its layers (64 MiB), shadowmap its maps (20 MiB); evicted, each frees those,
+and keeps its programs and keyframe textures (16 MiB each for the keyframed modes).
 """
 
 from __future__ import annotations

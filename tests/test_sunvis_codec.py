@@ -259,3 +259,25 @@ def test_cpu_keyframe_rows_match_their_reference_on_any_tiling(k, h, w, tiles):
     assert (got[..., :3] != want).mean() < 0.02
     assert np.all(got[..., 3] == 7)
     assert (want == 0).any() and (want == 255).any()  # both clamps reached
+
+
+def test_a_cached_encoding_is_served_without_reading_the_bake_again(tmp_path, monkeypatch):
+    """Serving a cached sunvis encoding needs only the bake's sample count: once the samples are
+    dropped they stay out of memory (reading them back brought the whole bake file in, about 440 MB
+    on thesis-room at 1024^2)."""
+    from viewer.bake import BakeSettings
+    from viewer.pipeline import load_view_data
+
+    monkeypatch.setenv("DYNLIGHT_CACHE_DIR", str(tmp_path))
+    settings = BakeSettings(resolution=32, samples=4, sky_rays=4, bounces=0)
+    first = load_view_data("thesis-room", settings, keep=4, quantizer="affine8", progress=False)
+    first.encoding("sunvis")  # encoded and cached
+    data = load_view_data("thesis-room", settings, keep=4, quantizer="affine8", progress=False)
+    assert data.drop_samples()
+
+    def read_back():
+        raise AssertionError("the bake was read back")
+
+    data.bake._reload = read_back
+    meta, arrays = data.encoding("sunvis")
+    assert meta["N"] == 4 and arrays["rest_coeffs"].shape[0] == meta["K"]

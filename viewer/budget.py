@@ -84,3 +84,16 @@ def peak_resident_bytes() -> int | None:
     except (OSError, ValueError, IndexError):
         pass
     return None
+
+
+def release_freed_heap() -> None:
+    """Hand the C heap's free pages back to the system (glibc's malloc_trim; elsewhere nothing), so
+    that what a big build frees in pieces leaves the resident set (the sunvis mode's visibility track:
+    about 70 MB on thesis-room at 1024^2) and the resident size is what is still held."""
+    import ctypes
+    import ctypes.util
+
+    try:
+        ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass

@@ -18,24 +18,12 @@ from __future__ import annotations
 import sys
 
 from viewer.budget import peak_resident_bytes
+from viewer.budget import release_freed_heap as trim_heap
 from viewer.budget import process_resident_bytes as resident_bytes
 
 
 def _mb(n: int | None) -> str:
     return "n/a" if n is None else f"{n / 2**20:,.0f} MiB"
-
-
-def trim_heap() -> None:
-    """Give the C heap's free pages back to the system (glibc's malloc_trim; nothing elsewhere), so
-    that the resident size after freeing is what is still held, not what the heap kept."""
-    import ctypes
-    import ctypes.util
-
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        libc.malloc_trim(0)
-    except (OSError, AttributeError):
-        pass
 
 
 def _setup(scene: str, size):

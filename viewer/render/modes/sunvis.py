@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from viewer.budget import release_freed_heap
 from viewer.codec import pca
 from viewer.codec.codecs.sunvis import lighting
 from viewer.render.gl import (gl_pass, is_software_renderer, release_framebuffer, rows_pass, set_uniform,
@@ -88,6 +89,8 @@ class SunvisMode(KeyframedMode):
         self.normals = np.asarray(arrays["normal"], np.float32)  # for texel_lightmap only
         self.track = VisibilityTrack(transitions.load({"sunvis": {"points": self.meta["points"]}}, arrays,
                                                       "the encoding"), int(self.meta["N"]))
+        release_freed_heap()  # the track's build scratch
+        release_freed_heap()  # the track's build scratch
         self.vis_scale = 255.0 / self.track.levels  # V = alpha x this
         self._v_slot = None  # the slot whose alpha holds the track's V
         self._phase = 0.0  # of the last update

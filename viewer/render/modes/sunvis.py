@@ -90,7 +90,6 @@ class SunvisMode(KeyframedMode):
         self.track = VisibilityTrack(transitions.load({"sunvis": {"points": self.meta["points"]}}, arrays,
                                                       "the encoding"), int(self.meta["N"]))
         release_freed_heap()  # the track's build scratch
-        release_freed_heap()  # the track's build scratch
         self.vis_scale = 255.0 / self.track.levels  # V = alpha x this
         self._v_slot = None  # the slot whose alpha holds the track's V
         self._phase = 0.0  # of the last update

@@ -215,7 +215,7 @@ def test_cpu_keyframes_equal_the_gpu_pass(renderer, ctx):
                 mode.rebuild_rows(1, phase, row0, min(h, row0 + 24), None)
             images[cpu] = np.frombuffer(mode.slots[1].read(), np.uint8).reshape(h, w, 4)[..., :3].astype(int)
             if cpu:
-                ref = sunvis_cpu.smooth_reference(mode.rest_rows, mode.sky_cpu, mode._table[1], mode.tiles,
+                ref = sunvis_cpu.smooth_reference(mode.rest_rows, mode.sky_cpu, mode._table[1], mode.cluster,
                                                   mode.rest_lo, mode.rest_step,
                                                   np.asarray(sunvis_cpu_sky(mode, phase), np.float32))
                 assert np.array_equal(images[cpu], mode.memory[1].reshape(h, w, 4)[..., :3])  # what was uploaded
@@ -234,28 +234,136 @@ def sunvis_cpu_sky(mode, phase):
     return sky_uniform(mode.meta, phase)
 
 
-@pytest.mark.parametrize("k,h,w,tiles", [(4, 12, 50, 16), (3, 9, 7, 3), (6, 16, 16, 4)])
-def test_cpu_keyframe_rows_match_their_reference_on_any_tiling(k, h, w, tiles):
-    """sunvis_cpu.smooth_rows over bands against its numpy reference, for atlas sides that are not a
-    multiple of the tiles (tile columns of unequal widths, as the shaders cut them), K = 4 (the
-    unrolled sum) and others, clamped light at both ends; the alpha bytes are left alone."""
+@pytest.mark.parametrize("k,h,w,clusters", [(4, 12, 50, 16), (3, 9, 7, 3), (6, 16, 16, 40), (4, 8, 9, 1)])
+def test_cpu_keyframe_rows_match_their_reference_on_any_clustering(k, h, w, clusters):
+    """sunvis_cpu.smooth_rows over bands against its numpy reference, for clusters in runs of any
+    length along a row (down to one texel, and one cluster for the whole atlas), K = 4 (the unrolled
+    sum) and others, clamped light at both ends; the alpha bytes are left alone."""
     from viewer.render import sunvis_cpu
 
     rng = np.random.default_rng(k * 100 + w)
     codes = rng.integers(0, 256, (k, h, w * 3), dtype=np.uint8)
     sky = rng.random((h, w), dtype=np.float32)
-    table = rng.normal(0.0, 0.6, (tiles * tiles, k + 1)).astype(np.float32)
-    table[:, k] = rng.uniform(-20, 200, tiles * tiles)
+    table = rng.normal(0.0, 0.6, (clusters, k + 1)).astype(np.float32)
+    table[:, k] = rng.uniform(-20, 200, clusters)
+    table[0, k] = 60.0 - 127.5 * table[0, :k].sum()  # cluster 0 around the middle: with one cluster both clamps are reached too
+    runs = rng.integers(1, 5, (h, w)) == 1  # where a new run starts
+    cluster = (np.cumsum(runs, axis=1) * 7 + np.arange(h)[:, None]) % clusters
+    cluster = cluster.astype(np.uint16)
     lo = np.asarray([0.01, -0.02, 0.0], np.float32)
     step = np.asarray([1.0, 0.8, 1.2], np.float32) / 255
     sky_rgb = np.asarray([0.3, 0.35, 0.5], np.float32)
     out = np.full((h, w * 4), 7, np.uint8)
     scratch = np.zeros((4, w * 3), np.float32)
     for row0 in range(0, h, 5):
-        sunvis_cpu.smooth_rows(codes, sky, table, tiles, lo, step, sky_rgb, row0, min(h, row0 + 5), out, scratch)
+        sunvis_cpu.smooth_rows(codes, sky, table, cluster, lo, step, sky_rgb, row0, min(h, row0 + 5), out, scratch)
     got = out.reshape(h, w, 4)
-    want = sunvis_cpu.smooth_reference(codes, sky, table, tiles, lo, step, sky_rgb).astype(int)
+    want = sunvis_cpu.smooth_reference(codes, sky, table, cluster, lo, step, sky_rgb).astype(int)
     assert np.abs(got[..., :3].astype(int) - want).max() <= 1
     assert (got[..., :3] != want).mean() < 0.02
     assert np.all(got[..., 3] == 7)
     assert (want == 0).any() and (want == 255).any()  # both clamps reached
+
+
+def test_clusters_hold_whole_charts(pair):
+    """Every chart of the bake (its per-texel chart ids, padding included) lies in one cluster of the
+    rest's bases, and so does every connected component of the covered texels where the ids are not
+    given; there are several clusters, at most tiles^2, numbered without gaps."""
+    from scipy import ndimage
+
+    from viewer.codec import pca
+    from viewer.codec.codecfile import encode
+
+    base, _ = pair
+    mask, chart = base.arrays["mask"], base.arrays["chart"]
+    meta, arrays = encode("sunvis", base.meta, base.arrays, {"K": 4, "tiles": 8})
+    cluster = arrays["rest_cluster"]
+    assert cluster.dtype == np.uint16 and cluster.shape == mask.shape
+    assert 1 < meta["clusters"] <= 64 and set(np.unique(cluster)) == set(range(meta["clusters"]))
+    assert arrays["rest_basis"].shape[0] == meta["clusters"]
+    for c in np.unique(chart):
+        assert len(np.unique(cluster[chart == c])) == 1, c
+    derived = pca.chart_clusters(mask, 8)
+    labels, count = ndimage.label(mask, structure=np.ones((3, 3), bool))
+    for c in range(1, count + 1):
+        assert len(np.unique(derived[labels == c])) == 1, c
+    assert len(np.unique(derived)) > 1
+
+
+def test_a_basis_per_chart_leaves_no_step_at_the_tiles_borders():
+    """One smooth chart over the whole atlas, its light in more temporal components than the layers
+    keep: with square tiles each tile's basis leaves its own error and the error steps at every tile
+    border (the bands on zdm2's walls: here 6 x the error's change between other columns); with the
+    chart's one basis (chart_clusters) it changes across those borders as anywhere else."""
+    from viewer.codec import pca
+
+    n, h, w, tiles, layers = 32, 64, 64, 8, 1
+    y, x = np.mgrid[0:h, 0:w] / np.float64(w)
+    t = np.arange(n)[:, None, None] / n
+    light = np.full((n, h, w), 120.0)
+    for j, (fx, fy, ph) in enumerate([(1.0, 0.3, 0.2), (0.4, 1.1, 1.3), (1.3, 0.9, 2.1), (0.7, 1.7, 0.4)]):
+        light += 30 * np.sin(2 * np.pi * (j + 1) * t + ph) * np.sin(np.pi * (fx * x + fy * y) + j)
+    samples = np.repeat(np.clip(np.rint(light), 0, 255).astype(np.uint8)[..., None], 3, axis=3)
+    mask = np.ones((h, w), bool)
+    clusters = pca.chart_clusters(mask, tiles, np.zeros((h, w), np.int32))
+    assert (clusters == 0).all()
+
+    def steps(fitted, tid):
+        q = fitted["coeffs"].reshape(layers, -1, 3).transpose(1, 2, 0).astype(np.float32)
+        err = np.stack([pca.rebuild_texels(q, tid, fitted, i)[:, 0] for i in range(n)]).reshape(n, h, w) \
+            - samples[..., 0]
+        profile = err.reshape(n, tiles, h // tiles, w).mean(axis=2)  # per row of tiles: the rounding averaged out
+        jump = np.abs(np.diff(profile, axis=2)).mean(axis=(0, 1))  # (W - 1,) between columns x and x + 1
+        border = (np.arange(1, w) * tiles) % w == 0
+        return jump[border].mean() / jump[~border].mean()
+
+    tiled = pca.fit(samples, mask, layers, tiles)
+    by_chart = pca.fit(samples, mask, layers, clusters=clusters)
+    assert by_chart["basis"].shape[0] == 1
+    assert steps(tiled, pca.tile_index(h, w, tiles).reshape(-1)) > 3.0
+    assert steps(by_chart, clusters.reshape(-1).astype(np.intp)) < 1.3
+
+
+def test_a_big_cluster_is_fitted_in_chunks_as_in_one_piece(monkeypatch):
+    """A cluster of more than CHUNK_TEXELS texels (a big chart) is fitted in chunks: the same bases,
+    means and codes as in one piece, but for float rounding."""
+    from viewer.codec import pca
+
+    rng = np.random.default_rng(3)
+    n, h, w = 16, 24, 20
+    samples = rng.integers(0, 256, (n, h, w, 3), dtype=np.uint8)
+    mask = rng.random((h, w)) > 0.2
+    clusters = np.zeros((h, w), np.uint16)
+    clusters[:, 12:] = 1
+    whole = pca.fit(samples, mask, 3, clusters=clusters)
+    monkeypatch.setattr(pca, "CHUNK_TEXELS", 50)
+    chunked = pca.fit(samples, mask, 3, clusters=clusters)
+    sign = np.sign((whole["basis"].astype(np.float32) * chunked["basis"]).sum(axis=1, keepdims=True))
+    assert np.allclose(whole["basis"], chunked["basis"] * sign, atol=2e-3)
+    assert np.allclose(whole["mean"], chunked["mean"], atol=1e-2)
+    same = whole["coeffs"] == chunked["coeffs"]
+    assert same.mean() > 0.9 or (sign < 0).any()
+    q = lambda f: f["coeffs"].reshape(3, -1, 3).transpose(1, 2, 0).astype(np.float32)
+    tid = clusters.reshape(-1).astype(np.intp)
+    for i in (0.0, 5.5, 15.0):
+        assert np.abs(pca.rebuild_texels(q(whole), tid, whole, i) - pca.rebuild_texels(q(chunked), tid, chunked, i)).max() < 1.0
+
+
+def test_a_cluster_index_past_the_tables_is_refused_in_one_line(tmp_path, pair):
+    """An encoded file whose texels name a cluster the tables do not have is refused with one line
+    (the CLI's exit 2), not read past the tables."""
+    from viewer.assets import write_npz
+    from viewer.codec.codecfile import encode, read_encoded
+    from viewer.errors import UserError
+
+    base, _ = pair
+    meta, arrays = encode("sunvis", base.meta, base.arrays, {"K": 2, "tiles": 4})
+    good = tmp_path / "good.npz"
+    write_npz(good, arrays, meta)
+    assert read_encoded(good, codec="sunvis")[0]["clusters"] == meta["clusters"]
+    bad = dict(arrays, rest_cluster=arrays["rest_cluster"].copy())
+    bad["rest_cluster"][3, 5] = meta["clusters"]
+    write_npz(tmp_path / "bad.npz", bad, meta)
+    with pytest.raises(UserError) as err:
+        read_encoded(tmp_path / "bad.npz", codec="sunvis")
+    assert "rest_cluster" in str(err.value) and "\n" not in str(err.value)

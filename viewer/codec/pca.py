@@ -29,6 +29,7 @@ import scipy.linalg
 from viewer import constants
 
 LEVELS = 255.0
+CHUNK_TEXELS = 32768  # a cluster of more texels is fitted in chunks of this many (_fit_large)
 
 
 def tile_index(h: int, w: int, tiles: int) -> np.ndarray:
@@ -38,27 +39,84 @@ def tile_index(h: int, w: int, tiles: int) -> np.ndarray:
     return (ty[:, None] * tiles + tx[None, :]).astype(np.int32)
 
 
-def fit(samples: np.ndarray, mask: np.ndarray, layers: int, tiles: int = constants.PCA_TILES,
-        progress=None) -> dict:
-    """The per-tile bases of (N, H, W, 3) uint8 samples over the covered texels ``mask`` (H, W).
+def chart_clusters(mask: np.ndarray, tiles: int, chart: np.ndarray | None = None) -> np.ndarray:
+    """(H, W) uint16: a cluster for every texel such that no chart is cut, each cluster one basis.
 
-    Returns {"basis": (tiles^2, N, L) float16, "mean": (tiles^2, N) float16, "coeffs": (L, H, W, 3)
-    uint8, "offset": (tiles^2, L) float32, "step": (tiles^2, L) float32}. Uncovered texels get the
-    code of coefficient 0 of their tile (they are never looked at; dilation fills them upstream).
-    A tile with fewer covered texel channels than L keeps as many components as it has, the rest
-    zero."""
+    A chart is ``chart`` (H, W) int (the bake's per-texel chart ids, padding texels holding the chart
+    they were dilated from), or else a connected component (8-neighbours) of the covered texels
+    ``mask`` (H, W) bool, padding texels taking the component of the nearest covered texel. Each
+    chart goes whole into the cluster of the ``tiles`` x ``tiles`` tile (tile_index) that holds the
+    centroid of its covered texels (of all its texels where none is covered); the clusters are
+    numbered in the order of their tiles, without gaps, so there are at most tiles^2.
+
+    Why charts and not tiles: a tile's basis ends at the tile's border, and so does its
+    approximation error; on a smooth wall that crosses many tiles the error's steps show as faint
+    bands at the tile borders. A chart's border is already a seam of the lightmap (the charts of
+    one surface meet there through their padding), so a basis that ends there adds none."""
+    from scipy import ndimage
+
+    h, w = mask.shape
+    covered = np.asarray(mask, bool)
+    if chart is None:
+        labels, count = ndimage.label(covered, structure=np.ones((3, 3), bool))
+        labels = labels.astype(np.int64) - 1  # uncovered: -1
+        if count and not covered.all():
+            _, (iy, ix) = ndimage.distance_transform_edt(~covered, return_indices=True)
+            labels = labels[iy, ix]
+        elif not count:
+            labels = np.zeros((h, w), np.int64)
+    else:
+        labels = np.asarray(chart).astype(np.int64)
+        if labels.shape != (h, w):
+            raise ValueError(f"chart ids {labels.shape} do not match the mask {mask.shape}")
+    flat = labels.reshape(-1)
+    _, dense = np.unique(flat, return_inverse=True)  # charts 0..C-1 (ids may be sparse or -1)
+    dense = dense.reshape(-1)
+    charts = int(dense.max()) + 1 if dense.size else 0
+    ys, xs = np.divmod(np.arange(h * w), w)
+    weight = covered.reshape(-1).astype(np.float64)
+    n_cov = np.bincount(dense, weight, charts)
+    n_all = np.bincount(dense, None, charts).astype(np.float64)
+    use_all = n_cov == 0  # a chart of padding alone (no covered texel): its texels' own centroid
+    wt = np.where(use_all[dense], 1.0, weight)
+    total = np.where(use_all, n_all, n_cov)
+    cy = np.bincount(dense, wt * (ys + 0.5), charts) / total
+    cx = np.bincount(dense, wt * (xs + 0.5), charts) / total
+    ty = np.clip((cy * tiles / h).astype(np.int64), 0, tiles - 1)
+    tx = np.clip((cx * tiles / w).astype(np.int64), 0, tiles - 1)
+    _, cluster_of_chart = np.unique(ty * tiles + tx, return_inverse=True)
+    return cluster_of_chart.reshape(-1)[dense].reshape(h, w).astype(np.uint16)
+
+
+def fit(samples: np.ndarray, mask: np.ndarray, layers: int, tiles: int = constants.PCA_TILES,
+        progress=None, clusters: np.ndarray | None = None) -> dict:
+    """The per-tile (or per-cluster) bases of (N, H, W, 3) uint8 samples over the covered texels
+    ``mask`` (H, W).
+
+    Returns {"basis": (T, N, L) float16, "mean": (T, N) float16, "coeffs": (L, H, W, 3) uint8,
+    "offset": (T, L) float32, "step": (T, L) float32} with T = tiles^2, or, where ``clusters``
+    (H, W) int gives every texel its cluster 0..T-1 (chart_clusters), T = clusters.max() + 1 and
+    ``tiles`` unused. Uncovered texels get the code of their tile's coefficients of their own
+    (dilated) samples, clipped to the covered texels' range. A tile with fewer covered texel
+    channels than L keeps as many components as it has, the rest zero."""
     from viewer.threads import single_threaded_blas
 
     with single_threaded_blas():  # many small products: BLAS threads would only spin
-        return _fit(samples, mask, layers, tiles, progress)
+        return _fit(samples, mask, layers, tiles, progress, clusters)
 
 
-def _fit(samples, mask, layers, tiles, progress):
+def _fit(samples, mask, layers, tiles, progress, clusters=None):
     n, h, w, c = samples.shape
     if not 1 <= layers <= n:
         raise ValueError(f"PCA layers must be 1..{n} (the samples), got {layers}")
-    tid = tile_index(h, w, tiles).reshape(-1)
-    count = tiles * tiles
+    if clusters is None:
+        tid = tile_index(h, w, tiles).reshape(-1)
+        count = tiles * tiles
+    else:
+        tid = np.asarray(clusters).reshape(-1).astype(np.int64)
+        if tid.shape != (h * w,) or tid.min() < 0:
+            raise ValueError("clusters must be (H, W) indices >= 0")
+        count = int(tid.max()) + 1
     basis = np.zeros((count, n, layers), np.float32)
     mean = np.zeros((count, n), np.float32)
     offset = np.zeros((count, layers), np.float32)
@@ -73,20 +131,17 @@ def _fit(samples, mask, layers, tiles, progress):
         if a == b_:
             continue
         texels = order[a:b_]
-        block = grouped[:, a:b_].astype(np.float32).transpose(1, 2, 0).reshape(-1, n)  # (texels * 3, N)
         used = np.repeat(covered[texels], c)
-        y = block[used] if used.any() else block
-        m = y.mean(axis=0)
-        z = y - m
-        # the L largest eigenpairs of the (N, N) covariance (times the count), ascending; LAPACK's
-        # subset driver takes half the time of a full decomposition at N = 128, L = 16
-        vals, vecs = scipy.linalg.eigh(z.T @ z, subset_by_index=[n - layers, n - 1], driver="evx",
-                                       check_finite=False)
-        b = np.ascontiguousarray(vecs[:, ::-1], dtype=np.float32)
-        top = max(float(vals[-1]), 1e-30)
-        b[:, vals[::-1] <= 1e-6 * top] = 0.0  # no component there: the layer stays zero
-        block -= m
-        cfull = block @ b  # (texels * 3, L): every texel of the tile, uncovered ones too
+        if len(texels) > CHUNK_TEXELS:  # a cluster of a big chart: in chunks, not one float copy
+            b, m, cfull = _fit_large(grouped[:, a:b_], used, layers)
+        else:
+            block = grouped[:, a:b_].astype(np.float32).transpose(1, 2, 0).reshape(-1, n)  # (texels * 3, N)
+            y = block[used] if used.any() else block
+            m = y.mean(axis=0)
+            z = y - m
+            b = _top_components(z.T @ z, layers)
+            block -= m
+            cfull = block @ b  # (texels * 3, L): every texel of the tile, uncovered ones too
         cused = cfull[used] if used.any() else cfull
         lo, hi = cused.min(axis=0), cused.max(axis=0)
         st = np.where(hi > lo, (hi - lo) / LEVELS, 1.0).astype(np.float32)
@@ -98,6 +153,51 @@ def _fit(samples, mask, layers, tiles, progress):
     return {"basis": basis.astype(np.float16), "mean": mean.astype(np.float16),
             "coeffs": np.ascontiguousarray(coeffs.reshape(h, w, c, layers).transpose(3, 0, 1, 2)),
             "offset": offset, "step": step}
+
+
+def _top_components(scatter: np.ndarray, layers: int) -> np.ndarray:
+    """(N, L) float32: the L leading eigenvectors of the (N, N) scatter matrix, largest first; those of
+    a vanishing eigenvalue (below 1e-6 of the largest) zero, so that their layer stays zero."""
+    n = scatter.shape[0]
+    # the L largest eigenpairs, ascending; LAPACK's subset driver takes half the time of a full
+    # decomposition at N = 128, L = 16
+    vals, vecs = scipy.linalg.eigh(scatter, subset_by_index=[n - layers, n - 1], driver="evx", check_finite=False)
+    b = np.ascontiguousarray(vecs[:, ::-1], dtype=np.float32)
+    top = max(float(vals[-1]), 1e-30)
+    b[:, vals[::-1] <= 1e-6 * top] = 0.0
+    return b
+
+
+def _fit_large(group: np.ndarray, used: np.ndarray, layers: int):
+    """The basis, mean and coefficients of one big cluster: ``group`` (N, X, 3) uint8 its samples,
+    ``used`` (3 X,) bool its covered texel channels. The same sums as the small path, made over
+    chunks of CHUNK_TEXELS texels with the scatter accumulated in float64 (about 1/30 of the memory
+    of one (3 X, N) float32 copy and its centred twin). -> (basis (N, L) float32, mean (N,) float32,
+    coefficients (3 X, L) float32)."""
+    n, x, c = group.shape
+    any_used = bool(used.any())
+
+    def chunks():
+        for s in range(0, x, CHUNK_TEXELS):
+            e = min(x, s + CHUNK_TEXELS)
+            blk = group[:, s:e].astype(np.float32).transpose(1, 2, 0).reshape(-1, n)
+            yield blk, (used[c * s:c * e] if any_used else np.ones(c * (e - s), bool))
+
+    total, acc = 0, np.zeros(n, np.float64)
+    for blk, u in chunks():
+        acc += blk[u].sum(axis=0, dtype=np.float64)
+        total += int(u.sum())
+    m = (acc / max(total, 1)).astype(np.float32)
+    scatter = np.zeros((n, n), np.float64)
+    for blk, u in chunks():
+        z = (blk[u] - m).astype(np.float64)
+        scatter += z.T @ z
+    b = _top_components(scatter, layers)
+    cfull = np.empty((c * x, layers), np.float32)
+    for i, (blk, _) in enumerate(chunks()):
+        blk -= m
+        cfull[i * c * CHUNK_TEXELS:i * c * CHUNK_TEXELS + len(blk)] = blk @ b
+    return b, m, cfull
 
 
 def rows_at(table: np.ndarray, index) -> np.ndarray:

@@ -11,15 +11,16 @@ measurable and a whole 1024^2 keyframe about 2 ms. So there the mode keeps each 
 memory too, builds the smooth part here, writes V into the alpha bytes, and uploads rows: the
 frame has no pass but the scene's.
 
-``smooth_rows`` is the smooth pass's sum, texel for texel, in float32: for texel (x, y) of tile t
-and channel c,
+``smooth_rows`` is the smooth pass's sum, texel for texel, in float32: for texel (x, y) of cluster
+t = cluster[y, x] (viewer/codec/pca.py chart_clusters) and channel c,
 
     light = (lo[c] + step[c] (bias[t] + sum_k weight[t, k] q_k[c])) + sky_rgb[c] V_sky
 
 clamped to [0, 1], stored as round(sqrt(light) 255). One keyframe of thesis-room at 1024^2 (K = 4)
 takes about 15 ms on one core here (llvmpipe's smooth pass: 21-24 ms on two), a band of rows per
 frame like the pass was (viewer/render/keyframes.py), split over the cores (the rasterizer's
-threads wait for the scene meanwhile).
+threads wait for the scene meanwhile). A row's texels come in runs of one cluster (a chart's
+span of the row); the weights are loaded once per run.
 """
 
 from __future__ import annotations
@@ -29,14 +30,15 @@ from numba import njit
 
 
 @njit(cache=True, nogil=True, boundscheck=False)
-def smooth_rows(codes, sky, table, tiles, lo, step, sky_rgb, row0, row1, out, scratch):  # pragma: no cover - compiled
+def smooth_rows(codes, sky, table, cluster, lo, step, sky_rgb, row0, row1, out, scratch):  # pragma: no cover - compiled
     """Rows [row0, row1) of a keyframe's smooth part into out (H, 4 W) uint8 (RGBA texels; the
     alpha bytes are left as they are). codes (K, H, 3 W) uint8 the rest's layers; sky (H, W)
-    float32 V_sky; table (tiles^2, K + 1) float32 per tile the K weights (of codes 0..255) and the
-    bias, in codes; lo, step (3,) float32 the rest's linear light of code 0 and per code; sky_rgb
-    (3,) float32 the sky's factor at the keyframe's phase; scratch (4, 3 W) float32. The rest's sum
-    runs over a tile's bytes of a row with the tile's weights held (K = 4, the default, unrolled:
-    half the time of a loop over the layers)."""
+    float32 V_sky; table (clusters, K + 1) float32 per cluster the K weights (of codes 0..255) and
+    the bias, in codes; cluster (H, W) uint16 each texel's cluster; lo, step (3,) float32 the rest's
+    linear light of code 0 and per code; sky_rgb (3,) float32 the sky's factor at the keyframe's
+    phase; scratch (4, 3 W) float32. The rest's sum runs over a run of one cluster's bytes of a row
+    with the cluster's weights held (K = 4, the default, unrolled: half the time of a loop over
+    the layers)."""
     k_layers, h, n = codes.shape
     w = n // 3
     rest, lo_p, st_p, sr_p = scratch[0], scratch[1], scratch[2], scratch[3]
@@ -45,10 +47,14 @@ def smooth_rows(codes, sky, table, tiles, lo, step, sky_rgb, row0, row1, out, sc
         st_p[i] = step[i % 3]
         sr_p[i] = sky_rgb[i % 3]
     for y in range(row0, row1):
-        ty = (y * tiles) // h
-        for tc in range(tiles):  # texels x of tile column tc: (x tiles) // w == tc, as the shaders have it
-            t = ty * tiles + tc
-            i0, i1 = 3 * ((tc * w + tiles - 1) // tiles), 3 * (((tc + 1) * w + tiles - 1) // tiles)
+        crow = cluster[y]
+        x0 = 0
+        while x0 < w:
+            t = crow[x0]
+            x1 = x0 + 1
+            while x1 < w and crow[x1] == t:
+                x1 += 1
+            i0, i1 = 3 * x0, 3 * x1
             b = table[t, k_layers]
             if k_layers == 4:
                 w0, w1, w2, w3 = table[t, 0], table[t, 1], table[t, 2], table[t, 3]
@@ -63,6 +69,7 @@ def smooth_rows(codes, sky, table, tiles, lo, step, sky_rgb, row0, row1, out, sc
                     for k in range(k_layers):
                         q += table[t, k] * np.float32(codes[k, y, i])
                     rest[i] = lo_p[i] + q * st_p[i]
+            x0 = x1
         srow, orow = sky[y], out[y]
         for x in range(w):
             v = srow[x]
@@ -72,12 +79,11 @@ def smooth_rows(codes, sky, table, tiles, lo, step, sky_rgb, row0, row1, out, sc
                 orow[4 * x + c] = np.uint8(np.sqrt(light) * np.float32(255.0) + np.float32(0.5))
 
 
-def smooth_reference(codes, sky, table, tiles, lo, step, sky_rgb) -> np.ndarray:
+def smooth_reference(codes, sky, table, cluster, lo, step, sky_rgb) -> np.ndarray:
     """``smooth_rows`` in numpy for every row, (H, W, 3) uint8 (tests/test_sunvis_codec.py)."""
     k, h, n = codes.shape
     w = n // 3
-    ty, tx = (np.arange(h) * tiles) // h, (np.arange(w) * tiles) // w
-    tid = ty[:, None] * tiles + tx[None, :]
+    tid = np.asarray(cluster).astype(np.intp)
     q = codes.reshape(k, h, w, 3).astype(np.float64)
     rest = table[tid, k][:, :, None] + np.einsum("khwc,hwk->hwc", q, table[tid, :k].astype(np.float64))
     light = np.clip(lo + rest * step + sky_rgb * sky[:, :, None].astype(np.float64), 0.0, 1.0)
@@ -87,5 +93,5 @@ def smooth_reference(codes, sky, table, tiles, lo, step, sky_rgb) -> np.ndarray:
 def warm() -> None:
     """Compile (or load from numba's cache) ``smooth_rows`` for the types the mode passes."""
     f3 = np.zeros(3, np.float32)
-    smooth_rows(np.zeros((1, 1, 3), np.uint8), np.zeros((1, 1), np.float32), np.zeros((1, 2), np.float32), 1,
-                f3, f3, f3, 0, 1, np.zeros((1, 4), np.uint8), np.zeros((4, 3), np.float32))
+    smooth_rows(np.zeros((1, 1, 3), np.uint8), np.zeros((1, 1), np.float32), np.zeros((1, 2), np.float32),
+                np.zeros((1, 1), np.uint16), f3, f3, f3, 0, 1, np.zeros((1, 4), np.uint8), np.zeros((4, 3), np.float32))

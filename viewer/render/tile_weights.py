@@ -1,12 +1,13 @@
-"""The per-tile weights of the principal-component expansions (`pca`, and `sunvis`'s bounce light;
-shaders/include/pca_tiles.glsl): per tile, K weights and a bias, rewritten on the CPU per keyframe.
+"""The per-tile weights of the principal-component expansions (`pca`'s square tiles, and `sunvis`'s
+bounce light, per cluster of charts; shaders/include/pca_tiles.glsl): per tile or cluster, K weights
+and a bias, rewritten on the CPU per keyframe.
 
 Per tile, TILE_STRIDE = ceil((K + 1) / 4) vec4: in a std140 uniform block where it fits
 GL_MAX_UNIFORM_BLOCK_SIZE, else in a TILE_STRIDE x tiles^2 RGBA32F texture, read a vec4 at a time.
 Measured on llvmpipe (thesis-room, 1024^2, K = 4, 32 x 32 tiles, alternating runs): a full keyframe
 expansion took 21-24 ms from the block against 31-34 ms from an R32F texture read one weight at a
-time. The block does not fit sunvis's default 64 x 64 tiles (128 KiB; llvmpipe allows 64) nor
-`pca`'s K = 16 (80 KiB).
+time. The block does not fit sunvis's clusters at their default of at most 64 x 64 (up to 128 KiB;
+llvmpipe allows 64) nor `pca`'s K = 16 (80 KiB).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import numpy as np
 from viewer.render.gl import STD140_VEC4, gl_limit, set_uniform
 
 def tile_table(tables: dict, phase: float, samples: int, scale: float = 1.0) -> np.ndarray:
-    """(tiles^2, K + 1) float32 C-contiguous at ``phase``: each tile's K weights (of the codes,
+    """(T, K + 1) float32 (T tiles or clusters) C-contiguous at ``phase``: each tile's K weights (of the codes,
     times ``scale``) and its bias (viewer/codec/pca.py weights); tables: basis, mean, offset, step."""
     from viewer.codec import pca
 
@@ -29,11 +30,14 @@ BLOCK_BINDING = 3  # uniform-block binding point of TileWeights (gpu-idct's bloc
 
 class TileWeights:
     """The weights of one encoding's tables (``basis``, ``mean``, ``offset``, ``step``: viewer/codec/pca.py)
-    for N samples, written for one phase at a time (``at``)."""
+    for N samples, written for one phase at a time (``at``). One row per table row: tiles^2 square
+    tiles (``tiles`` given, and checked against the tables) or any number of clusters (None)."""
 
-    def __init__(self, ctx, layers: int, tiles: int, tables: dict, samples: int):
-        self.ctx, self.k, self.count = ctx, int(layers), int(tiles) ** 2
+    def __init__(self, ctx, layers: int, tiles: int | None, tables: dict, samples: int):
         self.tables = {key: np.asarray(tables[key], np.float32) for key in ("basis", "mean", "offset", "step")}
+        self.ctx, self.k, self.count = ctx, int(layers), int(self.tables["basis"].shape[0])
+        if tiles is not None and int(tiles) ** 2 != self.count:
+            raise ValueError(f"{self.count} table rows for {tiles} x {tiles} tiles")
         self.samples = int(samples)
         self.phase = None  # of the weights written last
         self.stride = -(-(self.k + 1) // 4)  # vec4 per tile

@@ -8,8 +8,12 @@ it is.
   and rises analytically (no blend across the wrap);
 * sky = sky_strength SKY_RGB V_sky sky_scale(p), analytic with the baked V_sky;
 * the rest (bounce light and emission: smooth in time and space) in linear light, the samples'
-  linear value minus the two analytic terms at each sample, coded with few per-tile principal
-  components (viewer/codec/pca.py) over an affine 8-bit range.
+  linear value minus the two analytic terms at each sample, coded with few principal components
+  per cluster of charts (viewer/codec/pca.py) over an affine 8-bit range: every texel keeps its
+  cluster's index, and a cluster holds whole charts (the bake's chart ids, or the covered texels'
+  connected components), those whose centroid falls in one of ``tiles`` x ``tiles`` squares. A
+  basis that ended inside a chart (square tiles, the first version) showed its border as faint
+  bands on big smooth walls (docs/sunvis-seams.md).
 
 The light at a phase is the sum in linear light, encoded to the samples' sRGB codes. It needs the
 bake's normals, sky visibility and transitions: a bake made elsewhere (``--bake-file`` without the
@@ -17,8 +21,8 @@ bake's normals, sky visibility and transitions: a bake made elsewhere (``--bake-
 
 Memory (``bytes_for_atlas``) counts what a GPU layout needs per texel: V at p = 0 (1 byte), the
 ramps' offset and count packed in 4 bytes, each ramp's start and end as 16-bit phases and its
-delta (5 bytes), the normal (4 bytes, octahedral 16-bit), V_sky (1 byte), and the rest's layers
-and tables; the file keeps the bake's own wider types.
+delta (5 bytes), the normal (4 bytes, octahedral 16-bit), V_sky (1 byte), the rest's cluster
+index (2 bytes), and the rest's layers and tables; the file keeps the bake's own wider types.
 """
 
 from __future__ import annotations
@@ -33,7 +37,8 @@ from viewer.errors import UserError
 DEFAULT_K = 4  # layers of the rest (bounce light); measured on thesis-room, docs/quality.md
 TRANSITION_KEYS = ("sunvis_v0", "sunvis_offset", "sunvis_count", "sunvis_start", "sunvis_end", "sunvis_delta")
 REST_KEYS = ("coeffs", "basis", "mean", "offset", "step")
-GPU_BYTES_PER_TEXEL = 1 + 4 + 4 + 1  # v0, packed offset/count, octahedral normal, V_sky
+GPU_BYTES_PER_TEXEL = 1 + 4 + 4 + 1 + 2  # v0, packed offset/count, octahedral normal, V_sky, cluster index
+MAX_TILES = 128  # the clusters' table is a texture of one row per cluster: 128^2 rows fit GL_MAX_TEXTURE_SIZE
 GPU_BYTES_PER_RAMP = 5  # start, end (uint16 phases), delta (int8)
 
 
@@ -84,7 +89,7 @@ class SunvisDecoded(PerPhaseDecoded):
         q = rest["coeffs"].reshape(rest["coeffs"].shape[0], -1, 3)[:, self.texels]
         self.rest_q = np.ascontiguousarray(q.transpose(1, 2, 0), dtype=np.float32)  # (X, 3, K)
         self.rest_tables = {k: rest[k] for k in REST_KEYS[1:]}
-        self.tid = pca.tile_index(h, w, int(meta["tiles"])).reshape(-1)[self.texels]
+        self.tid = np.asarray(arrays["rest_cluster"]).reshape(-1)[self.texels].astype(np.intp)
         self.lo, self.hi = np.asarray(meta["rest_lo"], np.float32), np.asarray(meta["rest_hi"], np.float32)
         self.n = int(meta["N"])
         self._transitions = transitions
@@ -116,7 +121,7 @@ class SunvisDecoded(PerPhaseDecoded):
 
 class SunvisCodec(TemporalCodec):
     name = "sunvis"
-    version = 1
+    version = 2  # 2: the rest's bases per cluster of whole charts (1: per square tile)
     transform = "sun-visibility+pca-rest"
     rule = "per-texel"
     needs = ("samples", "mask", "uv", "normal", "sky_visibility", *TRANSITION_KEYS)
@@ -126,8 +131,8 @@ class SunvisCodec(TemporalCodec):
         tiles = constants.SUNVIS_TILES if tiles is None else tiles
         if not isinstance(k, (int, np.integer)) or isinstance(k, bool) or not 1 <= k <= n:
             raise UserError(f"--coeffs (the sunvis codec's layers of bounce light) must be in [1, N] = [1, {n}], got {k}")
-        if not isinstance(tiles, (int, np.integer)) or isinstance(tiles, bool) or not 1 <= tiles <= 256:
-            raise UserError(f"the sunvis codec's tiles per side must be in [1, 256], got {tiles}")
+        if not isinstance(tiles, (int, np.integer)) or isinstance(tiles, bool) or not 1 <= tiles <= MAX_TILES:
+            raise UserError(f"the sunvis codec's tiles per side must be in [1, {MAX_TILES}], got {tiles}")
         if quantizer not in (None, "affine8"):
             raise UserError(f"the sunvis codec stores its bounce light with affine8, not {quantizer!r}")
         if prefilter not in (None, "none"):
@@ -135,8 +140,8 @@ class SunvisCodec(TemporalCodec):
         return {"K": int(k), "quantizer": "affine8", "prefilter": "none", "tiles": int(tiles)}
 
     def describe(self, options):
-        return (f"sun visibility transitions + bounce light in K = {options['K']} per-tile layers "
-                f"({options['tiles']}x{options['tiles']} tiles)")
+        return (f"sun visibility transitions + bounce light in K = {options['K']} layers per cluster of charts "
+                f"(at most {options['tiles']}x{options['tiles']})")
 
     def cache_tag(self, options):
         return f"k{options['K']}-t{options['tiles']}"
@@ -171,15 +176,21 @@ class SunvisCodec(TemporalCodec):
         hi = np.where(hi > lo, hi, lo + 1e-6).astype(np.float32)
         codes = np.clip(np.rint((rest - lo) / (hi - lo) * np.float32(pca.LEVELS)), 0, pca.LEVELS).astype(np.uint8)
         del rest
-        fitted = pca.fit(codes.reshape(n, h, w, 3), bake_arrays["mask"], options["K"], options["tiles"])
+        mask = np.asarray(bake_arrays["mask"], bool)
+        chart = np.asarray(bake_arrays["chart"]) if "chart" in bake_arrays.keys() else None
+        clusters = pca.chart_clusters(mask, options["tiles"], chart)
+        fitted = pca.fit(codes.reshape(n, h, w, 3), mask, options["K"], clusters=clusters)
+        del codes
         if progress is not None:
             progress(h)
         arrays = {"rest_" + k: v for k, v in fitted.items()}
+        arrays["rest_cluster"] = clusters
         arrays.update({k: np.asarray(bake_arrays[k]) for k in TRANSITION_KEYS})
         arrays["normal"] = np.asarray(bake_arrays["normal"], np.float32)
         arrays["sky_visibility"] = np.asarray(bake_arrays["sky_visibility"], np.float32)
         meta = {"transform": self.transform, "quantizer": "affine8", "prefilter": "none", "N": int(n),
-                "K": int(options["K"]), "H": int(h), "W": int(w), "tiles": int(options["tiles"]), "center": 0.0,
+                "K": int(options["K"]), "H": int(h), "W": int(w), "tiles": int(options["tiles"]),
+                "clusters": int(fitted["basis"].shape[0]), "center": 0.0,
                 "value_range": [0, 255], "clipped": 0, "points": points,
                 "rest_lo": [float(x) for x in lo], "rest_hi": [float(x) for x in hi],
                 "lighting": {"sun_rgb": [float(x) for x in consts["sun_rgb"]],
@@ -192,7 +203,7 @@ class SunvisCodec(TemporalCodec):
         if meta.get("transform") != self.transform:
             raise UserError(f"encoded file {path} uses transform {meta.get('transform')!r}; the sunvis codec uses "
                             f"{self.transform!r}")
-        for key in ("N", "K", "H", "W", "tiles", "points"):
+        for key in ("N", "K", "H", "W", "tiles", "clusters", "points"):
             v = meta.get(key)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise UserError(f"encoded file {path}: meta {key!r} must be a positive integer, got {v!r}")
@@ -200,10 +211,13 @@ class SunvisCodec(TemporalCodec):
             v = meta.get(key)
             if not isinstance(v, list) or len(v) != 3 or not all(isinstance(x, (int, float)) for x in v):
                 raise UserError(f"encoded file {path}: meta {key!r} must be 3 numbers")
-        n, k, h, w, t = meta["N"], meta["K"], meta["H"], meta["W"], meta["tiles"] ** 2
+        n, k, h, w, t = meta["N"], meta["K"], meta["H"], meta["W"], meta["clusters"]
+        if t > 65536 or t > meta["tiles"] ** 2:
+            raise UserError(f"encoded file {path}: meta 'clusters' {t} exceeds the tiles' {meta['tiles']}^2")
         want = {"rest_coeffs": (np.uint8, (k, h, w, 3)), "rest_basis": (np.float16, (t, n, k)),
                 "rest_mean": (np.float16, (t, n)), "rest_offset": (np.float32, (t, k)),
-                "rest_step": (np.float32, (t, k)), "normal": (np.float32, (h, w, 3)),
+                "rest_step": (np.float32, (t, k)), "rest_cluster": (np.uint16, (h, w)),
+                "normal": (np.float32, (h, w, 3)),
                 "sky_visibility": (np.float32, (h, w))}
         for name, (dtype, shape) in want.items():
             a = headers.get(name)
@@ -219,6 +233,9 @@ class SunvisCodec(TemporalCodec):
         for name in ("rest_basis", "rest_mean", "rest_offset", "rest_step", "normal", "sky_visibility"):
             if not np.isfinite(arrays[name]).all():
                 raise UserError(f"encoded file {path}: {name!r} holds non-finite values")
+        if int(np.asarray(arrays["rest_cluster"]).max(initial=0)) >= int(meta["clusters"]):
+            raise UserError(f"encoded file {path}: 'rest_cluster' names a cluster past meta 'clusters' "
+                            f"{meta['clusters']}")
         transitions.check_values(path, {"sunvis": {"points": meta["points"]}}, arrays)
 
     def decode(self, meta, arrays):
@@ -234,10 +251,10 @@ class SunvisCodec(TemporalCodec):
         return int(sum(a.nbytes for k, a in arrays.items() if k not in ("mask", "uv")))
 
     def report_rows(self, n):
-        rows = [ReportRow(f"sunvis-{k}", {"K": k}, notes="transitions + analytic sun and sky, rest in per-tile PCA "
-                          f"({constants.SUNVIS_TILES}^2 tiles)") for k in (2, 4, 8)]
-        return rows + [ReportRow("sunvis-4/t32", {"K": 4, "tiles": 32}, notes="as sunvis-4 with 32^2 tiles (the "
-                                 "previous default)")]
+        rows = [ReportRow(f"sunvis-{k}", {"K": k}, notes="transitions + analytic sun and sky, rest in PCA per "
+                          f"cluster of charts (at most {constants.SUNVIS_TILES}^2)") for k in (2, 4, 8)]
+        return rows + [ReportRow("sunvis-4/t32", {"K": 4, "tiles": 32}, notes="as sunvis-4 with at most 32^2 "
+                                 "clusters")]
 
 
 CODEC = SunvisCodec()

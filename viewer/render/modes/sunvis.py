@@ -107,13 +107,17 @@ class SunvisMode(KeyframedMode):
             self.tables = {key: np.asarray(v, np.float32) for key, v in tables.items()}
             self.rest_rows = np.ascontiguousarray(np.asarray(arrays["rest_coeffs"], np.uint8).reshape(self.k, h, w * 3))
             self.sky_cpu = np.ascontiguousarray(np.asarray(arrays["sky_visibility"], np.float32).reshape(h, w))
+            self.cluster = np.ascontiguousarray(np.asarray(arrays["rest_cluster"], np.uint16).reshape(h, w))
             self.memory = [np.zeros((h, w * 4), np.uint8) for _ in self.slots]
             self.pool = BandPool()  # a band is split over the cores
             self.scratch = np.zeros((self.pool.parts, 4, w * 3), np.float32)
-            self._table = (None, None)  # (phase, (tiles^2, K + 1) weights and bias)
+            self._table = (None, None)  # (phase, (clusters, K + 1) weights and bias)
             return
         self.rest = texture_array_rgb(ctx, arrays["rest_coeffs"], "f1", filtered=False)
-        self.weights = TileWeights(ctx, self.k, self.tiles, tables, int(self.meta["N"]))
+        self.weights = TileWeights(ctx, self.k, None, tables, int(self.meta["N"]))
+        self.cluster = ctx.texture((w, h), 1, np.ascontiguousarray(np.asarray(arrays["rest_cluster"], np.uint16)),
+                                   dtype="u2")  # R16UI
+        self.cluster.filter = (ctx.NEAREST, ctx.NEAREST)
         sky = np.rint(np.clip(np.asarray(arrays["sky_visibility"], np.float64), 0.0, 1.0) * 65535)
         self.sky = ctx.texture((w, h), 1, np.ascontiguousarray(sky.astype(np.uint16)), dtype="nu2")  # R16
         self.sky.filter = (ctx.NEAREST, ctx.NEAREST)
@@ -133,7 +137,7 @@ class SunvisMode(KeyframedMode):
         if self.cpu:
             return frames
         return {"rest layers (K x RGB8)": texture_bytes(self.rest), self.weights.label: self.weights.nbytes,
-                "V_sky (R16)": texture_bytes(self.sky), "V_sun codes (R8)": texture_bytes(self.codes), **frames}
+                "V_sky (R16)": texture_bytes(self.sky), "cluster index (R16UI)": texture_bytes(self.cluster), "V_sun codes (R8)": texture_bytes(self.codes), **frames}
 
     def rebuild_rows(self, slot, phase, row0, row1, state):
         """Rows [row0, row1) of the smooth part's keyframe at ``phase`` into slot ``slot``."""
@@ -145,12 +149,11 @@ class SunvisMode(KeyframedMode):
         w, h = self.size
         with rows_pass(self.ctx, fbo, row0, row1):
             p = self.smooth_prog
-            for unit, (tex, name) in enumerate(((self.rest, "u_rest"), (self.sky, "u_sky"))):
+            for unit, (tex, name) in enumerate(((self.rest, "u_rest"), (self.sky, "u_sky"),
+                                                (self.cluster, "u_cluster"))):
                 tex.use(unit)
                 set_uniform(p, name, unit)
-            self.weights.bind(p, 2)
-            set_uniform(p, "u_tiles", self.tiles)
-            set_uniform(p, "u_size", (w, h))
+            self.weights.bind(p, 3)
             set_uniform(p, "u_rest_lo", tuple(float(x) for x in self.rest_lo))
             set_uniform(p, "u_rest_step", tuple(float(x) for x in self.rest_step))
             set_uniform(p, "u_sky_rgb", sky_uniform(self.meta, phase))
@@ -165,7 +168,7 @@ class SunvisMode(KeyframedMode):
         sky_rgb = np.asarray(sky_uniform(self.meta, phase), np.float32)
 
         def share(a, b, i):
-            smooth_rows(self.rest_rows, self.sky_cpu, self._table[1], self.tiles, self.rest_lo, self.rest_step,
+            smooth_rows(self.rest_rows, self.sky_cpu, self._table[1], self.cluster, self.rest_lo, self.rest_step,
                         sky_rgb, a, b, out, self.scratch[i])
 
         self.pool.map(share, row0, row1, min_rows=16)
@@ -254,7 +257,7 @@ class SunvisMode(KeyframedMode):
         if not self.cpu:
             self.empty_vao.release()
             self.copy_vao.release()
-            for tex in (self.rest, self.sky, self.codes):
+            for tex in (self.rest, self.sky, self.cluster, self.codes):
                 tex.release()
             self.weights.release()
             for fbo in self.fbos:

@@ -115,3 +115,26 @@ def test_ramps_that_end_and_start_on_samples_of_any_count(n):
             track.at(p)
             want = np.rint(transitions.sun_visibility_at(sv, p).astype(np.float64) * track.levels)
             assert float(track.image[0]) == float(want[0, 0]), (n, p, track.image[0], want)
+
+
+def test_the_track_built_in_chunks_is_the_track_built_at_once(sunvis, monkeypatch):
+    """The (texel, ramp) pairs are sorted into intervals a chunk at a time (to bound the build's
+    scratch memory): with chunks of a few hundred pairs the tables, and V along a path, are those
+    built in one chunk."""
+    from viewer.render import visibility
+
+    sv, n = sunvis
+    whole = VisibilityTrack(sv, n)
+    monkeypatch.setattr(visibility, "CHUNK_PAIRS", 333)
+    assert len(whole.texel) > 20 * 333
+    chunked = VisibilityTrack(sv, n)
+    for key in ("texel", "start", "end", "delta", "done_from"):
+        assert np.array_equal(getattr(whole, key), getattr(chunked, key)), key
+    for key in ("active", "active_texels", "finished"):
+        a, b = getattr(whole, key), getattr(chunked, key)
+        assert len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b)), key
+    assert sum(len(a) for a in chunked.active) > 0
+    for p in (0.3, 0.3 + 0.4 / n, 0.8, 0.1):
+        whole.at(p)
+        chunked.at(p)
+        assert np.array_equal(whole.image, chunked.image)

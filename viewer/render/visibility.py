@@ -30,6 +30,9 @@ def visibility_levels(points: int) -> int:
     return 255 if m > 255 else (255 // m) * m
 
 
+CHUNK_PAIRS = 1 << 20  # (texel, ramp) pairs sorted into intervals at a time: bounds the build's scratch
+
+
 class VisibilityTrack:
     def __init__(self, sunvis, samples: int):
         self.sv, self.n = sunvis, int(samples)
@@ -37,13 +40,18 @@ class VisibilityTrack:
         h, w = sunvis.v0.shape
         self.shape = (h, w)
         n = self.n
-        count = sunvis.count.reshape(-1).astype(np.int64)
+        count = sunvis.count.reshape(-1)
         offset = sunvis.offset.reshape(-1).astype(np.int64)
         # every (texel, ramp) pair the texels list (dilated texels list their source's ramps again)
-        # (kept in the bake's own float32 and int8: 13 bytes a pair; widened where they are used)
+        # (kept in the bake's own float32 and int8 and in int32 indices: 13 bytes a pair, plus 4 for
+        # the interval a ramp is done by and 4 in each list below; widened where they are used)
         self.texel = np.repeat(np.arange(h * w, dtype=np.int32), count)
-        first = np.repeat(offset - np.concatenate([[0], np.cumsum(count)[:-1]]), count)
-        ramp = first + np.arange(len(self.texel))
+        pairs = len(self.texel)
+        if pairs >= 2 ** 31:
+            raise ValueError(f"{pairs} (texel, ramp) pairs: more than int32 indices hold")
+        first = offset - np.concatenate([[0], np.cumsum(count, dtype=np.int64)[:-1]])
+        ramp = np.repeat(first.astype(np.int32 if len(sunvis.start) < 2 ** 31 else np.int64), count)
+        ramp += np.arange(pairs, dtype=ramp.dtype)
         self.start = np.asarray(sunvis.start)[ramp]
         self.end = np.asarray(sunvis.end)[ramp]
         self.delta = np.asarray(sunvis.delta)[ramp]
@@ -51,22 +59,28 @@ class VisibilityTrack:
         # sample phases as the comparisons see them: interval i is grid[i] <= p < grid[i + 1]
         self.grid = np.arange(n + 1, dtype=np.float64) / n
         # the first interval by whose start a ramp is done (end <= grid[i]), 0 .. N
-        self.done_from = np.searchsorted(self.grid, self.end.astype(np.float64), side="left").astype(np.int32)
-        # the intervals each ramp moves in: those it overlaps (start < grid[i + 1], end > grid[i]);
-        # one for the bake's ramps (a ramp never straddles a sample), none for a step on a sample
-        lo = np.clip(np.searchsorted(self.grid, self.start.astype(np.float64), side="right") - 1, 0, n - 1)
-        hi = np.clip(self.done_from - 1, 0, n - 1)
-        span = np.maximum(hi - lo + 1, 0)
-        pair = np.repeat(np.arange(len(lo)), span)
-        interval = np.repeat(lo, span) + (np.arange(len(pair)) - np.repeat(np.cumsum(span) - span, span))
-        keep = (self.start[pair].astype(np.float64) < self.grid[interval + 1]) & \
-            (self.end[pair].astype(np.float64) > self.grid[interval])
-        pair, interval = pair[keep], interval[keep]
-        order = np.argsort(interval, kind="stable")
-        self.active = np.split(pair[order].astype(np.int32), np.searchsorted(interval[order], np.arange(1, n)))
+        self.done_from = np.empty(pairs, np.int32)
+        active = [[] for _ in range(n)]  # per interval, its moving pairs (in pair order), chunk by chunk
+        finished = [[] for _ in range(n + 1)]  # per done_from value, its pairs (in pair order)
+        for s in range(0, pairs, CHUNK_PAIRS):  # in chunks: the float64 and int64 scratch of a chunk only
+            e = min(pairs, s + CHUNK_PAIRS)
+            start, end = self.start[s:e].astype(np.float64), self.end[s:e].astype(np.float64)
+            done = np.searchsorted(self.grid, end, side="left").astype(np.int32)
+            self.done_from[s:e] = done
+            # the intervals each ramp moves in: those it overlaps (start < grid[i + 1], end > grid[i]);
+            # one for the bake's ramps (a ramp never straddles a sample), none for a step on a sample
+            lo = np.clip(np.searchsorted(self.grid, start, side="right") - 1, 0, n - 1)
+            hi = np.clip(done - 1, 0, n - 1)
+            span = np.maximum(hi - lo + 1, 0)
+            pair = np.repeat(np.arange(e - s), span)
+            interval = np.repeat(lo, span) + (np.arange(len(pair)) - np.repeat(np.cumsum(span) - span, span))
+            keep = (start[pair] < self.grid[interval + 1]) & (end[pair] > self.grid[interval])
+            pair, interval = pair[keep], interval[keep]
+            _append_groups(active, (pair + s).astype(np.int32), interval, n)
+            _append_groups(finished, np.arange(s, e, dtype=np.int32), done, n + 1)
+        self.active = [_joined(parts) for parts in active]
         self.active_texels = [np.unique(self.texel[a]) for a in self.active]
-        order = np.argsort(self.done_from, kind="stable")
-        self.finished = np.split(order.astype(np.int32), np.searchsorted(self.done_from[order], np.arange(1, n + 1)))  # by done_from
+        self.finished = [_joined(parts) for parts in finished]  # by done_from
         self.v0 = sunvis.v0.reshape(-1).astype(np.float64)
         self.points = float(sunvis.points)
         self.interval = None
@@ -124,3 +138,15 @@ class VisibilityTrack:
     def values(self) -> np.ndarray:
         """(H, W) float32 V of ``image``."""
         return (self.image.astype(np.float32) / np.float32(self.levels)).reshape(self.shape)
+
+
+def _append_groups(groups: list, values: np.ndarray, keys: np.ndarray, count: int) -> None:
+    """Append to groups[k] the ``values`` whose ``keys`` are k (0 <= k < count), in their order."""
+    order = np.argsort(keys, kind="stable")
+    bounds = np.searchsorted(keys[order], np.arange(count + 1))
+    for k in np.flatnonzero(np.diff(bounds)):
+        groups[k].append(values[order[bounds[k]:bounds[k + 1]]])
+
+
+def _joined(parts: list) -> np.ndarray:
+    return np.concatenate(parts) if parts else np.zeros(0, np.int32)

@@ -367,3 +367,21 @@ def test_a_cluster_index_past_the_tables_is_refused_in_one_line(tmp_path, pair):
     with pytest.raises(UserError) as err:
         read_encoded(tmp_path / "bad.npz", codec="sunvis")
     assert "rest_cluster" in str(err.value) and "\n" not in str(err.value)
+
+
+def test_a_cached_encoding_is_served_without_reading_the_bake_again(tmp_path, monkeypatch):
+    """The viewer drops the bake's samples once encoded; serving the cached sunvis encoding needs only
+    their count, so the bake file's arrays stay out of memory (they cost about 440 MB on thesis-room at
+    1024^2)."""
+    from viewer.bake import BakeSettings
+    from viewer.pipeline import load_view_data
+
+    monkeypatch.setenv("DYNLIGHT_CACHE_DIR", str(tmp_path))
+    settings = BakeSettings(resolution=32, samples=4, sky_rays=4, bounces=0)
+    first = load_view_data("thesis-room", settings, keep=4, quantizer="affine8", progress=False)
+    first.encoding("sunvis")  # encoded and cached
+    data = load_view_data("thesis-room", settings, keep=4, quantizer="affine8", progress=False)
+    assert "samples" in data.bake._dropped
+    meta, arrays = data.encoding("sunvis")
+    assert meta["N"] == 4 and arrays["rest_coeffs"].shape[0] == meta["K"]
+    assert "samples" in data.bake._dropped  # not read back

@@ -202,7 +202,9 @@ def cached_encoding(bake_path: Path, bake_meta, bake_arrays, codec_name: str, op
     from viewer.progress import progress_bar
 
     codec = get_codec(codec_name)
-    options = codec.options(bake_arrays["samples"].shape[0], **options)
+    # the sample count from the shape alone: reading "samples" would bring the whole bake file back
+    # into memory (every dropped array of it: about 440 MB on thesis-room at 1024^2) to serve a cached file
+    options = codec.options(_shape(bake_arrays, "samples")[0], **options)
     path = encoding_path(bake_path, codec, options)
     if path.exists():
         try:

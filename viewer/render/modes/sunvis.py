@@ -69,6 +69,19 @@ def sky_uniform(meta: dict, phase: float) -> tuple:
     return tuple(float(x) for x in np.float32(c["sky_strength"] * scale) * c["sky_rgb"])
 
 
+def release_freed_heap() -> None:
+    """Hand the C heap's free pages back to the system (glibc's malloc_trim; elsewhere nothing).
+    The visibility track's build frees its scratch in pieces glibc keeps resident otherwise: about
+    70 MB of the process on thesis-room at 1024^2."""
+    import ctypes
+    import ctypes.util
+
+    try:
+        ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
+
+
 @register
 class SunvisMode(KeyframedMode):
     name = "sunvis"
@@ -91,6 +104,7 @@ class SunvisMode(KeyframedMode):
         self.normals = np.asarray(arrays["normal"], np.float32)  # for texel_lightmap only
         self.track = VisibilityTrack(transitions.load({"sunvis": {"points": self.meta["points"]}}, arrays,
                                                       "the encoding"), int(self.meta["N"]))
+        release_freed_heap()  # the track's build scratch
         self.vis_scale = 255.0 / self.track.levels  # V = alpha x this
         self._v_slot = None  # the slot whose alpha holds the track's V
         self._phase = 0.0  # of the last update

@@ -98,7 +98,7 @@ class SunvisMode(KeyframedMode):
         data = self.r.data
         self.meta, arrays = data.encoding("sunvis", self.codec_options)
         w, h = self.size
-        self.k, self.tiles = int(self.meta["K"]), int(self.meta["tiles"])
+        self.k = int(self.meta["K"])
         ctx = self.ctx
         self.cpu = is_software_renderer(ctx) if self.cpu_keyframes is None else bool(self.cpu_keyframes)
         self.normals = np.asarray(arrays["normal"], np.float32)  # for texel_lightmap only

@@ -17,7 +17,21 @@ xatlas charts elsewhere, and a texel density (texels per metre) searched to fill
   the nearest covered texel, a fetch never reads another chart (tests/test_atlas_gbuffer.py).
   The 5x5 blur is applied within each chart (viewer/codec/prefilter.py) and needs no padding.
 * **Bounded search**: at most ``MAX_PACKS`` packs; where even the smallest density cannot fit
-  the charts, a one-line error names the smallest resolution that would.
+  the charts, a one-line error names the smallest resolution that would. xatlas computes the
+  charts once (viewer/bake/xatlas_native.py) and packs them at each trial density: a pack is the
+  same as a whole ``generate`` at that density, so the search finds what it found when every try
+  recomputed the charts, in a fraction of the time (the binding's ``generate`` per try remains
+  where the binding does not export xatlas's API).
+* **Large meshes**: xatlas grows a chart one face at a time and re-checks the whole chart at each
+  step, so its time grows with the square of a chart's triangles: a finely tessellated, smoothly
+  curved model of 230k triangles makes a few charts of tens of thousands of triangles and takes
+  minutes. Above ``LARGE_MESH_TRIANGLES`` generated triangles, a chart may not grow past the area of
+  ``LARGE_MESH_CHART_FACES`` triangles of the median size (xatlas's ``maxChartArea``); smaller
+  meshes, every built-in scene and zdm2 among them, are charted as before.
+* **Useful density**: an atlas that gives the typical chart (the one holding the median square
+  metre) less than ``MIN_USEFUL_TEXELS`` texels is refused: every chart would shrink into its
+  padding. The message names the resolution that gives one texel per metre (or more, where one
+  texel per metre is still too few for the scene's charts).
 
 UV convention: ``uv`` in [0, 1]; texel (row y, column x) of an (H, W) lightmap covers
 u in [x/W, (x+1)/W], v in [y/H, (y+1)/H], its centre at ((x + 0.5)/W, (y + 0.5)/H). Row 0 is
@@ -34,7 +48,10 @@ import numpy as np
 from viewer import constants
 from viewer.errors import UserError
 
-MAX_PACKS = 10  # xatlas packs per atlas (each recomputes the charts: ~1 s for 58k triangles)
+MIN_USEFUL_TEXELS = 1.0  # the least surface, in texels, an atlas may give its typical chart
+MAX_PACKS = 10  # xatlas packs per atlas (the charts are computed once)
+LARGE_MESH_TRIANGLES = 65536  # generated triangles above which xatlas's charts are bounded in size
+LARGE_MESH_CHART_FACES = 1000  # a large mesh's chart: at most the area of this many median triangles
 MIN_DENSITY_FACTOR = 1e-3  # the fallback density, relative to the first guess: every chart ~1 texel
 LIGHTMAP_UV_MODES = ("auto", "file", "generate")
 UV_OVERLAP_RESOLUTION = 1024  # texels per side of the grid TEXCOORD_1 overlaps are tested on
@@ -191,18 +208,49 @@ class _Layout:
                              np.arange(3 * len(faces)).reshape(-1, 3))
                 self.meshes.append((o, faces, (p * np.float32(scales[o] * self.unit)).astype(np.float32),
                                     f.astype(np.uint32)))
+        self.max_chart_area = 0.0  # xatlas's maxChartArea, in its units (0: no limit)
+        self._charted = None  # the xatlas charts, computed at the first pack
         if self.meshes:  # every generated object in one mesh, vertices kept apart (pack())
             starts = np.cumsum([0] + [len(p) for _, _, p, _ in self.meshes])
             self._xatlas_input = (
                 np.concatenate([faces for _, faces, _, _ in self.meshes]),
                 np.concatenate([p for _, _, p, _ in self.meshes]),
                 np.concatenate([f + np.uint32(a) for (_, _, _, f), a in zip(self.meshes, starts)]).astype(np.uint32))
+            faces, positions, indices = self._xatlas_input
+            if len(faces) > LARGE_MESH_TRIANGLES:
+                t = positions[indices.reshape(-1, 3)].astype(np.float64)
+                area = 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
+                self.max_chart_area = float(np.median(area) * LARGE_MESH_CHART_FACES)
+
+    def _xatlas_pack(self, texels_per_unit: float, padding: int):
+        """xatlas's layout of the generated objects -> (w, h, uvs (V, 2) / (w, h), indices (F, 3), charts)."""
+        from viewer.bake import xatlas_native
+
+        faces, positions, indices = self._xatlas_input
+        if xatlas_native.available():
+            if self._charted is None:
+                self._charted = xatlas_native.ChartedMesh(positions, indices.reshape(-1, 3),
+                                                          max_chart_area=self.max_chart_area)
+            return self._charted.pack(texels_per_unit, padding)
+        import xatlas
+
+        atlas = xatlas.Atlas()
+        atlas.add_mesh(positions, indices)
+        chart_options = xatlas.ChartOptions()
+        chart_options.max_chart_area = self.max_chart_area
+        pack = xatlas.PackOptions()
+        pack.padding = padding
+        pack.bilinear = True
+        pack.resolution = 0  # never split into several atlases; the density controls the size
+        pack.texels_per_unit = texels_per_unit
+        atlas.generate(chart_options, pack)
+        _, out_indices, uvs = atlas[0]
+        charts = [np.asarray(atlas.get_mesh_chart(0, k).faces) for k in range(atlas.get_mesh_chart_count(0))]
+        return atlas.width, atlas.height, uvs, out_indices, charts
 
     def pack(self, density: float, resolution: int, padding: int):
         """Lay the atlas out at ``density`` texels per metre. Returns (side, uv_texels (F, 3, 2), chart, count)
         where side is the packed extent (fits if <= resolution)."""
-        import xatlas
-
         f_total = len(self.scene.faces)
         uv = np.zeros((f_total, 3, 2))
         chart = np.full(f_total, -1, dtype=np.int32)
@@ -213,23 +261,14 @@ class _Layout:
             # 2 of 2 runs of 3,000 packs of thesis-room's four objects ended in a segmentation
             # fault, none of 6,000 packs of the same objects as one mesh.)
             faces, positions, indices = self._xatlas_input
-            atlas = xatlas.Atlas()
-            atlas.add_mesh(positions, indices)
-            pack = xatlas.PackOptions()
-            pack.padding = padding
-            pack.bilinear = True
-            pack.resolution = 0  # never split into several atlases; the density controls the size
-            pack.texels_per_unit = float(density / self.unit)
-            atlas.generate(xatlas.ChartOptions(), pack)
-            w, h = atlas.width, atlas.height
-            _, out_indices, uvs = atlas[0]
+            w, h, uvs, out_indices, chart_faces = self._xatlas_pack(float(density / self.unit), padding)
             if len(out_indices) != len(faces):
                 raise RuntimeError("xatlas changed the number of triangles")
             local = (uvs * (w, h))[out_indices]
             charts = np.full(len(faces), -1, dtype=np.int32)
-            count = atlas.get_mesh_chart_count(0)
+            count = len(chart_faces)
             for k in range(count):
-                charts[np.asarray(atlas.get_mesh_chart(0, k).faces, dtype=np.int64)] = k
+                charts[np.asarray(chart_faces[k], dtype=np.int64)] = k
             _adopt_uncharted(charts, local, indices)
             rects.append((w, h, faces, local, charts, count))
         margin = padding + 1  # as xatlas: the bilinear footprint plus the padding
@@ -297,6 +336,17 @@ def _search_density(pack, resolution: int, first: float):
     return (fit[0], *fit[2][1:])
 
 
+def _typical_chart_texels(chart: np.ndarray, face_area: np.ndarray, density: float) -> float:
+    """The surface, in texels at ``density``, of the chart that holds the median square metre of the
+    scene (the area-weighted median chart: many small detail charts do not outvote the walls).
+    chart (F,) int32, face_area (F,) float64 square metres (times each object's scale squared)."""
+    area = np.bincount(chart, weights=face_area)
+    order = np.argsort(area, kind="stable")
+    cumulative = np.cumsum(area[order])
+    median = order[np.searchsorted(cumulative, 0.5 * cumulative[-1])]
+    return float(area[median] * density ** 2)
+
+
 def build_atlas(scene, resolution: int, padding: int = constants.ATLAS_PADDING, lightmap_uv: str = "auto",
                 scale_patterns=()) -> Atlas:
     if resolution < 8:
@@ -330,15 +380,31 @@ def build_atlas(scene, resolution: int, padding: int = constants.ATLAS_PADDING, 
         raise UserError(f"scene {scene.name!r} has no surface area")
     # First guess: the density at which the scene's (scaled) area fills half the atlas.
     first = resolution * np.sqrt(0.5 / area)
-    best = _search_density(lambda d: layout.pack(d, resolution, padding), resolution, first)
+    last = {}  # the latest pack: the search's last try is the lowest density when nothing fits
+
+    def pack(d):
+        last["density"], last["result"] = d, layout.pack(d, resolution, padding)
+        return last["result"]
+
+    best = _search_density(pack, resolution, first)
     if best is None:
-        smallest = layout.pack(first * MIN_DENSITY_FACTOR, resolution, padding)
+        lowest = first * MIN_DENSITY_FACTOR
+        smallest = last["result"] if last.get("density") == lowest else layout.pack(lowest, resolution, padding)
         raise UserError(f"the {smallest[3]:,} lightmap charts of scene {scene.name!r} do not fit a "
                         f"{resolution} x {resolution} atlas with {padding} texel{'s' if padding != 1 else ''} of "
                         f"padding even at the lowest texel density; use --resolution {smallest[0]} or more")
     density, uv_texels, chart, count = best
     if (chart < 0).any():
         raise RuntimeError("a triangle got no chart")
+    typical = _typical_chart_texels(chart, scene.face_areas * scales[scene.face_object] ** 2, density)
+    if typical < MIN_USEFUL_TEXELS:
+        # the charts shrink into their padding: a lightmap of blurred padding, silently
+        target = max(1.0, density * float(np.sqrt(MIN_USEFUL_TEXELS / max(typical, 1e-300))))
+        side = layout.pack(target, resolution, padding)[0]
+        raise UserError(f"a {resolution} x {resolution} atlas gives scene {scene.name!r} {density:.2g} texels per "
+                        f"metre, {typical:.2g} texels to a typical lightmap chart (the charts would shrink into "
+                        f"their padding); use --resolution {side} or more for "
+                        + ("one texel per metre" if target == 1.0 else f"{target:.3g} texels per metre"))
     return Atlas(resolution=resolution, uv=(uv_texels / resolution).astype(np.float32), chart=chart,
                  texels_per_unit=float(density), chart_count=int(count), object_scale=scales, uv_source=uv_source,
                  notes=notes)

@@ -25,8 +25,10 @@ xatlas charts elsewhere, and a texel density (texels per metre) searched to fill
 * **Large meshes**: xatlas grows a chart one face at a time and re-checks the whole chart at each
   step, so its time grows with the square of a chart's triangles: a finely tessellated, smoothly
   curved model of 230k triangles makes a few charts of tens of thousands of triangles and takes
-  minutes. Above ``LARGE_MESH_TRIANGLES`` generated triangles, a chart may not grow past the area of
-  ``LARGE_MESH_CHART_FACES`` triangles of the median size (xatlas's ``maxChartArea``); smaller
+  many minutes. Above ``LARGE_MESH_TRIANGLES`` generated triangles, the mesh is charted in spatial
+  groups of at most ``LARGE_MESH_GROUP_FACES`` triangles (halved along their longest axis until
+  small enough; no chart crosses a group's border) and a chart may not grow past the area of
+  ``LARGE_MESH_CHART_FACES`` triangles of the median size (xatlas's ``maxChartArea``). Smaller
   meshes, every built-in scene and zdm2 among them, are charted as before.
 * **Useful density**: an atlas that gives the typical chart (the one holding the median square
   metre) less than ``MIN_USEFUL_TEXELS`` texels is refused: every chart would shrink into its
@@ -52,6 +54,7 @@ MIN_USEFUL_TEXELS = 1.0  # the least surface, in texels, an atlas may give its t
 MAX_PACKS = 10  # xatlas packs per atlas (the charts are computed once)
 LARGE_MESH_TRIANGLES = 65536  # generated triangles above which xatlas's charts are bounded in size
 LARGE_MESH_CHART_FACES = 1000  # a large mesh's chart: at most the area of this many median triangles
+LARGE_MESH_GROUP_FACES = 16384  # a large mesh is charted in spatial groups of at most this many triangles
 MIN_DENSITY_FACTOR = 1e-3  # the fallback density, relative to the first guess: every chart ~1 texel
 LIGHTMAP_UV_MODES = ("auto", "file", "generate")
 UV_OVERLAP_RESOLUTION = 1024  # texels per side of the grid TEXCOORD_1 overlaps are tested on
@@ -173,6 +176,24 @@ def _adopt_uncharted(chart: np.ndarray, uv: np.ndarray, faces: np.ndarray) -> No
         chart[f] = chart[n]
 
 
+def _spatial_groups(centroids: np.ndarray, most: int) -> np.ndarray:
+    """Triangles split in halves along the longest axis of their centroids' box until each group
+    has at most ``most``. centroids (F, 3) -> (F,) uint32 group index (deterministic)."""
+    groups = np.zeros(len(centroids), dtype=np.uint32)
+    stack, count = [np.arange(len(centroids))], 0
+    while stack:
+        faces = stack.pop()
+        if len(faces) <= most:
+            groups[faces] = count
+            count += 1
+            continue
+        c = centroids[faces]
+        axis = int(np.argmax(c.max(axis=0) - c.min(axis=0)))
+        order = faces[np.argsort(c[:, axis], kind="stable")]
+        stack += [order[len(order) // 2:], order[:len(order) // 2]]
+    return groups
+
+
 class _Layout:
     """Everything that does not change with the density: objects, their faces, welded meshes."""
 
@@ -209,6 +230,7 @@ class _Layout:
                 self.meshes.append((o, faces, (p * np.float32(scales[o] * self.unit)).astype(np.float32),
                                     f.astype(np.uint32)))
         self.max_chart_area = 0.0  # xatlas's maxChartArea, in its units (0: no limit)
+        self.groups = None  # (F,) spatial group of each generated triangle (large meshes)
         self._charted = None  # the xatlas charts, computed at the first pack
         if self.meshes:  # every generated object in one mesh, vertices kept apart (pack())
             starts = np.cumsum([0] + [len(p) for _, _, p, _ in self.meshes])
@@ -221,6 +243,7 @@ class _Layout:
                 t = positions[indices.reshape(-1, 3)].astype(np.float64)
                 area = 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
                 self.max_chart_area = float(np.median(area) * LARGE_MESH_CHART_FACES)
+                self.groups = _spatial_groups(t.mean(axis=1), LARGE_MESH_GROUP_FACES)
 
     def _xatlas_pack(self, texels_per_unit: float, padding: int):
         """xatlas's layout of the generated objects -> (w, h, uvs (V, 2) / (w, h), indices (F, 3), charts)."""
@@ -230,12 +253,12 @@ class _Layout:
         if xatlas_native.available():
             if self._charted is None:
                 self._charted = xatlas_native.ChartedMesh(positions, indices.reshape(-1, 3),
-                                                          max_chart_area=self.max_chart_area)
+                                                          max_chart_area=self.max_chart_area, groups=self.groups)
             return self._charted.pack(texels_per_unit, padding)
         import xatlas
 
         atlas = xatlas.Atlas()
-        atlas.add_mesh(positions, indices)
+        atlas.add_mesh(positions, indices)  # (the binding takes no face groups: large meshes chart slowly)
         chart_options = xatlas.ChartOptions()
         chart_options.max_chart_area = self.max_chart_area
         pack = xatlas.PackOptions()

@@ -121,10 +121,12 @@ class ChartedMesh:
     """One mesh whose xatlas charts are computed once (at construction) and packed on demand.
 
     positions (V, 3) float32, indices (F, 3) uint32: as ``xatlas.Atlas.add_mesh`` takes them;
-    ``max_chart_area``: xatlas's ChartOptions.maxChartArea, in the positions' units squared (0: none).
+    ``max_chart_area``: xatlas's ChartOptions.maxChartArea, in the positions' units squared (0: none);
+    ``groups``: (F,) integers, xatlas's face materials: faces of different groups never share a chart.
     """
 
-    def __init__(self, positions: np.ndarray, indices: np.ndarray, max_chart_area: float = 0.0):
+    def __init__(self, positions: np.ndarray, indices: np.ndarray, max_chart_area: float = 0.0,
+                 groups: np.ndarray | None = None):
         lib = _library()
         if lib is None:
             raise RuntimeError("the xatlas binding does not export its C++ API")
@@ -143,6 +145,11 @@ class ChartedMesh:
         decl.indexCount = indices.size
         decl.indexFormat = INDEX_UINT32
         decl.epsilon = np.float32(1.192092896e-07)
+        if groups is not None:  # xatlas's face materials: each group is charted apart, no chart spans two
+            groups = np.ascontiguousarray(groups, dtype=np.uint32)
+            if groups.shape != (len(indices),):
+                raise ValueError("groups must be (F,)")
+            decl.faceMaterialData = groups.ctypes.data
         error = lib["add_mesh"](self._atlas, ctypes.byref(decl), 0)  # copies the data
         if error != 0:
             self.close()

@@ -227,3 +227,56 @@ def textured_level(path: Path, image_uri: str | None = None, glb: bool = False, 
         path.with_suffix(".bin").write_bytes(bytes(blob))
         gltf.save_json(str(path))
     return path
+
+
+def bumpy_sphere(triangles: int, radius: float = 2.0, bump: float = 0.08, seed: int = 0):
+    """A geodesic sphere (an icosahedron, each face cut into k x k triangles) of about ``triangles``
+    triangles, its radius displaced by a sum of random waves: a finely tessellated, curved model that
+    xatlas must cut into many charts, as a scanned statue.
+
+    Returns positions (V, 3) float32 (metres) and faces (F, 3) uint32, counter-clockwise seen from outside."""
+    k = max(1, int(round(np.sqrt(triangles / 20))))
+    t = (1 + np.sqrt(5)) / 2
+    ico = np.array([[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t], [0, -1, -t], [0, 1, -t],
+                    [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]], dtype=np.float64)
+    tris = np.array([[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4], [11, 10, 2],
+                     [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5],
+                     [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]])
+    # the lattice points (i, j) of one face, i + j <= k, and its k^2 small triangles
+    ii, jj = [a.reshape(-1) for a in np.meshgrid(np.arange(k + 1), np.arange(k + 1), indexing="ij")]
+    keep = ii + jj <= k
+    ii, jj = ii[keep], jj[keep]
+    index = -np.ones((k + 1, k + 1), dtype=np.int64)
+    index[ii, jj] = np.arange(len(ii))
+    up = [(index[a, b], index[a + 1, b], index[a, b + 1]) for a in range(k) for b in range(k - a)]
+    down = [(index[a + 1, b], index[a + 1, b + 1], index[a, b + 1]) for a in range(k) for b in range(k - a - 1)]
+    local = np.array(up + down, dtype=np.int64)
+    points, faces = [], []
+    for f in tris:
+        a, b, c = ico[f]
+        points.append(a + np.outer(ii / k, b - a) + np.outer(jj / k, c - a))
+        faces.append(local + len(ii) * len(faces))
+    points, faces = np.concatenate(points), np.concatenate(faces)
+    unit = points / np.linalg.norm(points, axis=1, keepdims=True)
+    _, first, inverse = np.unique(np.round(unit, 9), axis=0, return_index=True, return_inverse=True)
+    unit, faces = unit[first], inverse.reshape(-1)[faces]
+    rng = np.random.default_rng(seed)
+    r = np.full(len(unit), radius)
+    for _ in range(12):  # waves along random directions, 2 to 14 periods round the sphere
+        d = rng.normal(size=3)
+        r += bump * radius / 12 * np.sin(rng.uniform(2, 14) * np.arcsin(np.clip(unit @ (d / np.linalg.norm(d)), -1, 1))
+                                         + rng.uniform(0, 2 * np.pi))
+    positions = unit * r[:, None]
+    centre = positions[faces].mean(axis=1)
+    n = np.cross(positions[faces[:, 1]] - positions[faces[:, 0]], positions[faces[:, 2]] - positions[faces[:, 0]])
+    faces = np.where(((n * centre).sum(axis=1) < 0)[:, None], faces[:, [0, 2, 1]], faces)
+    return positions.astype(np.float32), faces.astype(np.uint32)
+
+
+def mesh_gltf(path: Path, positions: np.ndarray, faces: np.ndarray, name: str = "model") -> Path:
+    """One mesh, one node: a plain glTF of the given triangles (normals left to the loader)."""
+    g = RawGltf()
+    pos = g.accessor(positions.astype(np.float32))
+    idx = g.accessor(faces.astype(np.uint32).reshape(-1), kind="SCALAR", component=UINT)
+    g.node(mesh=g.mesh([{"attributes": {"POSITION": pos}, "indices": idx}], name=name), name=name)
+    return g.write(path)

@@ -413,3 +413,106 @@ def test_skinned_bind_pose_with_unweighted_vertices_and_a_mirrored_joint(tmp_pat
     # no weights: the node's own transform (z + 10), not the joints'
     assert {tuple(np.round(c, 5)) for c in free} == {(3.0, -10.0, 0.0), (4.0, -10.0, 0.0), (3.0, -9.0, 0.0)}
     assert np.allclose(normal_free, (0, 0, 1))
+
+
+# --- EXT_mesh_gpu_instancing, required extensions, winding ------------------------------------------
+
+def instanced_boxes(path, rotation_component=FLOAT, counts=(3, 3, 3), node_translation=(10.0, 0.0, 0.0)):
+    """A box mesh on one node (translated) with EXT_mesh_gpu_instancing: 3 instances, each its own
+    translation, rotation (quaternion x, y, z, w) and scale. Returns (path, T (3, 3), Q (3, 4), S (3, 3))."""
+    g = RawGltf()
+    positions, normals, faces = box_mesh()
+    prim = {"attributes": {"POSITION": g.accessor(positions), "NORMAL": g.accessor(normals)},
+            "indices": g.accessor(faces.reshape(-1), kind="SCALAR", component=5125)}
+    t = np.array([[0.0, 0.0, 0.0], [5.0, 1.0, 0.0], [0.0, 0.0, -7.0]], np.float32)
+    half = np.sqrt(0.5)
+    q = np.array([[0.0, 0.0, 0.0, 1.0], [0.0, half, 0.0, half], [half, 0.0, 0.0, half]], np.float32)  # 0, 90 about y, 90 about x
+    s = np.array([[1.0, 1.0, 1.0], [2.0, 1.0, 1.0], [1.0, 3.0, 1.0]], np.float32)
+    if rotation_component == FLOAT:
+        q_acc = g.accessor(q[:counts[1]], kind="VEC4")
+    else:  # normalized signed shorts, as the extension allows
+        q_acc = g.accessor(np.round(q[:counts[1]] * 32767).astype("<i2"), kind="VEC4", component=5122, normalized=True)
+    ext = {"attributes": {"TRANSLATION": g.accessor(t[:counts[0]]), "ROTATION": q_acc,
+                          "SCALE": g.accessor(s[:counts[2]])}}
+    g.node(mesh=g.mesh([prim], name="box"), name="crate", translation=list(node_translation),
+           extensions={"EXT_mesh_gpu_instancing": ext})
+    g.doc["extensionsUsed"] = ["EXT_mesh_gpu_instancing"]
+    g.doc["extensionsRequired"] = ["EXT_mesh_gpu_instancing"]
+    return g.write(path), t.astype(np.float64), q.astype(np.float64), s.astype(np.float64)
+
+
+def rotate(q, p):
+    """Quaternion (x, y, z, w) applied to points (n, 3), written out independently of the loader."""
+    u, w = q[:3], q[3]
+    return p + 2 * w * np.cross(u, p) + 2 * np.cross(u, np.cross(u, p))
+
+
+@pytest.mark.parametrize("rotation_component", [FLOAT, 5122])
+def test_gpu_instances_become_geometry(tmp_path, rotation_component):
+    path, t, q, s = instanced_boxes(tmp_path / "inst.gltf", rotation_component)
+    scene = load_scene(str(path), warn=lambda line: None)
+    assert scene.object_names == ["crate#0", "crate#1", "crate#2"]
+    box, _, faces = box_mesh()
+    node = np.array([10.0, 0.0, 0.0])
+    y_up_to_z_up = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+    for k in range(3):
+        expected = (rotate(q[k], box.astype(np.float64) * s[k]) + t[k] + node) @ y_up_to_z_up.T
+        got = object_points(scene, f"crate#{k}")
+        assert len(scene.object_faces(f"crate#{k}")) == 12
+        # the same set of corners, wherever cleaning put them
+        assert np.allclose(np.sort(got, axis=0), np.sort(expected[faces.reshape(-1)], axis=0), atol=2e-4)
+    # the rotated instances' triangles still face outward (rotation, not mirroring)
+    centre = scene.triangles.mean(axis=1)
+    for k in range(3):
+        f = scene.object_faces(f"crate#{k}")
+        middle = scene.triangles[f].reshape(-1, 3).mean(axis=0)
+        assert ((scene.face_normals[f] * (centre[f] - middle)).sum(axis=1) > 0).all()
+
+
+def test_gpu_instancing_with_mismatched_counts_is_one_line(tmp_path):
+    path, *_ = instanced_boxes(tmp_path / "bad.gltf", counts=(3, 2, 3))
+    with pytest.raises(UserError, match="different counts") as info:
+        load_scene(str(path))
+    assert "\n" not in str(info.value)
+
+
+def test_required_spec_gloss_names_the_conversion(tmp_path):
+    path = tmp_path / "sg.gltf"
+    path.write_text(json.dumps({"asset": {"version": "2.0"},
+                                "extensionsRequired": ["KHR_materials_pbrSpecularGlossiness"]}))
+    with pytest.raises(UserError) as info:
+        load_scene(str(path))
+    message = str(info.value)
+    assert "KHR_materials_pbrSpecularGlossiness" in message and "gltf-transform metalrough" in message
+    assert "decompress" not in message
+    path.write_text(json.dumps({"asset": {"version": "2.0"}, "extensionsRequired": [
+        "KHR_materials_pbrSpecularGlossiness", "KHR_draco_mesh_compression"]}))
+    with pytest.raises(UserError) as info:
+        load_scene(str(path))
+    assert "metalrough" in str(info.value) and "decompress" in str(info.value)
+
+
+def box_file(path, flip_winding=False, double_sided=False):
+    g = RawGltf()
+    positions, normals, faces = box_mesh()  # outward normals
+    if flip_winding:
+        faces = faces[:, [0, 2, 1]]
+    prim = {"attributes": {"POSITION": g.accessor(positions), "NORMAL": g.accessor(normals)},
+            "indices": g.accessor(faces.reshape(-1), kind="SCALAR", component=5125)}
+    if double_sided:
+        g.doc["materials"] = [{"doubleSided": True}]
+        prim["material"] = 0
+    g.node(mesh=g.mesh([prim], name="box"), name="box")
+    return g.write(path)
+
+
+@pytest.mark.parametrize("flip, double_sided, warned", [(True, False, True), (False, False, False),
+                                                         (True, True, False)])
+def test_winding_against_the_normals_is_warned(tmp_path, flip, double_sided, warned):
+    lines = []
+    scene = load_scene(str(box_file(tmp_path / "box.gltf", flip, double_sided)), warn=lines.append)
+    hits = [line for line in lines if "wind clockwise" in line]
+    assert len(hits) == int(warned), lines
+    if warned:
+        assert "'box'" in hits[0] and "Recalculate Outside" in hits[0] and "double-sided" in hits[0]
+        assert any("wind clockwise" in w for w in scene.report.warnings)

@@ -9,7 +9,8 @@ Reading covers what a level needs (section numbers of the glTF 2.0 specification
 * indexed and non-indexed primitives; triangles, triangle strips and fans; points and lines
   are skipped and counted (3.7.2.1); morph targets at the mesh's or node's weights (3.7.2.2);
   skinned meshes in their bind pose (3.7.3);
-* the node hierarchy with matrices or TRS, a mesh instanced by several nodes, mirrored
+* the node hierarchy with matrices or TRS, a mesh instanced by several nodes or by
+  ``EXT_mesh_gpu_instancing`` (each instance baked as geometry of its own), mirrored
   transforms (negative determinant: the winding flips, 3.7.4), normals by the inverse transpose;
 * missing normals: flat normals, as clients MUST compute them (3.7.2.1);
 * materials: baseColorFactor x baseColorTexture x COLOR_0, the texture's UV set, sampler wrap
@@ -62,7 +63,8 @@ UNDERSTOOD_EXTENSIONS = {"KHR_texture_transform", "EXT_texture_webp", "KHR_mater
                          "KHR_materials_ior", "KHR_materials_specular", "KHR_materials_clearcoat",
                          "KHR_materials_sheen", "KHR_materials_transmission", "KHR_materials_volume",
                          "KHR_materials_variants", "KHR_materials_iridescence", "KHR_materials_anisotropy",
-                         "KHR_materials_dispersion", "KHR_texture_basisu", "EXT_texture_avif"}
+                         "KHR_materials_dispersion", "KHR_texture_basisu", "EXT_texture_avif",
+                         "EXT_mesh_gpu_instancing"}
 
 Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # (x, y, z) -> (x, -z, y)
 
@@ -94,8 +96,7 @@ class GltfDocument:
         required = set(self.json.get("extensionsRequired", [])) - UNDERSTOOD_EXTENSIONS
         if required:
             raise GltfError(f"it requires glTF extension{'s' if len(required) > 1 else ''} "
-                            f"{', '.join(sorted(required))}, which dynlight does not read (decompress or convert "
-                            "the file first, e.g. with gltf-transform)")
+                            f"{', '.join(sorted(required))}, which dynlight does not read ({_conversion(required)})")
         self._buffers: dict[int, bytes] = {}
         self._accessors: dict[int, np.ndarray] = {}
 
@@ -230,6 +231,23 @@ class GltfDocument:
             out = values.astype(np.int64)
         self._accessors[index] = out
         return out
+
+
+# What turns a file that requires an extension into one dynlight reads; the rest are compression
+# (Draco, meshopt) or extensions that need a conversion of their own.
+CONVERSIONS = {
+    "KHR_materials_pbrSpecularGlossiness": "convert its specular-glossiness materials to metallic-roughness "
+                                           "first, e.g. gltf-transform metalrough IN OUT",
+}
+GENERAL_CONVERSION = "decompress or convert the file first, e.g. with gltf-transform"
+
+
+def _conversion(required: set) -> str:
+    """The hint for a file that requires the ``required`` extensions dynlight does not read."""
+    hints = sorted({CONVERSIONS[e] for e in required if e in CONVERSIONS})
+    if any(e not in CONVERSIONS for e in required):
+        hints.append(GENERAL_CONVERSION)
+    return "; ".join(hints)
 
 
 def _local_matrix(node: dict) -> np.ndarray:
@@ -395,12 +413,56 @@ class _Loader:
         mesh_index = node["mesh"]
         mesh = self.doc._item("meshes", mesh_index)
         name = node.get("name") or f"node{node_index}"
-        obj = self.b.add_object(ObjectInfo(name=name, mesh=mesh.get("name") or f"mesh{mesh_index}",
-                                           lightmap_scale=lightmap_scale))
+        mesh_name = mesh.get("name") or f"mesh{mesh_index}"
         weights = node.get("weights", mesh.get("weights"))
         skin = self.doc._item("skins", node["skin"]) if "skin" in node else None
-        for prim in mesh.get("primitives", []):
-            self.primitive(obj, prim, matrix, weights, skin, world, f"mesh {mesh.get('name') or mesh_index!r}")
+        gpu = node.get("extensions", {}).get("EXT_mesh_gpu_instancing")
+        if gpu is None:
+            placements = [(name, matrix)]
+        else:  # every instance is geometry of its own, with its own lightmap block
+            placements = [(f"{name}#{k}", matrix @ m)
+                          for k, m in enumerate(self.gpu_instances(gpu, f"node {name!r}"))]
+        for object_name, placed in placements:
+            obj = self.b.add_object(ObjectInfo(name=object_name, mesh=mesh_name, lightmap_scale=lightmap_scale))
+            for prim in mesh.get("primitives", []):
+                self.primitive(obj, prim, placed, weights, skin, world, f"mesh {mesh.get('name') or mesh_index!r}")
+
+    def gpu_instances(self, ext: dict, label: str) -> np.ndarray:
+        """EXT_mesh_gpu_instancing: (N, 4, 4) float64 instance matrices T x R x S from the
+        TRANSLATION (VEC3), ROTATION (VEC4 unit quaternion x, y, z, w; float or normalized
+        integers) and SCALE (VEC3) accessors, each absent one the identity. An instance's world
+        transform is the node's world transform times its own."""
+        attributes = ext.get("attributes", {}) if isinstance(ext, dict) else {}
+        widths = {"TRANSLATION": 3, "ROTATION": 4, "SCALE": 3}
+        arrays = {}
+        for key, width in widths.items():
+            if key in attributes:
+                a = self.doc.accessor(attributes[key])
+                if a.shape[1] != width:
+                    raise GltfError(f"{label}: EXT_mesh_gpu_instancing {key} must be a VEC{width} accessor "
+                                    f"(accessors[{attributes[key]}] has {a.shape[1]} components)")
+                if not np.isfinite(a).all():
+                    raise GltfError(f"{label}: EXT_mesh_gpu_instancing {key} has non-finite values")
+                arrays[key] = a.astype(np.float64)
+        if not arrays:
+            raise GltfError(f"{label}: EXT_mesh_gpu_instancing has no TRANSLATION, ROTATION or SCALE attribute")
+        counts = {len(a) for a in arrays.values()}
+        if len(counts) != 1:
+            raise GltfError(f"{label}: the EXT_mesh_gpu_instancing attributes have different counts "
+                            f"({', '.join(f'{k} {len(a):,}' for k, a in arrays.items())})")
+        n = counts.pop()
+        t = arrays.get("TRANSLATION", np.zeros((n, 3)))
+        q = arrays.get("ROTATION", np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)))
+        s = arrays.get("SCALE", np.ones((n, 3)))
+        norm = np.linalg.norm(q, axis=1, keepdims=True)
+        x, y, z, w = (q / np.where(norm > 0, norm, 1.0)).T
+        r = np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+                      np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+                      np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)], 1)
+        m = np.tile(np.eye(4), (n, 1, 1))
+        m[:, :3, :3] = r * s[:, None, :]
+        m[:, :3, 3] = t
+        return m
 
     def primitive(self, obj, prim, matrix, weights, skin, world, label) -> None:
         attrs = prim.get("attributes", {})

@@ -26,6 +26,8 @@ DEGENERATE_HEIGHT_REL = 1e-7  # a triangle whose height is below this fraction o
 #                               diagonal has no area at float32 precision (about 2 ulps at the
 #                               scene's extent): it is dropped as zero-area
 LIGHTMAP_SCALE_RANGE = (0.01, 100.0)  # allowed per-object texel-density multipliers
+WINDING_OPPOSED_FRACTION = 0.9  # an object whose file normals face away from its winding on this
+#                                 fraction of its area or more is wound inside out (a warning)
 
 WRAP_MODES = ("repeat", "mirror", "clamp")
 
@@ -323,8 +325,10 @@ class SceneBuilder:
         lo = np.min([f.min(axis=0) for f in finite], axis=0)
         hi = np.max([f.max(axis=0) for f in finite], axis=0)
         min_height = DEGENERATE_HEIGHT_REL * float(np.linalg.norm(hi - lo))
+        self._winding = {}
         pieces = [self._clean(p, min_height) for p in parts]
         pieces = [p for p in pieces if p is not None]
+        self._winding_warning()
         if not pieces:
             raise UserError(f"scene {self.source_label} has no triangles left after dropping "
                             f"{self.report.dropped_degenerate:,} zero-area and {self.report.dropped_nonfinite:,} "
@@ -354,6 +358,34 @@ class SceneBuilder:
         scene.identity = scene_identity(scene, self.options)
         return scene
 
+    def _winding_check(self, p: _Part, faces: np.ndarray, cross: np.ndarray) -> None:
+        """Adds to the object's area whose file normals face away from its winding's front (the
+        corners' normals summed, against the face's counter-clockwise normal). faces (F, 3), cross
+        (F, 3): the kept triangles and their winding's cross products (twice the area)."""
+        with np.errstate(invalid="ignore", over="ignore"):
+            given = p.normals[faces].sum(axis=1)
+            dot = (given * cross).sum(axis=1)
+        area = 0.5 * np.linalg.norm(cross, axis=1)
+        judged = np.isfinite(dot) & (dot != 0)
+        opposed, total = self._winding.get(p.obj, (0.0, 0.0))
+        self._winding[p.obj] = (opposed + float(area[judged & (dot < 0)].sum()), total + float(area[judged].sum()))
+
+    def _winding_warning(self) -> None:
+        """One line when objects wind against their normals nearly everywhere: the bake lights
+        their winding's front, which is then the inside (nearly black from where one looks)."""
+        # a double-sided object's two sides are both baked (its twin is the other side)
+        single = {o: v for o, v in self._winding.items()
+                  if v[1] > 0 and not self.objects[o].back and o not in self._back_of}
+        flipped = [o for o, (opposed, total) in single.items() if opposed >= WINDING_OPPOSED_FRACTION * total]
+        if not flipped:
+            return
+        names = ", ".join(repr(self.objects[o].name) for o in flipped[:3]) + (", ..." if len(flipped) > 3 else "")
+        fronts = len(single)
+        self.warn(f"{len(flipped):,} of {fronts:,} objects ({names}) wind clockwise as seen from the side their "
+                  "normals face, so dynlight bakes their other side, the inside (it looks nearly black): "
+                  "flip the winding in the file (e.g. Blender: Mesh > Normals > Recalculate Outside, then "
+                  "export again) or make their materials double-sided")
+
     @property
     def source_label(self) -> str:
         return "file " + self.source.split(":", 1)[-1] if self.source.startswith("file:") else repr(self.name)
@@ -379,6 +411,8 @@ class SceneBuilder:
         if not keep.any():
             return None
         faces, cross = faces[keep], cross[keep]
+        if p.normals is not None:
+            self._winding_check(p, faces, cross)
 
         normals = p.normals
         if normals is None and self.missing_normals == "flat":

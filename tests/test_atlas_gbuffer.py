@@ -135,3 +135,125 @@ def test_uncharted_triangles_adopt_a_neighbour():
     _adopt_uncharted(chart, uv, faces)
     assert chart.tolist() == [3, 3, 5, 3]  # face 3 touches nothing: the first charted triangle's chart
     assert np.allclose(uv[1], uv[0].mean(axis=0)) and np.allclose(uv[3], uv[0].mean(axis=0))
+
+
+# --- charts computed once, packed per density -------------------------------------------------------
+
+def xatlas_input(scene):
+    from viewer.bake import atlas as A
+
+    scales, _ = A.object_scales(scene)
+    layout = A._Layout(scene, scales, set())
+    return layout, layout._xatlas_input
+
+
+def generate(positions, indices, texels_per_unit):
+    """The binding's own generate (charts and pack) at one density: what every try once did."""
+    import xatlas
+
+    a = xatlas.Atlas()
+    a.add_mesh(positions, indices)
+    pack = xatlas.PackOptions()
+    pack.padding, pack.bilinear, pack.resolution, pack.texels_per_unit = 1, True, 0, float(texels_per_unit)
+    a.generate(xatlas.ChartOptions(), pack)
+    _, out_indices, uvs = a[0]
+    return a.width, a.height, uvs, out_indices, [np.asarray(a.get_mesh_chart(0, k).faces)
+                                                 for k in range(a.get_mesh_chart_count(0))]
+
+
+@pytest.mark.parametrize("name", ["thesis-room", "five-cubes", "sphere"])
+def test_packs_of_charts_computed_once_equal_whole_generates(name):
+    """Packing one set of charts at densities in any order gives, bit for bit, what a fresh
+    generate (charts recomputed) gives at each density."""
+    from viewer.bake.xatlas_native import ChartedMesh, available
+
+    assert available()
+    if name == "sphere":
+        from tests.gltf_files import bumpy_sphere
+
+        positions, indices = bumpy_sphere(2000)
+        positions = positions * 4
+    else:
+        _, (_, positions, indices) = xatlas_input(builtin_scene(name))
+    charted = ChartedMesh(positions, indices.reshape(-1, 3))
+    for density in (3.0, 20.0, 7.5, 3.0, 41.0):
+        mine, theirs = charted.pack(density, 1), generate(positions, indices, density)
+        assert mine[:2] == theirs[:2]
+        assert np.array_equal(mine[2], theirs[2]) and mine[2].dtype == theirs[2].dtype
+        assert np.array_equal(mine[3], theirs[3])
+        assert len(mine[4]) == len(theirs[4]) and all(np.array_equal(a, b) for a, b in zip(mine[4], theirs[4]))
+
+
+@pytest.mark.parametrize("name, resolution", [("thesis-room", 256), ("five-cubes", 128), ("thesis-room", 64)])
+def test_atlas_is_the_one_every_try_recomputing_the_charts_gave(name, resolution, monkeypatch):
+    """The search over packs of one set of charts ends in the atlas the binding's generate per try
+    gives, and computes the charts once."""
+    from viewer.bake import xatlas_native
+
+    made = []
+    original = xatlas_native.ChartedMesh.__init__
+
+    def counting(self, *args, **kw):
+        made.append(1)
+        original(self, *args, **kw)
+
+    monkeypatch.setattr(xatlas_native.ChartedMesh, "__init__", counting)
+    scene = builtin_scene(name)
+    fast = build_atlas(scene, resolution)
+    assert len(made) == 1
+    monkeypatch.setattr(xatlas_native, "available", lambda: False)  # the binding's generate per try
+    slow = build_atlas(scene, resolution)
+    assert len(made) == 1
+    assert fast.texels_per_unit == slow.texels_per_unit and fast.chart_count == slow.chart_count
+    assert np.array_equal(fast.uv, slow.uv) and np.array_equal(fast.chart, slow.chart)
+
+
+def test_large_mesh_is_charted_in_groups_and_fits(monkeypatch):
+    """Above LARGE_MESH_TRIANGLES the charts are bounded: spatial groups of at most
+    LARGE_MESH_GROUP_FACES triangles (no chart crosses one) and a chart area limit."""
+    from tests.gltf_files import bumpy_sphere
+    from viewer.bake import atlas as A, xatlas_native
+    from viewer.scene.model import Material, ObjectInfo, SceneBuilder
+
+    monkeypatch.setattr(A, "LARGE_MESH_TRIANGLES", 4000)
+    monkeypatch.setattr(A, "LARGE_MESH_GROUP_FACES", 1500)
+    seen = {}
+    original = xatlas_native.ChartedMesh.__init__
+
+    def spy(self, positions, indices, max_chart_area=0.0, groups=None):
+        seen.update(max_chart_area=max_chart_area, groups=groups)
+        original(self, positions, indices, max_chart_area=max_chart_area, groups=groups)
+
+    monkeypatch.setattr(xatlas_native.ChartedMesh, "__init__", spy)
+    positions, faces = bumpy_sphere(6000)
+    b = SceneBuilder("sphere", "test:sphere", up="z")
+    b.add_material(Material("grey"))
+    b.add_triangles(b.add_object(ObjectInfo("sphere", "sphere")), 0, positions, faces)
+    scene = b.build()
+    atlas = build_atlas(scene, 256)
+    groups = seen["groups"]
+    assert seen["max_chart_area"] > 0 and groups is not None
+    assert np.bincount(groups).max() <= 1500 and len(np.unique(groups)) >= 4
+    # the groups are compact (halves of a box), and no chart has triangles of two groups
+    for c in np.unique(atlas.chart):
+        assert len(np.unique(groups[atlas.chart == c])) == 1
+    assert atlas.uv.min() >= 0 and atlas.uv.max() <= 1 and (atlas.chart >= 0).all()
+
+
+# --- a useful density -------------------------------------------------------------------------------
+
+def test_an_atlas_too_small_for_any_texel_is_refused_naming_one_texel_per_metre():
+    import re
+
+    from viewer.errors import UserError
+
+    scene = builtin_scene("thesis-room")
+    with pytest.raises(UserError, match="shrink into their padding") as info:
+        build_atlas(scene, 16)
+    message = str(info.value)
+    assert "\n" not in message and "one texel per metre" in message
+    side = int(re.search(r"--resolution (\d+)", message).group(1))
+    assert 16 < side < 64
+    density = build_atlas(scene, side).texels_per_unit
+    assert density >= 0.9  # the named resolution gives (about) one texel per metre
+    assert build_atlas(scene, 32).texels_per_unit > 1.0  # and a useful atlas is not refused

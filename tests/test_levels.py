@@ -418,3 +418,47 @@ def test_wrap_index_and_mips():
     got = chain.sample(uv, ("clamp", "clamp"))[0]
     want = 0.5 * (0.75 * linear[2, 1] + 0.25 * linear[2, 2]) + 0.5 * (0.75 * linear[3, 1] + 0.25 * linear[3, 2])
     assert np.allclose(got, want, atol=1e-6)
+
+
+def building_on_a_huge_plane(path, plane=2000.0):
+    """A 6 x 4 x 3 m building (a box) in the middle of a ``plane`` metres square ground of two triangles."""
+    from tests.gltf_files import RawGltf, box_mesh, quad_xz
+
+    g = RawGltf()
+    positions, normals, faces = box_mesh()
+    prim = {"attributes": {"POSITION": g.accessor(positions), "NORMAL": g.accessor(normals)},
+            "indices": g.accessor(faces.reshape(-1), kind="SCALAR", component=5125)}
+    g.node(mesh=g.mesh([prim], name="house"), name="house", translation=[30.0, 0.0, 20.0], scale=[6.0, 3.0, 4.0])
+    ground, ground_faces = quad_xz(plane)
+    g.node(mesh=g.mesh([{"attributes": {"POSITION": g.accessor(ground)},
+                         "indices": g.accessor(ground_faces.reshape(-1), kind="SCALAR", component=5125)}],
+                       name="ground"), name="ground")
+    return g.write(path)
+
+
+def test_opening_view_frames_the_building_not_the_plane(tmp_path):
+    from viewer.render.camera import camera_for_scene, geometry_bounds
+
+    scene = load_scene(str(building_on_a_huge_plane(tmp_path / "plane.gltf")), warn=lambda line: None)
+    house = scene.positions[scene.faces[scene.object_faces("house")]].reshape(-1, 3).astype(np.float64)
+    b = geometry_bounds(scene)
+    assert (b[0] <= house.min(axis=0) + 1e-6).all() and (b[1] >= house.max(axis=0) - 1e-6).all()
+    assert np.linalg.norm(b[1] - b[0]) < 30  # the house (7.8 m across) and a little ground, not 2.8 km
+    camera = camera_for_scene(scene, aspect=16 / 9)
+    assert np.linalg.norm(np.asarray(camera.target)[:2] - house.mean(axis=0)[:2]) < 5.0
+    # the house fills a fair part of the picture and lies inside it
+    clip = np.c_[house, np.ones(len(house))] @ camera.view_proj(16 / 9).T
+    ndc = clip[:, :2] / clip[:, 3:]
+    assert (clip[:, 3] > 0).all() and (np.abs(ndc) <= 1).all()
+    assert (ndc.max(axis=0) - ndc.min(axis=0)).max() > 0.5
+    # the far plane still reaches the ground's far corners
+    far_corner = scene.bounds[1]
+    assert camera.clip_planes()[1] >= np.linalg.norm(far_corner - camera.eye())
+
+
+def test_opening_view_of_a_level_without_outliers_is_its_bounding_box():
+    from viewer.render.camera import camera_for_scene, geometry_bounds
+
+    scene = quiet(CORNELL)
+    assert np.array_equal(geometry_bounds(scene), scene.bounds)
+    assert camera_for_scene(scene).extent is None  # the same view and clip planes as framing the box

@@ -13,6 +13,10 @@ import numpy as np
 from viewer import constants
 
 MOVE_STEP_M = 0.5  # W/A/S/D step of the built-in scenes' view, metres
+FRAME_QUANTILE = 0.01  # the share of the geometry's weight each side of the framed box may leave out
+FRAME_AREA_CAP = 100.0  # a triangle larger than this many median triangles is no part of the framed geometry
+FRAME_MARGIN = 0.05  # the geometry's box grows by this fraction of its size on each side
+FRAME_OUTLIER_RATIO = 3.0  # the whole bounding box is framed unless its diagonal is this many times the geometry's
 
 
 def gl_bytes(matrix: np.ndarray) -> bytes:
@@ -86,12 +90,13 @@ class OrbitCamera:
     pitch_deg: float = 38.0
     fov_deg: float = constants.FOV_DEG
     radius: float | None = None  # metres; see the class docstring
+    extent: float | None = None  # metres: the whole scene's bounding radius where it exceeds ``radius``
 
     def clip_planes(self) -> tuple[float, float]:
         """(near, far) in metres."""
         if self.radius is None:
             return constants.NEAR_M, constants.FAR_M
-        far = self.distance + 2.0 * self.radius
+        far = self.distance + 2.0 * max(self.radius, self.extent or 0.0)
         near = max(0.01 * self.distance, 1e-4 * self.radius)  # far / near stays below ~4e3 at every zoom
         return near, far
 
@@ -129,19 +134,56 @@ class OrbitCamera:
         self.target = tuple(t)
 
 
+def _weighted_quantile(values: np.ndarray, weights: np.ndarray, q: float) -> float:
+    order = np.argsort(values, kind="stable")
+    cumulative = np.cumsum(weights[order])
+    return float(values[order][min(np.searchsorted(cumulative, q * cumulative[-1]), len(values) - 1)])
+
+
+def geometry_bounds(scene) -> np.ndarray:
+    """(2, 3) float64 min and max corner of where a scene's geometry is: its bounding box, or, where
+    a few huge triangles (a ground plane far larger than the level, a skybox) or a few stray ones
+    make the box ``FRAME_OUTLIER_RATIO`` times larger than the rest, the box of the rest.
+
+    The rest: the triangles no larger than ``FRAME_AREA_CAP`` median triangles; on each axis, the
+    ``FRAME_QUANTILE`` .. 1 - ``FRAME_QUANTILE`` range of their corners weighted by area, grown by
+    ``FRAME_MARGIN`` on each side and kept inside the bounding box."""
+    full = scene.bounds
+    area = scene.face_areas
+    if len(area) < 2 or not (area > 0).any():
+        return full
+    rest = area <= FRAME_AREA_CAP * float(np.median(area[area > 0]))
+    if not (area[rest] > 0).any():
+        return full
+    corners = scene.triangles[rest].reshape(-1, 3)
+    w = np.repeat(area[rest] / 3.0, 3)
+    lo = np.array([_weighted_quantile(corners[:, k], w, FRAME_QUANTILE) for k in range(3)])
+    hi = np.array([_weighted_quantile(corners[:, k], w, 1.0 - FRAME_QUANTILE) for k in range(3)])
+    size = hi - lo
+    lo, hi = np.maximum(lo - FRAME_MARGIN * size, full[0]), np.minimum(hi + FRAME_MARGIN * size, full[1])
+    if np.linalg.norm(full[1] - full[0]) <= FRAME_OUTLIER_RATIO * np.linalg.norm(hi - lo):
+        return full
+    return np.stack([lo, hi])
+
+
 def camera_for_scene(scene, fov_deg: float = constants.FOV_DEG, aspect: float | None = None) -> OrbitCamera:
-    """The opening view of a scene: its own (the built-in scenes), or framed from its bounds: the
-    orbit's centre at the middle of the bounding box, looking from the built-in view's direction
+    """The opening view of a scene: its own (the built-in scenes), or framed from where its geometry
+    is (:func:`geometry_bounds`: the bounding box, less far outliers such as a huge ground plane):
+    the orbit's centre at the middle of that box, looking from the built-in view's direction
     (south-south-west, 38 degrees down), as close as it can be with all eight corners of the box
-    inside the view (``aspect`` width / height; default the window's)."""
+    inside the view (``aspect`` width / height; default the window's). The far clip plane still
+    reaches the whole scene."""
     view = getattr(scene, "view", None)
     if view is not None:
         return OrbitCamera(target=tuple(view.target), distance=view.distance, yaw_deg=view.yaw_deg,
                            pitch_deg=view.pitch_deg, fov_deg=fov_deg)
     aspect = aspect or constants.WINDOW_SIZE[0] / constants.WINDOW_SIZE[1]
-    b = scene.bounds
+    full = scene.bounds
+    b = geometry_bounds(scene)
     radius = max(float(np.linalg.norm(b[1] - b[0])) / 2.0, 1e-3)
-    camera = OrbitCamera(target=tuple(float(v) for v in b.mean(axis=0)), fov_deg=fov_deg, radius=radius)
+    extent = float(np.linalg.norm(full[1] - full[0])) / 2.0
+    camera = OrbitCamera(target=tuple(float(v) for v in b.mean(axis=0)), fov_deg=fov_deg, radius=radius,
+                         extent=extent if extent > radius else None)
     corners = np.array([[x, y, z, 1.0] for x in b[:, 0] for y in b[:, 1] for z in b[:, 2]])
 
     def fits(distance: float) -> bool:

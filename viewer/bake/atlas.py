@@ -370,6 +370,14 @@ def _typical_chart_texels(chart: np.ndarray, face_area: np.ndarray, density: flo
     return float(area[median] * density ** 2)
 
 
+def _useful_density(layout, chart: np.ndarray, face_area: np.ndarray, resolution: int, padding: int):
+    """(density, side): the density the refusals name (one texel per metre, or more where the
+    typical chart would still get under MIN_USEFUL_TEXELS) and the atlas side that fits it."""
+    typical_area = _typical_chart_texels(chart, face_area, 1.0)  # square metres
+    target = max(1.0, float(np.sqrt(MIN_USEFUL_TEXELS / max(typical_area, 1e-300))))
+    return target, int(layout.pack(target, resolution, padding)[0])
+
+
 def build_atlas(scene, resolution: int, padding: int = constants.ATLAS_PADDING, lightmap_uv: str = "auto",
                 scale_patterns=()) -> Atlas:
     if resolution < 8:
@@ -403,6 +411,7 @@ def build_atlas(scene, resolution: int, padding: int = constants.ATLAS_PADDING, 
         raise UserError(f"scene {scene.name!r} has no surface area")
     # First guess: the density at which the scene's (scaled) area fills half the atlas.
     first = resolution * np.sqrt(0.5 / area)
+    face_area = scene.face_areas * scales[scene.face_object] ** 2
     last = {}  # the latest pack: the search's last try is the lowest density when nothing fits
 
     def pack(d):
@@ -413,17 +422,18 @@ def build_atlas(scene, resolution: int, padding: int = constants.ATLAS_PADDING, 
     if best is None:
         lowest = first * MIN_DENSITY_FACTOR
         smallest = last["result"] if last.get("density") == lowest else layout.pack(lowest, resolution, padding)
+        # the resolution named is one that fits and is also of use (the check below)
+        _, side = _useful_density(layout, smallest[2], face_area, resolution, padding)
         raise UserError(f"the {smallest[3]:,} lightmap charts of scene {scene.name!r} do not fit a "
                         f"{resolution} x {resolution} atlas with {padding} texel{'s' if padding != 1 else ''} of "
-                        f"padding even at the lowest texel density; use --resolution {smallest[0]} or more")
+                        f"padding even at the lowest texel density; use --resolution {max(smallest[0], side)} or more")
     density, uv_texels, chart, count = best
     if (chart < 0).any():
         raise RuntimeError("a triangle got no chart")
-    typical = _typical_chart_texels(chart, scene.face_areas * scales[scene.face_object] ** 2, density)
+    typical = _typical_chart_texels(chart, face_area, density)
     if typical < MIN_USEFUL_TEXELS:
         # the charts shrink into their padding: a lightmap of blurred padding, silently
-        target = max(1.0, density * float(np.sqrt(MIN_USEFUL_TEXELS / max(typical, 1e-300))))
-        side = layout.pack(target, resolution, padding)[0]
+        target, side = _useful_density(layout, chart, face_area, resolution, padding)
         raise UserError(f"a {resolution} x {resolution} atlas gives scene {scene.name!r} {density:.2g} texels per "
                         f"metre, {typical:.2g} texels to a typical lightmap chart (the charts would shrink into "
                         f"their padding); use --resolution {side} or more for "

@@ -257,3 +257,23 @@ def test_an_atlas_too_small_for_any_texel_is_refused_naming_one_texel_per_metre(
     density = build_atlas(scene, side).texels_per_unit
     assert density >= 0.9  # the named resolution gives (about) one texel per metre
     assert build_atlas(scene, 32).texels_per_unit > 1.0  # and a useful atlas is not refused
+
+
+@pytest.mark.soak
+def test_a_230k_triangle_model_gets_its_atlas_in_under_30_s():
+    """The target for large models: a finely tessellated, curved 230k-triangle model (one generate
+    of it used to run for more than ten minutes, and the search made several)."""
+    import time
+
+    from tests.gltf_files import bumpy_sphere
+    from viewer.scene.model import Material, ObjectInfo, SceneBuilder
+
+    positions, faces = bumpy_sphere(230_000)
+    b = SceneBuilder("sphere", "test:sphere", up="z")
+    b.add_material(Material("grey"))
+    b.add_triangles(b.add_object(ObjectInfo("sphere", "sphere")), 0, positions, faces)
+    scene = b.build()
+    start = time.perf_counter()
+    atlas = build_atlas(scene, 1024)
+    assert time.perf_counter() - start < 30
+    assert len(scene.faces) > 220_000 and atlas.texels_per_unit > 0 and (atlas.chart >= 0).all()

@@ -8,8 +8,8 @@ The binding (``xatlas`` 0.0.11) offers only ``Atlas.generate``, which is ``xatla
 chart's parametric UVs before packing, and the packer's random placement starts from a fresh,
 fixed-seed generator on every call (xatlas.cpp: ``runAddChartTask`` -> ``restoreTexcoords``,
 ``pack::Atlas::m_rand``). The structures below mirror xatlas.h at the commit the binding vendors
-(f700c77); :func:`available` checks that the symbols are there, and the atlas falls back to the
-binding's ``generate`` where they are not.
+(f700c77) of the binding's known versions; :func:`available` checks the version and the symbols,
+and the atlas falls back to the binding's ``generate`` where either is not as expected.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ _SYMBOLS = {
     "pack_charts": "_ZN6xatlas10PackChartsEPNS_5AtlasENS_11PackOptionsE",
 }
 INDEX_UINT32 = 1  # xatlas::IndexFormat::UInt32
+KNOWN_VERSIONS = {"0.0.11"}  # bindings whose vendored xatlas.h the structures below match
 
 
 class _Chart(ctypes.Structure):
@@ -97,6 +98,8 @@ def _library():
         try:
             import xatlas
 
+            if getattr(xatlas, "__version__", None) not in KNOWN_VERSIONS:
+                raise ImportError("another xatlas binding: its structures may differ")
             lib = ctypes.CDLL(xatlas.__file__)
             f = {k: getattr(lib, s) for k, s in _SYMBOLS.items()}
         except (ImportError, OSError, AttributeError):

@@ -383,8 +383,8 @@ class SceneBuilder:
         fronts = len(single)
         self.warn(f"{len(flipped):,} of {fronts:,} objects ({names}) wind clockwise as seen from the side their "
                   "normals face, so dynlight bakes their other side, the inside (it looks nearly black): "
-                  "flip the winding in the file (e.g. Blender: Mesh > Normals > Recalculate Outside, then "
-                  "export again) or make their materials double-sided")
+                  "flip their faces in the file (e.g. Blender: Mesh > Normals > Flip, or Recalculate Outside "
+                  "for a closed mesh, then export again) or make their materials double-sided")
 
     @property
     def source_label(self) -> str:

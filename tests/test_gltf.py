@@ -426,7 +426,8 @@ def instanced_boxes(path, rotation_component=FLOAT, counts=(3, 3, 3), node_trans
             "indices": g.accessor(faces.reshape(-1), kind="SCALAR", component=5125)}
     t = np.array([[0.0, 0.0, 0.0], [5.0, 1.0, 0.0], [0.0, 0.0, -7.0]], np.float32)
     half = np.sqrt(0.5)
-    q = np.array([[0.0, 0.0, 0.0, 1.0], [0.0, half, 0.0, half], [half, 0.0, 0.0, half]], np.float32)  # 0, 90 about y, 90 about x
+    # no turn, 90 degrees about y, 90 degrees about x
+    q = np.array([[0.0, 0.0, 0.0, 1.0], [0.0, half, 0.0, half], [half, 0.0, 0.0, half]], np.float32)
     s = np.array([[1.0, 1.0, 1.0], [2.0, 1.0, 1.0], [1.0, 3.0, 1.0]], np.float32)
     if rotation_component == FLOAT:
         q_acc = g.accessor(q[:counts[1]], kind="VEC4")

@@ -371,11 +371,11 @@ def _typical_chart_texels(chart: np.ndarray, face_area: np.ndarray, density: flo
 
 
 def _useful_density(layout, chart: np.ndarray, face_area: np.ndarray, resolution: int, padding: int):
-    """(density, side): the density the refusals name (one texel per metre, or more where the
-    typical chart would still get under MIN_USEFUL_TEXELS) and the atlas side that fits it."""
+    """(density, pack): the least useful density (one texel per metre, or more where the typical
+    chart would still get under MIN_USEFUL_TEXELS texels) and the layout at it (side first)."""
     typical_area = _typical_chart_texels(chart, face_area, 1.0)  # square metres
     target = max(1.0, float(np.sqrt(MIN_USEFUL_TEXELS / max(typical_area, 1e-300))))
-    return target, int(layout.pack(target, resolution, padding)[0])
+    return target, layout.pack(target, resolution, padding)
 
 
 def build_atlas(scene, resolution: int, padding: int = constants.ATLAS_PADDING, lightmap_uv: str = "auto",
@@ -423,21 +423,23 @@ def build_atlas(scene, resolution: int, padding: int = constants.ATLAS_PADDING, 
         lowest = first * MIN_DENSITY_FACTOR
         smallest = last["result"] if last.get("density") == lowest else layout.pack(lowest, resolution, padding)
         # the resolution named is one that fits and is also of use (the check below)
-        _, side = _useful_density(layout, smallest[2], face_area, resolution, padding)
+        side = _useful_density(layout, smallest[2], face_area, resolution, padding)[1][0]
         raise UserError(f"the {smallest[3]:,} lightmap charts of scene {scene.name!r} do not fit a "
                         f"{resolution} x {resolution} atlas with {padding} texel{'s' if padding != 1 else ''} of "
                         f"padding even at the lowest texel density; use --resolution {max(smallest[0], side)} or more")
     density, uv_texels, chart, count = best
-    if (chart < 0).any():
-        raise RuntimeError("a triangle got no chart")
     typical = _typical_chart_texels(chart, face_area, density)
     if typical < MIN_USEFUL_TEXELS:
-        # the charts shrink into their padding: a lightmap of blurred padding, silently
-        target, side = _useful_density(layout, chart, face_area, resolution, padding)
-        raise UserError(f"a {resolution} x {resolution} atlas gives scene {scene.name!r} {density:.2g} texels per "
-                        f"metre, {typical:.2g} texels to a typical lightmap chart (the charts would shrink into "
-                        f"their padding); use --resolution {side} or more for "
-                        + ("one texel per metre" if target == 1.0 else f"{target:.3g} texels per metre"))
+        # the charts would shrink into their padding (a lightmap of blurred padding, silently)
+        target, useful = _useful_density(layout, chart, face_area, resolution, padding)
+        if useful[0] > resolution:
+            raise UserError(f"a {resolution} x {resolution} atlas gives scene {scene.name!r} {density:.2g} texels "
+                            f"per metre, {typical:.2g} texels to a typical lightmap chart (the charts would shrink "
+                            f"into their padding); use --resolution {useful[0]} or more for "
+                            + ("one texel per metre" if target == 1.0 else f"{target:.3g} texels per metre"))
+        density, (uv_texels, chart, count) = target, useful[1:]  # the search stopped short of this fit
+    if (chart < 0).any():
+        raise RuntimeError("a triangle got no chart")
     return Atlas(resolution=resolution, uv=(uv_texels / resolution).astype(np.float32), chart=chart,
                  texels_per_unit=float(density), chart_count=int(count), object_scale=scales, uv_source=uv_source,
                  notes=notes)

@@ -35,7 +35,7 @@ from urllib.parse import unquote, unquote_to_bytes
 
 import numpy as np
 
-from viewer.errors import UserError
+from viewer.errors import UserError, first_line
 from viewer.scene.format import SceneFormat
 from viewer.scene.model import Material, ObjectInfo, SceneBuilder, SceneImage, TextureRef, LIGHTMAP_SCALE_RANGE
 
@@ -374,7 +374,7 @@ class _Loader:
         except FileNotFoundError:
             self.image_errors[index] = f"image {label!r} is missing"
         except Exception as exc:  # noqa: BLE001 - an unreadable image only loses its texture
-            reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+            reason = first_line(exc)
             self.image_errors[index] = f"image {label!r} cannot be read ({reason})"
         self.image_index[index] = result
         return result

@@ -66,7 +66,7 @@ def test_a_bake_into_the_cache_sweeps_stale_temporary_files(cache_at):
     from viewer.scene import load_scene
 
     stale = fake_entry(cache_at, ".bake-old.npz.q1w2e3.tmp", 10, 7200)
-    cache.load_or_bake(load_scene("thesis-room"), BakeSettings(resolution=16, samples=2), progress=False,
+    cache.load_or_bake(load_scene("thesis-room"), BakeSettings(resolution=32, samples=2), progress=False,
                        log=lambda *a: None)
     assert not stale.exists()
 
@@ -103,12 +103,12 @@ def test_a_bake_into_a_full_cache_evicts_the_oldest_and_keeps_its_own(cache_at, 
 
     monkeypatch.setenv("DYNLIGHT_CACHE_MAX_GB", str(1e6 / 1e9))  # 1 MB: room for the new bake only
     old = fake_entry(cache_at, "bake-old-16-2-0000.npz", 999_000, 3600)
-    path, _, _ = cache.load_or_bake(load_scene("thesis-room"), BakeSettings(resolution=16, samples=2),
+    path, _, _ = cache.load_or_bake(load_scene("thesis-room"), BakeSettings(resolution=32, samples=2),
                                     progress=False, log=lambda *a: None)
     assert path.exists() and not old.exists()
     # using the cached file touches it
     os.utime(path, (time.time() - 3600,) * 2)
-    cache.load_or_bake(load_scene("thesis-room"), BakeSettings(resolution=16, samples=2), progress=False,
+    cache.load_or_bake(load_scene("thesis-room"), BakeSettings(resolution=32, samples=2), progress=False,
                        log=lambda *a: None)
     assert time.time() - path.stat().st_mtime < 60
 

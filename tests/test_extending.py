@@ -1,6 +1,6 @@
 """A new kind of light or render mode is one class plus its registration, picked up everywhere it
 should be (docs/extending.md; the scene formats' and codecs' own throwaway ones are in
-tests/test_scene_formats.py and tests/test_cli_types.py)."""
+tests/scene/test_formats.py and tests/cli/test_types.py)."""
 
 from __future__ import annotations
 
@@ -37,7 +37,7 @@ def test_every_bake_file_so_far_reads_as_the_sun(small_bake):
 
 
 def test_a_new_render_mode_is_one_class_and_its_registration(renderer, ctx):
-    from tests.test_modes import shot
+    from tests.render.test_modes import shot
     from viewer.cli import types
     from viewer.render import modes
     from viewer.render.modes.base import MODES, register

@@ -90,7 +90,7 @@ def test_shadowmap_takes_the_bake_files_colours(small_bake, gl_context, ctx):
     """Every mode reads the light from the bake's meta: a bake with a dimmer sun and a redder sky
     is drawn dimmer and redder by the shadow-map baseline too (it once read the constants)."""
     from tests.conftest import make_view_data
-    from tests.test_modes import shot
+    from tests.render.test_modes import shot
     from viewer.render.renderer import Renderer
 
     meta, arrays = small_bake

@@ -11,7 +11,7 @@ import pytest
 
 from tests.conftest import REQUIRE_GL, ROOT, skip_or_fail
 
-GL_TEST = "tests/test_glsl.py::test_srgb_glsl_matches_python"  # the session's EGL context, no bake
+GL_TEST = "tests/render/test_glsl.py::test_srgb_glsl_matches_python"  # the session's EGL context, no bake
 WINDOW_TEST = "tests/test_window.py"
 
 

@@ -1,5 +1,5 @@
 // DCT-III weight of coefficient k at fractional sample index x of n samples.
-// Mirrors viewer/codec/dct.py weights(); tests/test_glsl.py checks they agree.
+// Mirrors viewer/codec/dct.py weights(); tests/render/test_glsl.py checks they agree.
 // The thesis's listing (section 4.6) used cos(2 (index + 1) k pi / (2 N)) and pi = 3.1415:
 // a half-sample shift (ERRATA 4). This is the DCT-III.
 const float DCT_PI = 3.14159265358979323846;

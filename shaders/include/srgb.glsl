@@ -1,5 +1,5 @@
 // sRGB transfer curve (IEC 61966-2-1), the encoding of the baked samples ("srgb8").
-// Mirrors viewer/color.py (srgb_eotf, srgb_oetf); tests/test_glsl.py checks they agree.
+// Mirrors viewer/color.py (srgb_eotf, srgb_oetf); tests/render/test_glsl.py checks they agree.
 
 float srgb_eotf(float v) {  // encoded [0, 1] -> linear [0, 1]
     v = clamp(v, 0.0, 1.0);

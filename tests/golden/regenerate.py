@@ -1,4 +1,4 @@
-"""Regenerate the golden images of tests/test_golden.py.
+"""Regenerate the golden images of tests/render/test_golden.py.
 
     python tests/golden/regenerate.py
 
@@ -15,7 +15,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent.parent))
 
-# (file name, mode, phase): shared with tests/test_golden.py
+# (file name, mode, phase): shared with tests/render/test_golden.py
 CASES = [
     ("lerp-0.35.png", "lerp", 0.35),
     ("gpu-idct-fast-0.35.png", "gpu-idct/fast", 0.35),

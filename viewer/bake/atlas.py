@@ -14,7 +14,7 @@ xatlas charts elsewhere, and a texel density (texels per metre) searched to fill
 * **Padding**: what bilinear filtering needs and no more. xatlas keeps ``padding`` texels
   around each chart's bilinear footprint (the texels a bilinear fetch anywhere on the chart
   reads), so the footprints of two charts are 2 x padding texels apart and, after dilation from
-  the nearest covered texel, a fetch never reads another chart (tests/test_atlas_gbuffer.py).
+  the nearest covered texel, a fetch never reads another chart (tests/bake/test_atlas.py).
   The 5x5 blur is applied within each chart (viewer/codec/prefilter.py) and needs no padding.
 * **Bounded search**: at most ``MAX_PACKS`` packs; where even the smallest density cannot fit
   the charts, a one-line error names the smallest resolution that would. xatlas computes the

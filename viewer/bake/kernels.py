@@ -7,7 +7,7 @@ barycentrics to its lightmap texel and that texel's row. In numpy those are some
 over the block (each 0.1 to 4 ns a ray; 17 ns a ray in all on thesis-room, against 60 ns inside
 Embree), in one loop a few ns. The arithmetic is numpy's, operation for operation, in float32
 (numba contracts no multiply-add into an FMA without fastmath): the results are bit for bit those
-of the numpy mapping (tests/test_bounce.py compares them with a plain numpy version).
+of the numpy mapping (tests/bake/test_bounce.py compares them with a plain numpy version).
 
 Compiled on first use and kept in numba's cache (``cache=True``: next to this file, or numba's
 user-wide cache where this folder cannot be written); the tracing processes load it when they

@@ -206,7 +206,7 @@ def bounds_section(report: dict) -> list[str]:
             "messages hold those numbers): frame times without per-pass `ctx.finish()` drains, which make a "
             "tiling rasterizer write the cleared target to memory and read it back; keyframes as RGBA8 lightmaps, "
             "which llvmpipe filters in fixed point, faster than RGB10_A2 or half floats, within the codec's own "
-            "error of an exact rebuild (tests/test_keyframes.py bounds it); the sigmoid compiled in, not behind a "
+            "error of an exact rebuild (tests/render/test_keyframes.py bounds it); the sigmoid compiled in, not behind a "
             "uniform branch; BLAS limited to one thread during rebuilds (idle OpenBLAS threads spun and stole "
             "the rasterizer's cores); one keyframe per sample interval instead of two; an indexed mesh.",
             "* **tried and dropped**: the sigmoid per texel before the bilinear filter (then 8-bit keyframes could "

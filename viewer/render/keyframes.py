@@ -11,7 +11,7 @@ once, in full.
 
 The mix differs from an exact rebuild at the frame's phase by the interpolation error of the
 band-limited DCT signal over one spacing, plus the keyframes' 8-bit rounding; tests check it
-stays inside the codec's own error (tests/test_keyframes.py, and on screen tests/test_modes.py).
+stays inside the codec's own error (tests/render/test_keyframes.py, and on screen tests/render/test_modes.py).
 
 Keyframe indices run 0 .. M with M = 1 / spacing: index M is phase 1.0, evaluated at sample
 index N (the DCT's mirrored continuation past the last sample), so frames in the last interval

@@ -73,7 +73,7 @@ def smooth_rows(codes, sky, table, tiles, lo, step, sky_rgb, row0, row1, out, sc
 
 
 def smooth_reference(codes, sky, table, tiles, lo, step, sky_rgb) -> np.ndarray:
-    """``smooth_rows`` in numpy for every row, (H, W, 3) uint8 (tests/test_sunvis_codec.py)."""
+    """``smooth_rows`` in numpy for every row, (H, W, 3) uint8 (tests/codec/test_sunvis.py)."""
     k, h, n = codes.shape
     w = n // 3
     ty, tx = (np.arange(h) * tiles) // h, (np.arange(w) * tiles) // w

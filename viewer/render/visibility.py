@@ -14,7 +14,7 @@ not begun, and only the interval's own ramps move. ``VisibilityTrack`` keeps
   uploads (``levels``: see ``visibility_levels``);
 
 and at each phase rewrites only the texels whose ramps overlap the interval, evaluated exactly as
-``transitions.sun_visibility_at`` does (tests/test_visibility.py compares them at every texel).
+``transitions.sun_visibility_at`` does (tests/render/test_visibility.py compares them at every texel).
 The rows it touched are reported, so an upload can be limited to them.
 """
 

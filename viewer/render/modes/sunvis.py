@@ -4,7 +4,7 @@ exact phase, in three parts, each where it is cheapest:
 * the **smooth part** (the sky and the bounce light) as keyframes, like `pca`: RGBA8 lightmaps at
   keyframe phases, a band of rows rebuilt per frame (viewer/render/keyframes.py), that the scene
   pass mixes around the phase. Both vary slowly; one keyframe per sample interval adds < 0.1
-  codes (tests/test_sunvis_codec.py);
+  codes (tests/codec/test_sunvis.py);
 * **V_sun** at the frame's exact phase, in the alpha channel of the keyframe the scene pass reads
   first, so that one fetch gives both (a separate texture cost a fetch, about 5 ms a frame at
   1920x1080 on llvmpipe): on the CPU (viewer/render/visibility.py) only the texels whose visibility
@@ -28,7 +28,7 @@ rasterizer, the second on a hardware GL):
   cost about 6 ms however few rows it touched, where the uploads cost nothing measurable;
 * **on the GPU**: a full-screen pass (shaders/sunvis_smooth.glsl) renders the smooth part, and V's
   rows are uploaded to an R8 texture and copied into the alpha (shaders/sunvis_visibility.glsl).
-  Both are the same sums (tests/test_sunvis_codec.py compares them, and each with the reference).
+  Both are the same sums (tests/codec/test_sunvis.py compares them, and each with the reference).
 
 The encoding is made (and cached) on first use of the mode. No blur, no sigmoid (as `lerp`).
 ``texel_lightmap(phase)`` evaluates the same sum at texel centres with the texel normals (shaders/

@@ -389,7 +389,7 @@ def test_the_cache_keeps_a_bake_that_does_not_fit_now(tmp_path, monkeypatch):
     from viewer.scene import load_scene
 
     monkeypatch.setenv("DYNLIGHT_CACHE_DIR", str(tmp_path))
-    scene, settings = load_scene("thesis-room"), BakeSettings(resolution=16, samples=2)
+    scene, settings = load_scene("thesis-room"), BakeSettings(resolution=32, samples=2)
     path, _, _ = cache.load_or_bake(scene, settings, progress=False, log=lambda *a: None)
     monkeypatch.setenv("DYNLIGHT_MEMORY_GB", "1e-6")  # reading it does not fit: an error, not a "corrupt" file
     with pytest.raises(MemoryBudgetError):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from tests.gltf_files import RawGltf, quad_xz
-from tests.test_bounce import _inward, _point_to_parallel_rectangle, _scene
+from tests.bake.test_bounce import _inward, _point_to_parallel_rectangle, _scene
 from viewer import constants
 from viewer.bake import BakeSettings, bake
 from viewer.errors import UserError

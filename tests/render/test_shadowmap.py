@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.test_modes import shot
+from tests.render.test_modes import shot
 from viewer.render.camera import top_down_camera
 from viewer.scene import builtin_scene
 from viewer.scene.builtin import thesis_room_objects

@@ -45,7 +45,7 @@ def test_lerp_equals_nearest_at_a_baked_sample(renderer, ctx, i):
 @pytest.mark.parametrize("keyframe", [3, 8, 13])
 def test_cpu_and_both_gpu_idct_agree(renderer, ctx, keyframe, blur, sigmoid):
     # at keyframe phases the amortized modes show an exact rebuild (between keyframes they mix
-    # two: tests/test_keyframes.py bounds that error)
+    # two: tests/render/test_keyframes.py bounds that error)
     phase = keyframe / (renderer.data.samples * KEYFRAMES_PER_SAMPLE)
     images = {m: shot(renderer, m, ctx, phase=phase, blur=blur, sigmoid=sigmoid)[0]
               for m in ("cpu-idct", "gpu-idct/fast", "gpu-idct/thesis")}

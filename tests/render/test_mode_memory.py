@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.test_modes import shot
+from tests.render.test_modes import shot
 from viewer import constants
 from viewer.render import renderer as renderer_module
 from viewer.render.modes import MODE_ORDER

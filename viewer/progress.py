@@ -53,7 +53,8 @@ class StagedProgress:
 
     def _advance(self, amount: float) -> None:
         self.done += amount
-        self._bar.update(amount)
+        # never past the end in the bar (the stages' shares add up to the total up to rounding)
+        self._bar.update(max(0.0, min(amount, self._bar.total - self._bar.n)))
 
     def close(self) -> None:
         self._bar.close()

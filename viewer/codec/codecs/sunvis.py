@@ -153,17 +153,26 @@ class SunvisCodec(TemporalCodec):
         vis = transitions.load(bake_meta, bake_arrays, "the bake")
         normal = bake_arrays["normal"].reshape(-1, 3).astype(np.float32)
         sky = bake_arrays["sky_visibility"].reshape(-1).astype(np.float32)
-        rest = np.empty((n, h * w, 3), np.float32)
-        for i in range(n):  # the rest at each sample: the sample's linear light minus the analytic terms
+        covered = bake_arrays["mask"].reshape(-1).astype(bool)
+
+        def rest_at(i):  # the rest at sample i: the sample's linear light minus the analytic terms
             phase = i / n
             v = transitions.sun_visibility_at(vis, phase).reshape(-1)
-            rest[i] = decode_u8(samples[i].reshape(-1, 3)) - analytic(consts, normal, sky, v, phase)
-        covered = bake_arrays["mask"].reshape(-1).astype(bool)
-        lo = rest[:, covered].min(axis=(0, 1)) if covered.any() else np.zeros(3, np.float32)
-        hi = rest[:, covered].max(axis=(0, 1)) if covered.any() else np.ones(3, np.float32)
+            return decode_u8(samples[i].reshape(-1, 3)) - analytic(consts, normal, sky, v, phase)
+
+        # two passes over the samples, the rest of one sample in memory at a time (all of it as
+        # float32 would be 12 bytes a texel and sample: 1.5 GiB at 1024^2 x 128): its range, then its codes
+        lo, hi = np.full(3, np.inf, np.float32), np.full(3, -np.inf, np.float32)
+        if covered.any():
+            for i in range(n):
+                r = rest_at(i)[covered]
+                lo, hi = np.minimum(lo, r.min(axis=0)), np.maximum(hi, r.max(axis=0))
+        else:
+            lo, hi = np.zeros(3, np.float32), np.ones(3, np.float32)
         hi = np.where(hi > lo, hi, lo + 1e-6).astype(np.float32)
-        codes = np.clip(np.rint((rest - lo) / (hi - lo) * np.float32(pca.LEVELS)), 0, pca.LEVELS).astype(np.uint8)
-        del rest
+        codes = np.empty((n, h * w, 3), np.uint8)
+        for i in range(n):
+            codes[i] = np.clip(np.rint((rest_at(i) - lo) / (hi - lo) * np.float32(pca.LEVELS)), 0, pca.LEVELS)
         fitted = pca.fit(codes.reshape(n, h, w, 3), bake_arrays["mask"], options["K"], options["tiles"])
         if progress is not None:
             progress(h)

@@ -10,29 +10,16 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import dataclass
-
 import numpy as np
 
 from viewer.bake import stages
 from viewer.bake.bakefile import write_bake  # noqa: F401 (the package's face)
 from viewer.bake.parallel import POOL_MIN_RAYS, TracePool
-from viewer.bake.settings import BakeSettings, BakeStats  # noqa: F401 (the package's face)
+from viewer.bake.settings import BakeResult, BakeSettings, BakeStats  # noqa: F401 (the package's face)
 from viewer.errors import UserError
 from viewer.light import sample_phases
 from viewer.progress import StagedProgress
 from viewer.threads import cores
-
-
-@dataclass
-class BakeResult:
-    meta: dict
-    arrays: dict[str, np.ndarray]
-    stats: BakeStats
-    indirect_mean: np.ndarray | None = None  # (H, W, 3) float32 the bounce light's mean over the cycle
-    #                                          (linear, dilated; not written to the file); None: no bounces
-    emission: np.ndarray | None = None  # (H, W, 3) float32 G_emit, the irradiance from emitters before
-    #                                     bounces (linear, dilated; not written); None: nothing emits
 
 
 def _check_materials(scene) -> None:

@@ -222,44 +222,72 @@ def build_operator(result: dict, rays: int, texels: np.ndarray, chart: np.ndarra
                   rays=t * rays, seconds=time.perf_counter() - t0)
 
 
-def bounce_coefficients(gather: Gather, c0: np.ndarray, albedo: np.ndarray, bounces: int, progress=None):
-    """X_1 = T (rho C0), X_{b+1} = T (rho X_b); returns (sum_b X_b, [X_b DC energy per bounce]).
+def _csr_kernel():
+    """scipy's own CSR x dense kernel (``csr_matvecs``: Y += A X over a block of rows, the GIL released),
+    or None where this scipy lacks it. A row block's product through it is the same sums in the same
+    order as ``A @ X``, without the copy of the block's rows that slicing makes nor a result to copy
+    (together about 0.8 GB at 1024^2, the bake's peak)."""
+    try:
+        from scipy.sparse import _sparsetools
+    except ImportError:
+        return None
+    return getattr(_sparsetools, "csr_matvecs", None)
 
-    c0 (T, 3, K) float32 coefficient layers of E0, *consumed*: its buffer holds rho X_b as the bounces
-    go (no temporary of that size per bounce); albedo (T, 3)."""
+
+def bounce_coefficients(gather: Gather, c0: np.ndarray, albedo: np.ndarray, bounces: int, progress=None):
+    """X_1 = T (rho C0), X_{b+1} = T (rho X_b); returns (sum_b X_b, [X_b DC energy per bounce], C0's DC
+    energy).
+
+    c0 (T, 3, K) float32 coefficient layers of E0; pass it without keeping a reference (it is let go
+    after the first bounce, so that three arrays of its size are held, not four); albedo (T, 3)."""
     from concurrent.futures import ThreadPoolExecutor
 
     from viewer.threads import cores
 
     t, c, k = c0.shape
     rho = albedo.astype(np.float32)[:, :, None]
-    scaled = c0  # rho X_b, in c0's buffer
-    x = None  # X_b, written by the product (its buffer reused from the second bounce on)
+    direct_energy = float(c0[:, :, 0].sum(dtype=np.float64))
     total = np.zeros_like(c0)
+    scaled = np.empty((t, c, k), np.float32)  # rho X_b, C-ordered: the product reads it as (T, 3 K)
+    np.multiply(rho, c0, out=scaled)
+    del c0
+    x = np.empty((t, c, k), np.float32)  # X_b, C-ordered: the product writes it as (T, 3 K)
     energy = []
     # scipy's sparse product releases the GIL: row blocks of T on threads (measured 1.65x on 2 cores)
     parts = max(1, min(cores(), t // 4096))
     bounds = np.linspace(0, t, parts + 1).astype(int)
-    blocks = [gather.operator[a:b] for a, b in zip(bounds[:-1], bounds[1:])] if parts > 1 else []
     pool = ThreadPoolExecutor(parts) if parts > 1 else None
+    kernel = _csr_kernel()
+    blocks = [] if kernel is not None or parts == 1 else [gather.operator[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
 
     def apply(source, out):
-        if pool is None:
+        """out = T @ source, (t, c k) float32, written in place."""
+        if kernel is not None:  # scipy's CSR kernel on each block's rows: no copy of the operator or the result
+            op, width, flat_in, flat_out = gather.operator, source.shape[1], source.reshape(-1), out.reshape(-1)
+            out[...] = 0.0  # the kernel adds into its output
+
+            def one(i):
+                a, b = bounds[i], bounds[i + 1]
+                kernel(int(b - a), op.shape[1], width, op.indptr[a:b + 1], op.indices, op.data, flat_in,
+                       flat_out[a * width:b * width])
+        elif pool is None:
             out[...] = gather.operator @ source
             return out
+        else:
+            def one(i):
+                out[bounds[i]:bounds[i + 1]] = blocks[i] @ source
 
-        def one(i):
-            out[bounds[i]:bounds[i + 1]] = blocks[i] @ source
-
-        list(pool.map(one, range(parts)))
+        if pool is None:
+            one(0)
+        else:
+            list(pool.map(one, range(parts)))
         return out
 
     try:
         for b in range(bounces):
-            np.multiply(rho, scaled if b == 0 else x, out=scaled)
-            if x is None:
-                x = np.empty_like(c0)
-            apply(scaled.reshape(t, c * k), x.reshape(t, c * k))
+            if b > 0:
+                np.multiply(rho, x, out=scaled)
+            apply(scaled.reshape(t, c * k), x.reshape(t, c * k))  # views: both are C-ordered
             if gather.invalid.any():  # texels inside geometry take the light of a valid texel of their chart
                 bad = np.flatnonzero(gather.invalid)
                 x[bad] = x[gather.fill[bad]]
@@ -270,7 +298,7 @@ def bounce_coefficients(gather: Gather, c0: np.ndarray, albedo: np.ndarray, boun
     finally:
         if pool is not None:
             pool.shutdown()
-    return total, energy
+    return total, energy, direct_energy
 
 
 @dataclass

@@ -382,17 +382,16 @@ def bounces_stage(settings: BakeSettings, light: SunLight, surface: Surface, ord
     res, n = settings.resolution, settings.samples
     t0 = time.perf_counter()
     keep = min(constants.BOUNCE_COEFFS, n)
-    c0 = bounce.direct_coefficients(direct, sky_rows, emission, phases, light, keep)
-    direct_energy = float(c0[:, :, 0].sum(dtype=np.float64))
     bar.total = settings.bounces
-    indirect, energy = bounce.bounce_coefficients(operator, c0, surface.albedo[order.order], settings.bounces,
-                                                  progress=bar.update)  # consumes c0
+    # C0 passed without a name here, so that it is let go after the first bounce
+    indirect, energy, direct_energy = bounce.bounce_coefficients(
+        operator, bounce.direct_coefficients(direct, sky_rows, emission, phases, light, keep),
+        surface.albedo[order.order], settings.bounces, progress=bar.update)
     total = direct_energy + sum(energy)
     info = {"bounce_coeffs": keep, "denoise_box": constants.BOUNCE_BLUR, "straddling_texels": guide.straddling,
             "closed_links": guide.closed_links,
             "energy_fractions": [e / total if total > 0 else 0.0 for e in energy],
             "direct_fraction": direct_energy / total if total > 0 else 1.0}
-    del c0
     indirect = bounce.denoise(indirect, order.texel_index, surface.texel_chart.reshape(res, res), constants.BOUNCE_BLUR,
                               guide)
     if guide is not None and operator.invalid.any():  # left out of the denoise: filled after it

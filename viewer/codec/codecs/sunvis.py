@@ -109,7 +109,7 @@ class SunvisDecoded(PerPhaseDecoded):
 
 class SunvisCodec(TemporalCodec):
     name = "sunvis"
-    version = 1
+    version = 2
     transform = "sun-visibility+pca-rest"
     rule = "per-texel"
     needs = ("samples", "mask", "uv", "normal", "sky_visibility", *TRANSITION_KEYS)
@@ -155,10 +155,26 @@ class SunvisCodec(TemporalCodec):
         sky = bake_arrays["sky_visibility"].reshape(-1).astype(np.float32)
         covered = bake_arrays["mask"].reshape(-1).astype(bool)
 
-        def rest_at(i):  # the rest at sample i: the sample's linear light minus the analytic terms
+        def raw_rest_at(i):  # the sample's linear light minus the analytic terms, and where it is clipped
             phase = i / n
             v = transitions.sun_visibility_at(vis, phase).reshape(-1)
-            return decode_u8(samples[i].reshape(-1, 3)) - analytic(consts, normal, sky, v, phase)
+            codes = samples[i].reshape(-1, 3)
+            return decode_u8(codes) - analytic(consts, normal, sky, v, phase), codes == VALUE_RANGE[1]
+
+        # A sample clipped at code 255 holds at least 1.0 linear, so its raw rest 1 - analytic is
+        # only a lower bound, and it falls wherever the sun comes in: a moving shadow edge on a
+        # surface that the sun plus the rest overexposes (the Cornell box under its lamp). Coding
+        # that edge into the smooth rest leaves a dark line between samples, where V_sun has moved
+        # on and the rest has not. A clipped sample's rest is instead the texel's largest raw rest
+        # (per channel): still at least the bound, so the sum still clips to 1.0 at that sample, and
+        # constant over the clipped run, so that the rest holds no edge there.
+        ceiling = np.full((h * w, 3), -np.inf, np.float32)
+        for i in range(n):
+            np.maximum(ceiling, raw_rest_at(i)[0], out=ceiling)
+
+        def rest_at(i):  # the rest at sample i: exact where the sample is not clipped
+            r, clipped = raw_rest_at(i)
+            return np.where(clipped, ceiling, r)
 
         # two passes over the samples, the rest of one sample in memory at a time (all of it as
         # float32 would be 12 bytes a texel and sample: 1.5 GiB at 1024^2 x 128): its range, then its codes

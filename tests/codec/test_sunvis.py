@@ -281,3 +281,37 @@ def test_a_cached_encoding_is_served_without_reading_the_bake_again(tmp_path, mo
     data.bake._reload = read_back
     meta, arrays = data.encoding("sunvis")
     assert meta["N"] == 4 and arrays["rest_coeffs"].shape[0] == meta["K"]
+
+
+def test_no_dark_line_where_the_samples_are_clipped():
+    """The Cornell box's short box top: its lamp and the sun overexpose it (every sample clipped at
+    code 255) while the tall box's shadow moves across it. A clipped sample only bounds the rest
+    from below; coded as 1 - analytic, the rest held the shadow's edge, and between samples, where
+    V_sun had moved on, the sum fell below 1 along a moving line. The truth (the same bake at 4 x the
+    rate) is clipped there at every phase, so sunvis must be too."""
+    from viewer.bake import BakeSettings, bake
+    from viewer.scene import load_scene
+    from tests.conftest import ROOT
+
+    scene = load_scene(str(ROOT / "assets" / "levels" / "cornell-box" / "CornellBox.glb"), warn=lambda line: None)
+    n, factor = 16, 4
+    base = bake(scene, BakeSettings(resolution=64, samples=n, bounces=0), progress=False)
+    truth = bake(scene, BakeSettings(resolution=64, samples=n * factor, bounces=0), progress=False)
+    decoded = _decoded(base)
+    covered = base.arrays["mask"].reshape(-1).astype(bool)
+    samples = base.arrays["samples"].reshape(n, -1, 3)
+    clipped_at = samples.min(axis=2) == 255  # (N, T) clipped in every channel
+    assert clipped_at[:, covered].mean() > 0.05  # the premise: a good share of the box is overexposed
+    dark = 0
+    for j in range(n * factor):
+        if j % factor == 0:
+            continue
+        i = j // factor
+        # clipped at both neighbouring samples and in the truth between them
+        held = covered & clipped_at[i] & clipped_at[(i + 1) % n] & (truth.arrays["samples"][j].reshape(-1, 3).min(axis=1) == 255)
+        out = decoded.expand(j / (n * factor)).reshape(-1, 3)
+        dark += int((held & (out.min(axis=1) < 235)).sum())
+    assert dark == 0
+    for i in range(n):  # and at the bake's own phases it still gives the samples back
+        out = decoded.expand(i / n).reshape(-1, 3)
+        assert np.abs(out[covered] - samples[i][covered]).max() < 16

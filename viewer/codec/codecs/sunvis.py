@@ -136,7 +136,7 @@ class SunvisCodec(TemporalCodec):
 
     def memory_bytes(self, n, h, w, options):
         texels = h * w
-        return 150 * 2**20 + texels * (3 * n + 45) + texels * 3 * n * 6 + texels * 3 * options["K"] * 5
+        return 150 * 2**20 + texels * (3 * n + 57) + texels * 3 * n * 6 + texels * 3 * options["K"] * 5
 
     def encode(self, bake_meta, bake_arrays, options, progress=None):
         from viewer.signal import transitions

@@ -42,7 +42,7 @@ def test_main_job_without_a_display_renders_every_mode_headless(tmp_path):
     names = sorted(p.name for p in (tmp_path / "cache").iterdir())
     assert len(names) == 5 and names[0].endswith("-dct-v1-k4-affine8-blur5.npz")
     assert names[1].endswith("-dct-v1-k4-affine8-none.npz") and names[2].endswith("-pca-v1-k4-t32.npz")
-    assert names[3].endswith("-sunvis-v1-k4-t64.npz")
+    assert names[3].endswith("-sunvis-v2-k4-t64.npz")
 
 
 def test_view_headless_frames_and_log(tmp_path):

@@ -357,3 +357,19 @@ def test_dropped_arrays_come_back_in_one_read():
     stored["b"] = np.ones(5)  # the file changed meanwhile
     with pytest.raises(UserError):
         arrays["b"]
+
+
+def test_view_prepares_the_other_modes_encodings_in_the_background(small_bake):
+    """ViewData.prepare makes the encodings asked for on a thread, one after the other; one that
+    fails is reported in a line and left for its mode (whose own request raises it then)."""
+    from tests.conftest import make_view_data
+    from viewer.render.modes import encodings_of
+
+    meta, arrays = small_bake
+    data = make_view_data(meta, arrays, keep=8)
+    needs = encodings_of(["cpu-idct", "pca"], data) + [("no-such-codec", {})]
+    lines = []
+    data.prepare(needs, log=lines.append).join(timeout=120)
+    assert ("pca", ()) in data._encodings
+    assert ("dct", tuple(sorted({"K": 8, "quantizer": "affine8", "prefilter": "blur5"}.items()))) in data._encodings
+    assert len(lines) == 1 and "no-such-codec" in lines[0] and "\n" not in lines[0]

@@ -168,21 +168,27 @@ class SunvisCodec(TemporalCodec):
         # on and the rest has not. A clipped sample's rest is instead the texel's largest raw rest
         # (per channel): still at least the bound, so the sum still clips to 1.0 at that sample, and
         # constant over the clipped run, so that the rest holds no edge there.
+        # One pass for the ceiling and, with it, the range of the rest as coded (the rest of one sample
+        # in memory at a time: all of it as float32 would be 12 bytes a texel and sample, 1.5 GiB at
+        # 1024^2 x 128): over a texel's samples the coded rest is at most its ceiling (reached where a
+        # sample is clipped, or at its largest unclipped one), and at least the smaller of its smallest
+        # unclipped rest and, where a sample is clipped, the ceiling.
         ceiling = np.full((h * w, 3), -np.inf, np.float32)
+        floor = np.full((h * w, 3), np.inf, np.float32)  # the smallest unclipped raw rest
+        any_clipped = np.zeros((h * w, 3), bool)
         for i in range(n):
-            np.maximum(ceiling, raw_rest_at(i)[0], out=ceiling)
+            r, clipped = raw_rest_at(i)
+            np.maximum(ceiling, r, out=ceiling)
+            np.minimum(floor, np.where(clipped, np.float32(np.inf), r), out=floor)
+            any_clipped |= clipped
 
         def rest_at(i):  # the rest at sample i: exact where the sample is not clipped
             r, clipped = raw_rest_at(i)
             return np.where(clipped, ceiling, r)
 
-        # two passes over the samples, the rest of one sample in memory at a time (all of it as
-        # float32 would be 12 bytes a texel and sample: 1.5 GiB at 1024^2 x 128): its range, then its codes
-        lo, hi = np.full(3, np.inf, np.float32), np.full(3, -np.inf, np.float32)
         if covered.any():
-            for i in range(n):
-                r = rest_at(i)[covered]
-                lo, hi = np.minimum(lo, r.min(axis=0)), np.maximum(hi, r.max(axis=0))
+            lo = np.where(any_clipped, np.minimum(floor, ceiling), floor)[covered].min(axis=0)
+            hi = ceiling[covered].max(axis=0)
         else:
             lo, hi = np.zeros(3, np.float32), np.ones(3, np.float32)
         hi = np.where(hi > lo, hi, lo + 1e-6).astype(np.float32)

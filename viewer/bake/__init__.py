@@ -60,9 +60,7 @@ def bake(scene, settings: BakeSettings, progress: bool = True, calibrate: bool =
         gather = settings.bounces > 0 or emits  # bounce light or emission: the sky rays find what they hit
         plain = not gather and float(settings.sky_strength) == 1.0  # E = sun + sky, encoded as it is traced
         revised = stages.stage_costs(settings, len(scene.faces), covered=len(surface.g.texels), emits=emits)
-        line.revise({k: v for k, v in revised.items()
-                     if k not in ("atlas", "texels", "write", "tracers") and not (plain and k == "encode")}
-                    | ({"encode": 0.0} if plain else {}))
+        line.revise({k: v for k, v in revised.items() if k not in ("atlas", "texels", "tracers", "write")})
         with line.stage("order"):
             order = stages.order_stage(surface)
             origins = stages.ray_origins(surface, order)

@@ -41,6 +41,7 @@ def stage_costs(settings: BakeSettings, faces: int, covered: int | None = None, 
     t = covered if covered is not None else 0.8 * texels
     n, m = settings.samples, settings.shadow_rays
     gather = settings.bounces > 0 or emits
+    plain = not gather and float(settings.sky_strength) == 1.0  # samples encoded as they are traced
     return {
         "atlas": 0.1 + 2e-5 * faces,
         "texels": 1.2e-6 * texels * m,
@@ -53,7 +54,7 @@ def stage_costs(settings: BakeSettings, faces: int, covered: int | None = None, 
         "gather": 3e-8 * t * settings.sky_rays if gather else 0.0,
         "light samples": 3e-7 * t * constants.EMISSION_LIGHT_SAMPLES if emits else 0.0,
         "bounces": 1.6e-7 * t * settings.sky_rays * settings.bounces,
-        "encode": 5e-8 * n * texels,
+        "encode": 0.0 if plain else 5e-8 * n * texels,
         "file": 1e-9 * n * texels,
         "write": 1.6e-8 * 3 * n * texels,
     }
